@@ -1,0 +1,160 @@
+"""What every learning law shares: the sample grid, the lifecycle and the iteration memory.
+
+Lifecycle, as a ros2_control controller: construct (configure: constants and memory are
+allocated), `start_iteration(q0, dq0)` (activate for iteration k), `update(t, dt, q, dq)` once
+per sample, `end_iteration()` (commit what was learned as the memory of iteration k).
+Per-sample work allocates only small vectors and never blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from etilc_ros.laws.errors import LawError
+from etilc_ros.laws.memory import IterationMemory
+from etilc_ros.laws.reference import CosineReference
+from etilc_sim.model import Vector
+
+
+@dataclass(frozen=True)
+class TrialGrid:
+    """Samples `t_j = j dt`, `j = 0..n_ticks`, over the trial `[0, T]`."""
+
+    period_s: float = 5.0
+    dt_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not (self.period_s > 0.0 and self.dt_s > 0.0):
+            raise LawError(f"period_s and dt_s must be > 0, got {self.period_s}, {self.dt_s}")
+        ratio = self.period_s / self.dt_s
+        if abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise LawError(f"trial.period_s={self.period_s} is not a whole number of dt_s={self.dt_s}")
+
+    @property
+    def n_ticks(self) -> int:
+        """Control periods in one trial (the plant is integrated over each)."""
+        return int(round(self.period_s / self.dt_s))
+
+    @property
+    def n_samples(self) -> int:
+        """Sample instants in one trial, both ends included."""
+        return self.n_ticks + 1
+
+    def times(self) -> Vector:
+        return np.arange(self.n_samples) * self.dt_s
+
+    def index(self, t: float) -> int:
+        """The sample index of trial time t (s), tolerant to half a sample of jitter."""
+        j = int(math.floor(t / self.dt_s + 0.5))
+        if not 0 <= j <= self.n_ticks:
+            raise LawError(f"trial time {t:.6f} s is outside [0, {self.period_s}] s")
+        return j
+
+
+def saturate(x: Vector, bound: float) -> Vector:
+    """sat of eq. (16): `sign(x) min(|x|, bound)`, elementwise."""
+    return np.clip(x, -bound, bound)
+
+
+class LearningLaw(ABC):
+    """Base of the four laws; subclasses define the memory signals and the per-sample law."""
+
+    name: ClassVar[str]
+
+    def __init__(self, *, reference: CosineReference, grid: TrialGrid, n_joints: int) -> None:
+        if reference.n_joints != n_joints:
+            raise LawError(f"reference has {reference.n_joints} joints, the model {n_joints}")
+        self.reference = reference
+        self.grid = grid
+        self.n_joints = n_joints
+        self.memory = IterationMemory(
+            law=self.name,
+            n_samples=grid.n_samples,
+            signals={k: np.zeros(shape) for k, shape in self.memory_shapes().items()},
+        )
+        self._current: dict[str, np.ndarray] = {}
+        self._active = False
+        self._last_j = -1
+
+    # -- what a law defines ----------------------------------------------------------------
+    @abstractmethod
+    def signal_sizes(self) -> dict[str, int]:
+        """Name and width of each signal learned per sample."""
+
+    @abstractmethod
+    def _begin(self, q0: Vector, dq0: Vector) -> None:
+        """Prepare iteration k from its measured initial state."""
+
+    @abstractmethod
+    def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
+        """The law at sample j; `skipped` counts samples missed since the last call."""
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def memory_shapes(self) -> dict[str, tuple[int, int]]:
+        return {k: (self.grid.n_samples, n) for k, n in self.signal_sizes().items()}
+
+    @property
+    def iteration(self) -> int:
+        """Index k of the iteration running (or next to run)."""
+        return self.memory.iteration
+
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    def start_iteration(self, q0: Vector, dq0: Vector) -> None:
+        """Begin iteration k at the measured initial state `(q_k(0), dq_k(0))`."""
+        q0 = np.asarray(q0, dtype=float)
+        dq0 = np.asarray(dq0, dtype=float)
+        if q0.shape != (self.n_joints,) or dq0.shape != (self.n_joints,):
+            raise LawError(f"initial state must have {self.n_joints} joints, got {q0.shape}, {dq0.shape}")
+        if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(dq0))):
+            raise LawError("initial state is not finite")
+        # A sample the loop misses keeps what the last iteration learned there.
+        self._current = {k: v.copy() for k, v in self.memory.signals.items()}
+        self._last_j = -1
+        self._begin(q0, dq0)
+        self._active = True
+
+    def update(self, t: float, dt: float, q: Vector, dq: Vector) -> Vector:
+        """Torque for the sample at trial time t (s); `dt` must be the grid's sample period."""
+        if not self._active:
+            raise LawError("update() called outside an iteration: call start_iteration() first")
+        if abs(dt - self.grid.dt_s) > 1e-9:
+            raise LawError(f"dt={dt} differs from the configured trial.dt_s={self.grid.dt_s}")
+        j = self.grid.index(t)
+        if j <= self._last_j:
+            raise LawError(f"sample {j} (t={t:.6f} s) is not after the last one ({self._last_j})")
+        skipped = j - self._last_j - 1
+        self._last_j = j
+        return self._step(j, j * self.grid.dt_s, dt, q, dq, skipped)
+
+    def end_iteration(self) -> None:
+        """Commit what iteration k learned; the next iteration is k + 1."""
+        if not self._active:
+            raise LawError("end_iteration() called outside an iteration")
+        self.memory = IterationMemory(
+            law=self.name,
+            n_samples=self.grid.n_samples,
+            signals=self._current,
+            iteration=self.memory.iteration + 1,
+        )
+        self._current = {}
+        self._active = False
+
+    def abort_iteration(self) -> None:
+        """Drop what the running iteration learned; the memory stays that of iteration k - 1."""
+        self._current = {}
+        self._active = False
+
+    def load_memory(self, memory: IterationMemory) -> None:
+        """Resume from a saved memory (checks it belongs to this law and grid)."""
+        if self._active:
+            raise LawError("cannot load a memory during an iteration")
+        memory.check_fits(self.name, self.memory_shapes())
+        self.memory = memory

@@ -1,0 +1,78 @@
+"""Quintic blends: the desired error trajectory, eqs. (4)-(6), and the rectified reference (53).
+
+Both are per-joint polynomials `x(t) = a0 + a1 t + a3 t^3 + a4 t^4 + a5 t^5` (a2 = 0) that start
+at a measured value and rate and meet a target value, rate and acceleration at `t_eps`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from etilc_ros.laws.errors import LawError
+from etilc_sim.model import Vector
+
+
+@dataclass(frozen=True)
+class QuinticBlend:
+    """Coefficients `a[i] = [a0, a1, a2, a3, a4, a5]` per joint, valid on `[0, t_eps)`."""
+
+    coefficients: np.ndarray  # shape (n_joints, 6)
+    t_eps_s: float
+
+    def evaluate(self, t: float) -> tuple[Vector, Vector, Vector]:
+        """Value, first and second derivative at t (the polynomial, for any t)."""
+        a = self.coefficients
+        t2 = t * t
+        t3 = t2 * t
+        t4 = t3 * t
+        t5 = t4 * t
+        x = a[:, 0] + a[:, 1] * t + a[:, 2] * t2 + a[:, 3] * t3 + a[:, 4] * t4 + a[:, 5] * t5
+        dx = a[:, 1] + 2.0 * a[:, 2] * t + 3.0 * a[:, 3] * t2 + 4.0 * a[:, 4] * t3 + 5.0 * a[:, 5] * t4
+        ddx = 2.0 * a[:, 2] + 6.0 * a[:, 3] * t + 12.0 * a[:, 4] * t2 + 20.0 * a[:, 5] * t3
+        return x, dx, ddx
+
+
+def quintic_blend(
+    x0: Vector, v0: Vector, t_eps_s: float, x_end: Vector, v_end: Vector, a_end: Vector
+) -> QuinticBlend:
+    """The a2 = 0 quintic from `(x0, v0)` at 0 to `(x_end, v_end, a_end)` at `t_eps_s`.
+
+    Closed form of the 3x3 inverse in eq. (6), the same as the coefficients A_{i,3..5} of (53)
+    with `Q1 = x_end - v0 t_eps - x0`, `Q2 = v_end - v0`, `Q3 = a_end`.
+    """
+    if not t_eps_s > 0.0:
+        raise LawError(f"t_eps_s must be > 0, got {t_eps_s}")
+    x0 = np.asarray(x0, dtype=float)
+    v0 = np.asarray(v0, dtype=float)
+    q1 = np.asarray(x_end, dtype=float) - v0 * t_eps_s - x0
+    q2 = np.asarray(v_end, dtype=float) - v0
+    q3 = np.asarray(a_end, dtype=float)
+    te = t_eps_s
+    a3 = 10.0 / te**3 * q1 - 4.0 / te**2 * q2 + 1.0 / (2.0 * te) * q3
+    a4 = -15.0 / te**4 * q1 + 7.0 / te**3 * q2 - 1.0 / te**2 * q3
+    a5 = 6.0 / te**5 * q1 - 3.0 / te**4 * q2 + 1.0 / (2.0 * te**3) * q3
+    coefficients = np.stack([x0, v0, np.zeros_like(x0), a3, a4, a5], axis=1)
+    return QuinticBlend(coefficients=coefficients, t_eps_s=te)
+
+
+@dataclass(frozen=True)
+class DesiredErrorTrajectory:
+    """Eqs. (4)-(6): from the initial error `(e(0), de(0))` of iteration k to zero at `t_eps`,
+    identically zero on `[t_eps, T]`."""
+
+    blend: QuinticBlend
+
+    def evaluate(self, t: float) -> tuple[Vector, Vector, Vector]:
+        """`(q~d, dq~d, ddq~d)` at time t."""
+        if t >= self.blend.t_eps_s:
+            zero = np.zeros(self.blend.coefficients.shape[0])
+            return zero, zero, zero
+        return self.blend.evaluate(t)
+
+
+def desired_error_trajectory(e0: Vector, de0: Vector, t_eps_s: float) -> DesiredErrorTrajectory:
+    """Build eqs. (5)-(6) with `a0 = e(0)`, `a1 = de(0)`, `a2 = 0` and zero end conditions."""
+    zero = np.zeros_like(np.asarray(e0, dtype=float))
+    return DesiredErrorTrajectory(quintic_blend(e0, de0, t_eps_s, zero, zero, zero))

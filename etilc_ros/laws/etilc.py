@@ -1,0 +1,116 @@
+"""Error-tracking adaptive ILC: control law (13), combined law (14), difference law (15).
+
+Per sample, with the desired error trajectory of eqs. (4)-(6):
+
+    z = q~ - q~d,  s = dz + lambda z                                   (7)
+    dq_z = dq_d + dq~d - lambda z,  ddq_z = ddq_d + ddq~d - lambda dz   (after (9))
+    tau = -gamma1 s + Phi theta_k + W eta_k                             (13)
+    (1 - mu) dtheta_k = -gamma2 Phi^T s + mu (theta_{k-1} - theta_k),
+        theta_k(0) = theta_{k-1}(T), theta_{-1} = 0                     (14)
+    eta_k = sat(eta_{k-1}) - gamma3 W^T s,  eta_{-1} = 0                (15)
+
+At 1 kHz the laws are evaluated at the sampled error `s_bar` of `etilc_ros.laws.sampling`
+(identical to `s` in `literal` mode). (14) is integrated exactly over each held sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
+from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory
+from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.sampling import SamplingConfig
+from etilc_sim.model import Matrix, RegressorModel, Vector
+
+
+@dataclass(frozen=True)
+class EtilcGains:
+    """The section VI gains: t_eps = 0.6, lambda = 5, gamma1 = 5, gamma2 = 2, gamma3 = 2,
+    mu = 0.9, eta_bar = 30."""
+
+    t_eps_s: float = 0.6
+    lam: float = 5.0
+    gamma1: float = 5.0
+    gamma2: float = 2.0
+    gamma3: float = 2.0
+    mu: float = 0.9
+    eta_bar: float = 30.0
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+
+
+@dataclass
+class TrackingTerms:
+    """The error signals of one sample (eq. 7 and the q_z of (9)) and the regressors (49)."""
+
+    s: Vector
+    phi: Matrix
+    w: Matrix
+
+
+class EtilcLaw(LearningLaw):
+    """The paper's scheme, eqs. (13)-(16); memory `theta` (n_theta) and `eta` (n_eta)."""
+
+    name = "etilc"
+
+    def __init__(
+        self, *, model: RegressorModel, reference: CosineReference, grid: TrialGrid, gains: EtilcGains
+    ) -> None:
+        self.model = model
+        self.gains = gains
+        super().__init__(reference=reference, grid=grid, n_joints=model.n_joints)
+        self._theta_decay = math.exp(-gains.mu / (1.0 - gains.mu) * grid.dt_s)
+        self._identity = np.eye(model.n_joints)
+        self._error_trajectory: DesiredErrorTrajectory | None = None
+        self._theta = np.zeros(model.n_theta)
+
+    def signal_sizes(self) -> dict[str, int]:
+        return {"theta": self.model.n_theta, "eta": self.model.n_eta}
+
+    @property
+    def error_trajectory(self) -> DesiredErrorTrajectory:
+        """q~d of the running iteration (eqs. 4-6)."""
+        if self._error_trajectory is None:
+            raise RuntimeError("no iteration started")
+        return self._error_trajectory
+
+    def _begin(self, q0: Vector, dq0: Vector) -> None:
+        qd, dqd, _ = self.reference.evaluate(0.0)
+        self._error_trajectory = desired_error_trajectory(q0 - qd, dq0 - dqd, self.gains.t_eps_s)
+        self._theta = self.memory.signals["theta"][-1].copy()  # theta_k(0) = theta_{k-1}(T)
+
+    def tracking_terms(self, t: float, q: Vector, dq: Vector) -> TrackingTerms:
+        """s_k (7) and Phi_k, W_k (49) at the sample (t, q, dq)."""
+        lam = self.gains.lam
+        qd, dqd, ddqd = self.reference.evaluate(t)
+        e_d, de_d, dde_d = self.error_trajectory.evaluate(t)
+        z = q - qd - e_d
+        dz = dq - dqd - de_d
+        dqz = dqd + de_d - lam * z
+        ddqz = ddqd + dde_d - lam * dz
+        phi, w = self.model.regressors(q, dq, dqz, ddqz)
+        return TrackingTerms(s=dz + lam * z, phi=phi, w=w)
+
+    def _advance_theta(self, j: int, phi: Matrix, s_bar: Vector, dt: float) -> None:
+        """(14) over one held sample: exact solution of the linear ODE."""
+        g = self.gains
+        theta_prev = self.memory.signals["theta"][j]
+        equilibrium = theta_prev - (g.gamma2 / g.mu) * (phi.T @ s_bar)
+        self._theta = equilibrium + self._theta_decay * (self._theta - equilibrium)
+
+    def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
+        g = self.gains
+        terms = self.tracking_terms(t, q, dq)
+        w = terms.w
+        eta_memory = saturate(self.memory.signals["eta"][j], g.eta_bar)
+        gain = g.gamma1 * self._identity + g.gamma3 * (w @ w.T)
+        s_bar = g.sampling.sampled_error(terms.s, gain, dt)
+        eta = eta_memory - g.gamma3 * (w.T @ s_bar)
+        tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta
+        self._current["eta"][j] = eta
+        self._current["theta"][j] = self._theta
+        self._advance_theta(j, terms.phi, s_bar, dt)
+        return tau

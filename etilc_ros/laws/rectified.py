@@ -1,0 +1,86 @@
+"""Comparison B, eqs. (51)-(55): initial-rectification adaptive ILC.
+
+    q_r = xi q^r_k + (1 - xi) q_d, xi = 1 on [0, t_eps), 0 after            (53)-(54)
+    s_r = (dq - dq_r) + lambda (q - q_r)
+    tau_k = -gamma4 s_r + W_r(q, dq, dq_r, ddq_r) theta_k                     (51)
+    theta_k = sat(theta_{k-1}) - gamma5 W_r^T s_r,  theta_{-1} = 0            (52)
+
+q^r_k is the a2 = 0 quintic from `(q_k(0), dq_k(0))` to `(q_d, dq_d, ddq_d)(t_eps)`. The paper
+writes `W_r s_rk` in (52); by dimension it is `W_r^T s_rk`. `W_r` (55) is the regressor of a
+constant-parameter arm; its gravity terms vanish with the example's `g = 0`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
+from etilc_ros.laws.error_trajectory import QuinticBlend, quintic_blend
+from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.sampling import SamplingConfig
+from etilc_sim.model import Matrix, Vector
+
+
+class LumpedRegressorModel(Protocol):
+    n_joints: int
+
+    def lumped_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix: ...
+
+
+@dataclass(frozen=True)
+class RectifiedGains:
+    """gamma4 = 5, gamma5 = 2 (the paper); t_eps and lambda as for etilc; theta_bar is not given."""
+
+    t_eps_s: float = 0.6
+    lam: float = 5.0
+    gamma4: float = 5.0
+    gamma5: float = 2.0
+    theta_bar: float = 30.0
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+
+
+class RectifiedLaw(LearningLaw):
+    """Memory `theta`: the lumped parameter estimate on the sample grid."""
+
+    name = "rectified"
+
+    def __init__(
+        self, *, model: LumpedRegressorModel, reference: CosineReference, grid: TrialGrid, gains: RectifiedGains
+    ) -> None:
+        self.model = model
+        self.gains = gains
+        self._n_theta = model.lumped_regressor(
+            np.zeros(model.n_joints), np.zeros(model.n_joints), np.zeros(model.n_joints), np.zeros(model.n_joints)
+        ).shape[1]
+        super().__init__(reference=reference, grid=grid, n_joints=model.n_joints)
+        self._identity = np.eye(model.n_joints)
+        self._blend: QuinticBlend | None = None
+
+    def signal_sizes(self) -> dict[str, int]:
+        return {"theta": self._n_theta}
+
+    def _begin(self, q0: Vector, dq0: Vector) -> None:
+        qd, dqd, ddqd = self.reference.evaluate(self.gains.t_eps_s)
+        self._blend = quintic_blend(q0, dq0, self.gains.t_eps_s, qd, dqd, ddqd)
+
+    def rectified_reference(self, t: float) -> tuple[Vector, Vector, Vector]:
+        """q_{k,r}, its rate and acceleration (53)-(54)."""
+        if self._blend is None:
+            raise RuntimeError("no iteration started")
+        if t < self.gains.t_eps_s:
+            return self._blend.evaluate(t)
+        return self.reference.evaluate(t)
+
+    def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
+        g = self.gains
+        qr, dqr, ddqr = self.rectified_reference(t)
+        s_r = (dq - dqr) + g.lam * (q - qr)
+        w_r = self.model.lumped_regressor(q, dq, dqr, ddqr)
+        gain = g.gamma4 * self._identity + g.gamma5 * (w_r @ w_r.T)
+        s_bar = g.sampling.sampled_error(s_r, gain, dt)
+        theta = saturate(self.memory.signals["theta"][j], g.theta_bar) - g.gamma5 * (w_r.T @ s_bar)
+        self._current["theta"][j] = theta
+        return -g.gamma4 * s_bar + w_r @ theta

@@ -1,0 +1,67 @@
+"""Remark 5, eqs. (57)-(60): the scheme made robust to a bounded disturbance d_k.
+
+    tau_k = -gamma1 s + Phi theta_k + W eta_k - d^_k sat_1(s / nu)      (57)
+    (14) and (15) as in `etilc`                                         (58)-(59)
+    d^_k = sat_dbar(d^_{k-1}) + gamma4 |s|,  d^_{-1} = 0                 (60)
+
+The boundary layer adds the slope `d^/nu` to the same-sample feedback; the sampled error
+accounts for it with the last iteration's estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from etilc_ros.laws.base import TrialGrid, saturate
+from etilc_ros.laws.etilc import EtilcGains, EtilcLaw
+from etilc_ros.laws.reference import CosineReference
+from etilc_sim.model import RegressorModel, Vector
+
+
+@dataclass(frozen=True)
+class RobustGains:
+    """gamma4, nu and d_bar are not given by the paper; see config/paper.yaml."""
+
+    gamma4: float = 2.0
+    nu: float = 0.05
+    d_bar: float = 5.0
+
+
+class RobustLaw(EtilcLaw):
+    """Memory `theta`, `eta` and `d_hat` (one bound per joint)."""
+
+    name = "robust"
+
+    def __init__(
+        self,
+        *,
+        model: RegressorModel,
+        reference: CosineReference,
+        grid: TrialGrid,
+        gains: EtilcGains,
+        robust: RobustGains,
+    ) -> None:
+        self.robust = robust
+        super().__init__(model=model, reference=reference, grid=grid, gains=gains)
+
+    def signal_sizes(self) -> dict[str, int]:
+        return {**super().signal_sizes(), "d_hat": self.n_joints}
+
+    def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
+        g, r = self.gains, self.robust
+        terms = self.tracking_terms(t, q, dq)
+        w = terms.w
+        eta_memory = saturate(self.memory.signals["eta"][j], g.eta_bar)
+        d_memory = saturate(self.memory.signals["d_hat"][j], r.d_bar)
+        gain = g.gamma1 * self._identity + g.gamma3 * (w @ w.T) + np.diag(d_memory / r.nu)
+        s_bar = g.sampling.sampled_error(terms.s, gain, dt)
+        eta = eta_memory - g.gamma3 * (w.T @ s_bar)
+        d_hat = d_memory + r.gamma4 * np.abs(s_bar)
+        tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta - d_hat * np.clip(s_bar / r.nu, -1.0, 1.0)
+        self._current["eta"][j] = eta
+        self._current["theta"][j] = self._theta
+        self._current["d_hat"][j] = d_hat
+        self._advance_theta(j, terms.phi, s_bar, dt)
+        return tau

@@ -1,0 +1,53 @@
+"""Sampled-data evaluation of the same-sample feedback in the continuous laws (13), (15), (51).
+
+In the paper's laws the torque contains `-(gamma1 I + gamma3 W W^T) s` (and the analogues in
+(51), (57)): a feedback on `s` whose gain grows with `|W|^2`. Held over one sample `dt`
+(zero-order hold), it moves `s` by about `-dt M^-1 K s`; once `dt K / m` passes 2 the sampled
+loop is unstable, although the continuous one is not. The backward-Euler (implicit) treatment
+evaluates the law at the error the held torque will leave at the end of the sample,
+
+    s_bar = (I + (dt / m_lb) K)^-1 s,
+
+with `m_lb` a lower bound of the smallest eigenvalue of M. Then `dt M^-1 K` acting on `s_bar`
+never exceeds 1 in norm: the sampled loop contracts for any gain, and `s_bar -> s` as
+`dt -> 0`, so the law tends to the paper's one. See docs/deviations.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from etilc_ros.laws.errors import LawError
+from etilc_sim.model import Matrix, Vector
+
+SamplingMode = Literal["implicit", "literal"]
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """`mode`: `implicit` (default) or `literal` (the paper's law taken at the sample as is)."""
+
+    mode: SamplingMode = "implicit"
+    inertia_bound_kgm2: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("implicit", "literal"):
+            raise LawError(f"sampling.mode must be 'implicit' or 'literal', got {self.mode!r}")
+        if not self.inertia_bound_kgm2 > 0.0:
+            raise LawError(f"sampling.inertia_bound_kgm2 must be > 0, got {self.inertia_bound_kgm2}")
+
+    def sampled_error(self, s: Vector, gain: Matrix, dt: float) -> Vector:
+        """`s_bar` for the feedback gain matrix `gain` (symmetric, positive semi-definite)."""
+        if self.mode == "literal":
+            return s
+        a = (dt / self.inertia_bound_kgm2) * gain
+        a.flat[:: a.shape[0] + 1] += 1.0
+        if a.shape == (2, 2):
+            det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+            return np.array(
+                [(a[1, 1] * s[0] - a[0, 1] * s[1]) / det, (a[0, 0] * s[1] - a[1, 0] * s[0]) / det]
+            )
+        return np.linalg.solve(a, s)

@@ -1,0 +1,219 @@
+"""The parameter tables: one per node, the single source of names, types, ranges and docs.
+
+The ROS nodes declare exactly these (with descriptors and ranges, so `ros2 param describe`
+explains them); the offline experiment validates a config file against the same tables.
+A config file is a ROS 2 parameter file: sections `/**` (every node), `etilc_sim`,
+`etilc_controller`, `etilc_trial_manager` and `etilc_launcher`, each `ros__parameters:`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Union
+
+ParamValue = Union[bool, int, float, str, list[float], list[int], list[str]]
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, of the wrong type or out of its allowed range."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: dotted name, type, default, unit-bearing description and allowed range.
+
+    `kind` is one of `float`, `int`, `str`, `bool`, `float[]`, `str[]`. Ranges apply to every
+    element of an array. `low_open` / `high_open` exclude the bound itself.
+    """
+
+    name: str
+    kind: str
+    default: ParamValue
+    description: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] = ()
+    length: int | None = None
+    read_only: bool = True
+
+    def range_text(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.low is None and self.high is None:
+            return "any " + self.kind
+        lo = "(-inf" if self.low is None else ("(" if self.low_open else "[") + f"{self.low:g}"
+        hi = "inf)" if self.high is None else f"{self.high:g}" + (")" if self.high_open else "]")
+        return f"{lo}, {hi}"
+
+    def validate(self, value: object, where: str) -> ParamValue:
+        """Return the value coerced to the kind, or raise `ConfigError` naming key and range."""
+        key = f"{where}: {self.name}"
+        if self.kind.endswith("[]"):
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f"{key} must be a list of {self.kind[:-2]}, got {value!r}")
+            if self.length is not None and len(value) != self.length:
+                raise ConfigError(f"{key} must have {self.length} elements, got {len(value)}")
+            return [self._scalar(v, self.kind[:-2], key) for v in value]  # type: ignore[return-value]
+        return self._scalar(value, self.kind, key)
+
+    def _scalar(self, value: object, kind: str, key: str) -> bool | int | float | str:
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{key} must be true or false, got {value!r}")
+            return value
+        if kind == "str":
+            if not isinstance(value, str):
+                raise ConfigError(f"{key} must be a string, got {value!r}")
+            if self.choices and value not in self.choices:
+                raise ConfigError(f"{key} must be {self.range_text()}, got {value!r}")
+            return value
+        if kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{key} must be an integer in {self.range_text()}, got {value!r}")
+            number: float = value
+        elif kind == "float":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{key} must be a number in {self.range_text()}, got {value!r}")
+            number = float(value)
+            if not math.isfinite(number):
+                raise ConfigError(f"{key} must be finite, got {value!r}")
+        else:  # pragma: no cover - table error
+            raise ConfigError(f"{key}: unknown kind {kind}")
+        if self.low is not None and (number < self.low or (self.low_open and number == self.low)):
+            raise ConfigError(f"{key} must be in {self.range_text()}, got {value!r}")
+        if self.high is not None and (number > self.high or (self.high_open and number == self.high)):
+            raise ConfigError(f"{key} must be in {self.range_text()}, got {value!r}")
+        return int(number) if kind == "int" else float(number)
+
+
+def _f(name: str, default: float, description: str, low: float | None = None, high: float | None = None,
+       *, low_open: bool = False, high_open: bool = False, read_only: bool = True) -> ParamSpec:
+    return ParamSpec(name, "float", default, description, low, high, low_open, high_open, read_only=read_only)
+
+
+def _fa(name: str, default: list[float], description: str, low: float | None = None,
+        high: float | None = None, *, low_open: bool = False) -> ParamSpec:
+    return ParamSpec(name, "float[]", default, description, low, high, low_open, length=None)
+
+
+SHARED = "/**"
+SIM = "etilc_sim"
+CONTROLLER = "etilc_controller"
+TRIAL = "etilc_trial_manager"
+LAUNCHER = "etilc_launcher"
+
+SHARED_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("joint_names", "str[]", ["joint1", "joint2"], "Joint names, in the order of every vector"),
+    _f("trial.period_s", 5.0, "Trial length T (s)", 0.0, 3600.0, low_open=True),
+    _f("trial.dt_s", 0.001, "Sample period of the control loop (s)", 0.0, 0.1, low_open=True),
+    _f("trial.t_eps_s", 0.6, "t_eps: end of the desired error trajectory, start of J_k (s); in (0, T)",
+       0.0, 3600.0, low_open=True, high_open=True),
+    _fa("robot.link_lengths_m", [1.0, 0.6], "Link lengths l1, l2 (m): kinematics known to every node",
+        0.0, None, low_open=True),
+    _f("robot.gravity_mps2", 0.0, "Gravity along -y (m/s^2); the paper's example has none", 0.0, 100.0),
+    _fa("reference.amplitude_rad", [0.8, 0.5], "q_d,i = amplitude_i cos(rate_i t): amplitudes (rad)"),
+    _fa("reference.angular_rate_radps", [1.0, 1.5707963267948966], "q_d,i angular rates (rad/s)"),
+)
+
+SIM_PARAMS: tuple[ParamSpec, ...] = (
+    _f("plant.p1", 3.4, "Constant parameter p1 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
+    _f("plant.p2", 0.2, "Constant parameter p2 of eq. (48) (kg m^2)", 0.0, None),
+    _f("plant.p3", 0.15, "Constant parameter p3 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
+    _f("payload.mass0_kg", 0.0, "Payload mass at t = 0 (kg)", 0.0, None),
+    _f("payload.rate_kgps", 0.3, "k1: payload mass rate (kg/s); 0 makes the payload constant", None, None),
+    _f("payload.radius_m", 0.1, "R: vessel radius, I_p = m_p R^2 / 2 (m)", 0.0, None),
+    _fa("initial_state.q_base_rad", [1.0, 0.8], "q_k(0) = q_base + q_spread r, r ~ U(0, 1) (rad)"),
+    _fa("initial_state.q_spread_rad", [0.1, 0.1], "Spread of q_k(0) (rad)", 0.0, None),
+    _fa("initial_state.dq_base_radps", [0.0, 0.0], "dq_k(0) = dq_base + dq_spread r (rad/s)"),
+    _fa("initial_state.dq_spread_radps", [0.05, 0.05], "Spread of dq_k(0) (rad/s)", 0.0, None),
+    _fa("disturbance.amplitude_nm", [0.0, 0.0], "d_k,i = a_i sin(2 pi f t + phase_k,i), |d_k| <= a (N m)",
+        0.0, None),
+    _f("disturbance.frequency_hz", 0.5, "Disturbance frequency f (Hz)", 0.0, 500.0),
+    ParamSpec("integrator.substeps", "int", 1, "RK4 sub-steps per sample (torque held)", 1, 1000),
+    ParamSpec("mode", "str", "realtime", "realtime: wall-clock 1/dt loop; lockstep: one step per command",
+              choices=("realtime", "lockstep")),
+    _f("watchdog_timeout_s", 0.02, "Command zero effort when no command came for this long (s)", 0.0, 10.0,
+       low_open=True),
+    ParamSpec("command_stamped", "bool", True, "Expect stamped commands (JointState effort); "
+              "false: Float64MultiArray like ros2_control"),
+)
+
+CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("law", "str", "etilc", "Learning law", choices=("etilc", "ptype", "rectified", "robust")),
+    _f("gains.lambda", 5.0, "lambda of eq. (7)", 0.0, None, low_open=True),
+    _f("gains.gamma1", 5.0, "gamma1 of eq. (13)", 0.0, None, low_open=True),
+    _f("gains.gamma2", 2.0, "gamma2 of eq. (14)", 0.0, None, low_open=True),
+    _f("gains.gamma3", 2.0, "gamma3 of eq. (15)", 0.0, None, low_open=True),
+    _f("gains.mu", 0.9, "mu of eq. (14), in (0, 1)", 0.0, 1.0, low_open=True, high_open=True),
+    _f("gains.eta_bar", 30.0, "eta_bar: saturation bound of eq. (15)", 0.0, None, low_open=True),
+    _fa("ptype.learning_gain", [0.9, 0.9], "Gamma of eq. (50), diagonal", 0.0, None),
+    _f("rectified.gamma4", 5.0, "gamma4 of eq. (51)", 0.0, None, low_open=True),
+    _f("rectified.gamma5", 2.0, "gamma5 of eq. (52)", 0.0, None, low_open=True),
+    _f("rectified.theta_bar", 30.0, "Saturation bound of eq. (52) (not given by the paper)", 0.0, None,
+       low_open=True),
+    _f("robust.gamma4", 2.0, "gamma4 of eq. (60) (not given by the paper)", 0.0, None, low_open=True),
+    _f("robust.nu", 0.05, "nu: boundary layer of eq. (57) (not given by the paper)", 0.0, None, low_open=True),
+    _f("robust.d_bar", 5.0, "Saturation bound of eq. (60) (N m, not given by the paper)", 0.0, None,
+       low_open=True),
+    ParamSpec("sampling.mode", "str", "implicit", "implicit: sampled error s_bar (docs/deviations.md); "
+              "literal: the continuous law at the sample as is", choices=("implicit", "literal")),
+    _f("sampling.inertia_bound_kgm2", 0.1, "Lower bound of the smallest eigenvalue of M (kg m^2)", 0.0, None,
+       low_open=True),
+    ParamSpec("checkpoint_dir", "str", "", "Directory for the memory checkpoint after each iteration "
+              "('' = none)"),
+    ParamSpec("command_stamped", "bool", True, "Publish stamped commands (JointState effort); "
+              "false: Float64MultiArray like ros2_control"),
+    ParamSpec("command_topic", "str", "/etilc/effort_command", "Topic of the effort command"),
+)
+
+TRIAL_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("iterations", "int", 20, "Iterations N of the trial", 1, 100000),
+    ParamSpec("seed", "int", 0, "Seed of the random initial states", 0, 2**31 - 1),
+    _f("abort.max_j_rad", 50.0, "Abort when J_k exceeds this (rad)", 0.0, None, low_open=True),
+    _f("abort.max_tau_nm", 1.0e4, "Abort when |tau| exceeds this (N m)", 0.0, None, low_open=True),
+    _f("timeout_s", 10.0, "Abort when a node does not answer within this (s)", 0.0, None, low_open=True),
+)
+
+LAUNCHER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("domain_id", "int", 42, "ROS_DOMAIN_ID of a simulated trial", 0, 232),
+    ParamSpec("localhost_only", "bool", True, "Keep discovery on this host"),
+)
+
+TABLES: dict[str, tuple[ParamSpec, ...]] = {
+    SHARED: SHARED_PARAMS,
+    SIM: SIM_PARAMS,
+    CONTROLLER: CONTROLLER_PARAMS,
+    TRIAL: TRIAL_PARAMS,
+    LAUNCHER: LAUNCHER_PARAMS,
+}
+
+
+def flatten(tree: dict[str, object], prefix: str = "") -> dict[str, object]:
+    """`{'a': {'b': 1}}` -> `{'a.b': 1}`, as ROS 2 parameter files are read."""
+    flat: dict[str, object] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def defaults(section: str) -> dict[str, ParamValue]:
+    return {spec.name: spec.default for spec in TABLES[section]}
+
+
+def validate_section(section: str, values: dict[str, object]) -> dict[str, ParamValue]:
+    """Defaults overlaid with `values`, each checked against the table of `section`."""
+    table = {spec.name: spec for spec in TABLES[section]}
+    out = defaults(section)
+    for key, value in values.items():
+        if key not in table:
+            known = ", ".join(sorted(table))
+            raise ConfigError(f"{section}: unknown key {key!r} (known: {known})")
+        out[key] = table[key].validate(value, section)
+    return out

@@ -1,0 +1,239 @@
+"""The two-link arm of section VI: dynamics eq. (48), regressors eq. (49), lumped regressor (55).
+
+Constant parameters `theta = [p1, p2, p3]` (link and motor masses and inertias), payload at the
+tip of link 2 with `eta(t) = [m_p, I_p, dm_p, dI_p]`. The paper leaves `v3` undefined; its F
+matrix implies `v3 = l2^2`. The paper's example has no gravity; `gravity_mps2 > 0` adds the
+point-mass gravity consistent with the parameterization (see docs/deviations.md):
+
+    G = (g/l1) [(p1 - p3) cos q1 + p2 cos(q1+q2), p2 cos(q1+q2)]
+        + m_p g [l1 cos q1 + l2 cos(q1+q2), l2 cos(q1+q2)].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from etilc_sim.errors import ModelError
+from etilc_sim.model import Matrix, Vector
+from etilc_sim.payload import PayloadProfile
+
+
+@dataclass(frozen=True)
+class TwoLinkGeometry:
+    """What every party knows of the arm: link lengths (m) and gravity (m/s^2).
+
+    This alone defines the regressors of eq. (49); a controller needs nothing else.
+    """
+
+    l1_m: float = 1.0
+    l2_m: float = 0.6
+    gravity_mps2: float = 0.0
+
+    n_joints: int = field(default=2, init=False)
+    n_theta: int = field(default=3, init=False)
+    n_eta: int = field(default=4, init=False)
+
+    def __post_init__(self) -> None:
+        if not (self.l1_m > 0.0 and self.l2_m > 0.0):
+            raise ModelError(f"link lengths must be > 0, got l1={self.l1_m}, l2={self.l2_m}")
+        if self.gravity_mps2 < 0.0:
+            raise ModelError(f"gravity_mps2 must be >= 0, got {self.gravity_mps2}")
+
+    def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
+        """Phi (2x3) and W (2x4) of eq. (49), evaluated at `(q, dq, dq_z=db, ddq_z=ddb)`.
+
+        The paper prints `omega_z8 = omega_z6`; Property 3 requires `omega_z8 = omega_z4`
+        (the coefficient of dI_p in row 2 of F is `xi_1 + xi_2`), which is what is used.
+        """
+        l1, l2, g = self.l1_m, self.l2_m, self.gravity_mps2
+        c2, s2 = math.cos(q[1]), math.sin(q[1])
+        dq1, dq2 = float(dq[0]), float(dq[1])
+        db1, db2 = float(db[0]), float(db[1])
+        a1, a2 = float(ddb[0]), float(ddb[1])
+        xi1, xi2 = 0.5 * (db1 + dq1), 0.5 * (db2 + dq2)
+        cor1 = dq2 * s2 * db1 + (dq1 + dq2) * s2 * db2
+        cor2 = dq1 * s2 * db1
+        v1 = l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2
+        v2 = l2 * l2 + l1 * l2 * c2
+        v3 = l2 * l2
+        a12 = a1 + a2
+        phi = np.array(
+            [
+                [a1, 2.0 * a1 * c2 + a2 * c2 - cor1, a2],
+                [0.0, a1 * c2 + cor2, a12],
+            ]
+        )
+        w = np.array(
+            [
+                [v1 * a1 + v2 * a2 - l1 * l2 * cor1, a12, v1 * xi1 + v2 * xi2, xi1 + xi2],
+                [v2 * a1 + v3 * a2 + l1 * l2 * cor2, a12, v2 * xi1 + v3 * xi2, xi1 + xi2],
+            ]
+        )
+        if g != 0.0:
+            c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
+            phi[0, 0] += g / l1 * c1
+            phi[0, 1] += g / l1 * c12
+            phi[0, 2] -= g / l1 * c1
+            phi[1, 1] += g / l1 * c12
+            w[0, 0] += g * (l1 * c1 + l2 * c12)
+            w[1, 0] += g * l2 * c12
+        return phi, w
+
+    def lumped_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        """W_r (2x3) of eq. (55) for Comparison B: the arm with a constant lumped payload.
+
+        `W_r theta_r = M ddb + C db + G` with `theta_r = [p1 - p3 + l1^2 m_p,
+        p3 + l2^2 m_p + I_p, p2 + l1 l2 m_p]` when the payload is constant. The paper
+        writes `dq_{1,k,r}` where the dimension needs `ddq_{1,k,r}` in `w_r1`.
+        """
+        l1, g = self.l1_m, self.gravity_mps2
+        c2, s2 = math.cos(q[1]), math.sin(q[1])
+        dq1, dq2 = float(dq[0]), float(dq[1])
+        db1, db2 = float(db[0]), float(db[1])
+        a1, a2 = float(ddb[0]), float(ddb[1])
+        w_r = np.array(
+            [
+                [a1, a1 + a2, 2.0 * a1 * c2 + a2 * c2 - dq2 * db1 * s2 - (dq1 + dq2) * db2 * s2],
+                [0.0, a1 + a2, dq1 * db1 * s2 + a1 * c2],
+            ]
+        )
+        if g != 0.0:
+            c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
+            w_r[0, 0] += g / l1 * c1
+            w_r[0, 2] += g / l1 * c12
+            w_r[1, 2] += g / l1 * c12
+        return w_r
+
+
+@dataclass(frozen=True)
+class TwoLinkArm:
+    """The simulated arm: geometry, constant parameters `theta = [p1, p2, p3]`, payload law."""
+
+    geometry: TwoLinkGeometry = field(default_factory=TwoLinkGeometry)
+    p1: float = 3.4
+    p2: float = 0.2
+    p3: float = 0.15
+    payload: PayloadProfile = field(default_factory=PayloadProfile)
+
+    def __post_init__(self) -> None:
+        if not (self.p1 > 0.0 and self.p3 > 0.0 and self.p2 >= 0.0):
+            raise ModelError(f"p1, p3 must be > 0 and p2 >= 0, got {self.p1}, {self.p2}, {self.p3}")
+
+    @property
+    def n_joints(self) -> int:
+        return 2
+
+    @property
+    def n_theta(self) -> int:
+        return 3
+
+    @property
+    def n_eta(self) -> int:
+        return 4
+
+    @property
+    def theta(self) -> Vector:
+        return np.array([self.p1, self.p2, self.p3])
+
+    def eta(self, t: float) -> Vector:
+        return self.payload.eta(t)
+
+    def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
+        return self.geometry.regressors(q, dq, db, ddb)
+
+    # -- eq. (48), written out term by term (independent of the regressors) ---------------
+    def _payload(self, t: float) -> tuple[float, float, float, float]:
+        m_p, i_p, dm_p, di_p = self.payload.eta(t)
+        return float(m_p), float(i_p), float(dm_p), float(di_p)
+
+    def _v(self, q2: float) -> tuple[float, float, float]:
+        l1, l2 = self.geometry.l1_m, self.geometry.l2_m
+        c2 = math.cos(q2)
+        return l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2, l2 * l2 + l1 * l2 * c2, l2 * l2
+
+    def mass_matrix(self, q: Vector, t: float) -> Matrix:
+        m_p, i_p, _, _ = self._payload(t)
+        c2 = math.cos(q[1])
+        v1, v2, v3 = self._v(q[1])
+        m11 = self.p1 + 2.0 * self.p2 * c2 + v1 * m_p + i_p
+        m12 = self.p3 + self.p2 * c2 + v2 * m_p + i_p
+        m22 = self.p3 + v3 * m_p + i_p
+        return np.array([[m11, m12], [m12, m22]])
+
+    def mass_matrix_rate(self, q: Vector, dq: Vector, t: float) -> Matrix:
+        m_p = self.payload.mass(t)
+        h = self.p2 + self.geometry.l1_m * self.geometry.l2_m * m_p
+        dm_q = -h * math.sin(q[1]) * dq[1] * np.array([[2.0, 1.0], [1.0, 0.0]])
+        # dM/dm_p * dm_p + dM/dI_p * dI_p is exactly F of eq. (48).
+        return dm_q + self.payload_rate_matrix(q, t)
+
+    def coriolis_matrix(self, q: Vector, dq: Vector, t: float) -> Matrix:
+        m_p, _, _, _ = self._payload(t)
+        h = (self.p2 + self.geometry.l1_m * self.geometry.l2_m * m_p) * math.sin(q[1])
+        return np.array([[-dq[1] * h, -(dq[0] + dq[1]) * h], [dq[0] * h, 0.0]])
+
+    def payload_rate_matrix(self, q: Vector, t: float) -> Matrix:
+        _, _, dm_p, di_p = self._payload(t)
+        v1, v2, v3 = self._v(q[1])
+        return np.array([[v1, v2], [v2, v3]]) * dm_p + di_p
+
+    def gravity(self, q: Vector, t: float) -> Vector:
+        g = self.geometry.gravity_mps2
+        if g == 0.0:
+            return np.zeros(2)
+        l1, l2 = self.geometry.l1_m, self.geometry.l2_m
+        m_p = self.payload.mass(t)
+        c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
+        return np.array(
+            [
+                g / l1 * ((self.p1 - self.p3) * c1 + self.p2 * c12) + m_p * g * (l1 * c1 + l2 * c12),
+                g / l1 * self.p2 * c12 + m_p * g * l2 * c12,
+            ]
+        )
+
+    def lumped_theta(self, t: float) -> Vector:
+        """theta_r of eq. (55) at time t (exact for the regressor when the payload is constant)."""
+        l1, l2 = self.geometry.l1_m, self.geometry.l2_m
+        m_p, i_p, _, _ = self._payload(t)
+        return np.array([self.p1 - self.p3 + l1 * l1 * m_p, self.p3 + l2 * l2 * m_p + i_p, self.p2 + l1 * l2 * m_p])
+
+    def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
+        ddq = np.empty(2)
+        self.acceleration_into(t, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]),
+                               float(tau[0]), float(tau[1]), ddq)
+        return ddq
+
+    def acceleration_into(
+        self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float, out: Vector
+    ) -> None:
+        """Scalar forward dynamics of eq. (48) written into `out`; the integrator's hot path."""
+        geo = self.geometry
+        l1, l2, g = geo.l1_m, geo.l2_m, geo.gravity_mps2
+        pay = self.payload
+        half_r2 = 0.5 * pay.radius_m * pay.radius_m
+        m_p = pay.mass0_kg + pay.rate_kgps * t
+        i_p = m_p * half_r2
+        dm_p = pay.rate_kgps
+        di_p = dm_p * half_r2
+        c2, s2 = math.cos(q2), math.sin(q2)
+        v1 = l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2
+        v2 = l2 * l2 + l1 * l2 * c2
+        v3 = l2 * l2
+        m11 = self.p1 + 2.0 * self.p2 * c2 + v1 * m_p + i_p
+        m12 = self.p3 + self.p2 * c2 + v2 * m_p + i_p
+        m22 = self.p3 + v3 * m_p + i_p
+        h = (self.p2 + l1 * l2 * m_p) * s2
+        # C dq + F dq
+        r1 = -dq2 * h * dq1 - (dq1 + dq2) * h * dq2 + (v1 * dm_p + di_p) * dq1 + (v2 * dm_p + di_p) * dq2
+        r2 = dq1 * h * dq1 + (v2 * dm_p + di_p) * dq1 + (v3 * dm_p + di_p) * dq2
+        if g != 0.0:
+            c1, c12 = math.cos(q1), math.cos(q1 + q2)
+            r1 += g / l1 * ((self.p1 - self.p3) * c1 + self.p2 * c12) + m_p * g * (l1 * c1 + l2 * c12)
+            r2 += g / l1 * self.p2 * c12 + m_p * g * l2 * c12
+        b1, b2 = tau1 - r1, tau2 - r2
+        det = m11 * m22 - m12 * m12
+        out[0] = (m22 * b1 - m12 * b2) / det
+        out[1] = (m11 * b2 - m12 * b1) / det
