@@ -43,7 +43,7 @@ etilc_controller:
     gains: {lambda: 5.0, gamma1: 5.0, gamma2: 2.0, gamma3: 2.0, mu: 0.9, eta_bar: 30.0}
     ptype:
       learning_gain: [0.9, 0.9]     # Gamma = 0.9 I
-    rectified: {gamma4: 5.0, gamma5: 2.0, theta_bar: 30.0}
+    rectified: {gamma4: 5.0, gamma5: 2.0, theta_bar: 30.0, reference_velocity: literal}
     robust: {gamma4: 2.0, nu: 0.05, d_bar: 5.0}
     sampling:
       mode: implicit                # docs/deviations.md

@@ -188,7 +188,8 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
         ptype=PTypeGains(learning_gain=_n(values, "ptype.learning_gain", n, CONTROLLER)),
         rectified=RectifiedGains(
             t_eps_s=shared.t_eps_s, lam=f("gains.lambda"), gamma4=f("rectified.gamma4"),
-            gamma5=f("rectified.gamma5"), theta_bar=f("rectified.theta_bar"), sampling=sampling,
+            gamma5=f("rectified.gamma5"), theta_bar=f("rectified.theta_bar"),
+            reference_velocity=str(values["rectified.reference_velocity"]), sampling=sampling,
         ),
         robust=RobustGains(gamma4=f("robust.gamma4"), nu=f("robust.nu"), d_bar=f("robust.d_bar")),
         checkpoint_dir=str(values["checkpoint_dir"]),

@@ -154,6 +154,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _f("rectified.gamma5", 2.0, "gamma5 of eq. (52)", 0.0, None, low_open=True),
     _f("rectified.theta_bar", 30.0, "Saturation bound of eq. (52) (not given by the paper)", 0.0, None,
        low_open=True),
+    ParamSpec("rectified.reference_velocity", "str", "literal", "literal: W_r at (dq_r, ddq_r) as eq. (51) "
+              "is printed; filtered: at the Slotine-Li reference velocity", choices=("literal", "filtered")),
     _f("robust.gamma4", 2.0, "gamma4 of eq. (60) (not given by the paper)", 0.0, None, low_open=True),
     _f("robust.nu", 0.05, "nu: boundary layer of eq. (57) (not given by the paper)", 0.0, None, low_open=True),
     _f("robust.d_bar", 5.0, "Saturation bound of eq. (60) (N m, not given by the paper)", 0.0, None,

@@ -8,6 +8,10 @@
 q^r_k is the a2 = 0 quintic from `(q_k(0), dq_k(0))` to `(q_d, dq_d, ddq_d)(t_eps)`. The paper
 writes `W_r s_rk` in (52); by dimension it is `W_r^T s_rk`. `W_r` (55) is the regressor of a
 constant-parameter arm; its gravity terms vanish with the example's `g = 0`.
+
+`reference_velocity = "literal"` evaluates W_r at `(dq_r, ddq_r)` as (51) is printed;
+`"filtered"` at the Slotine-Li reference `(dq_r - lambda e, ddq_r - lambda de)`, `e = q - q_r`,
+for which `dq - dq_ref = s_r` and the usual Lyapunov argument holds (docs/deviations.md).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 
 from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
 from etilc_ros.laws.error_trajectory import QuinticBlend, quintic_blend
+from etilc_ros.laws.errors import LawError
 from etilc_ros.laws.reference import CosineReference
 from etilc_ros.laws.sampling import SamplingConfig
 from etilc_sim.model import Matrix, Vector
@@ -39,7 +44,14 @@ class RectifiedGains:
     gamma4: float = 5.0
     gamma5: float = 2.0
     theta_bar: float = 30.0
+    reference_velocity: str = "literal"
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+
+    def __post_init__(self) -> None:
+        if self.reference_velocity not in ("literal", "filtered"):
+            raise LawError(
+                f"rectified.reference_velocity must be 'literal' or 'filtered', got {self.reference_velocity!r}"
+            )
 
 
 class RectifiedLaw(LearningLaw):
@@ -77,7 +89,10 @@ class RectifiedLaw(LearningLaw):
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
         g = self.gains
         qr, dqr, ddqr = self.rectified_reference(t)
-        s_r = (dq - dqr) + g.lam * (q - qr)
+        e, de = q - qr, dq - dqr
+        s_r = de + g.lam * e
+        if g.reference_velocity == "filtered":
+            dqr, ddqr = dqr - g.lam * e, ddqr - g.lam * de
         w_r = self.model.lumped_regressor(q, dq, dqr, ddqr)
         gain = g.gamma4 * self._identity + g.gamma5 * (w_r @ w_r.T)
         s_bar = g.sampling.sampled_error(s_r, gain, dt)

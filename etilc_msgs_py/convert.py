@@ -1,0 +1,179 @@
+"""Typed converters between the contract's standard messages and numpy arrays, with validation.
+
+Every `*_from_*` function either returns clean arrays or raises `RejectedMessage` with a short
+`reason` (one of `REASONS`), which the nodes count and log; nothing malformed reaches a law.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+WRONG_NAMES = "wrong_joint_names"
+WRONG_LENGTH = "wrong_length"
+NON_FINITE = "non_finite"
+STALE = "stale_stamp"
+UNEXPECTED = "unexpected"
+REASONS = (WRONG_NAMES, WRONG_LENGTH, NON_FINITE, STALE, UNEXPECTED)
+
+
+class RejectedMessage(ValueError):
+    """A message that breaks the contract; `reason` is one of `REASONS`."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass
+class RejectionCounter:
+    """Counts rejected messages per reason and logs the first ones, then every `log_every`-th."""
+
+    log: Callable[[str], None] = print
+    log_every: int = 1000
+    counts: Counter[str] = field(default_factory=Counter)
+
+    def reject(self, where: str, err: RejectedMessage) -> None:
+        self.counts[err.reason] += 1
+        n = self.counts[err.reason]
+        if n <= 3 or n % self.log_every == 0:
+            self.log(f"rejected {where} ({n} so far for {err.reason}): {err.detail}")
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+# -- time -------------------------------------------------------------------------------
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+# -- joint vectors ----------------------------------------------------------------------
+def _order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
+    """Indices taking `names` into the `expected` order; None when already in order."""
+    if list(names) == list(expected):
+        return None
+    if len(names) != len(expected) or set(names) != set(expected) or len(set(names)) != len(names):
+        raise RejectedMessage(WRONG_NAMES, f"joints {list(names)}, expected {list(expected)}")
+    return [list(names).index(n) for n in expected]
+
+
+def _vector(values: Sequence[float], n: int, what: str, order: list[int] | None) -> np.ndarray:
+    if len(values) != n:
+        raise RejectedMessage(WRONG_LENGTH, f"{what} has {len(values)} values for {n} joints")
+    v = np.asarray(values, dtype=float)
+    if order is not None:
+        v = v[order]
+    if not np.all(np.isfinite(v)):
+        raise RejectedMessage(NON_FINITE, f"{what} is not finite: {v.tolist()}")
+    return v
+
+
+@dataclass(frozen=True)
+class StateSample:
+    stamp_ns: int
+    q: np.ndarray
+    dq: np.ndarray
+
+
+def state_from_joint_state(msg: JointState, joint_names: Sequence[str]) -> StateSample:
+    """Positions and velocities in `joint_names` order; rejects names, lengths, NaN/inf."""
+    order = _order(msg.name, joint_names)
+    n = len(joint_names)
+    return StateSample(
+        stamp_ns=stamp_to_ns(msg.header.stamp),
+        q=_vector(msg.position, n, "position", order),
+        dq=_vector(msg.velocity, n, "velocity", order),
+    )
+
+
+def joint_state(
+    stamp_ns: int, joint_names: Sequence[str], q: np.ndarray, dq: np.ndarray, effort: np.ndarray | None = None
+) -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.name = list(joint_names)
+    msg.position = [float(x) for x in q]
+    msg.velocity = [float(x) for x in dq]
+    msg.effort = [] if effort is None else [float(x) for x in effort]
+    return msg
+
+
+@dataclass(frozen=True)
+class EffortCommand:
+    """Effort (N m) answering the state stamped `stamp_ns`; `stamp_ns` is None when the
+    transport carries no stamp (Float64MultiArray)."""
+
+    stamp_ns: int | None
+    effort: np.ndarray
+
+
+def effort_command(stamp_ns: int, joint_names: Sequence[str], effort: np.ndarray) -> JointState:
+    """The stamped command: a JointState with names and efforts only, stamp of the state."""
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.name = list(joint_names)
+    msg.effort = [float(x) for x in effort]
+    return msg
+
+
+def command_from_joint_state(msg: JointState, joint_names: Sequence[str]) -> EffortCommand:
+    order = _order(msg.name, joint_names)
+    return EffortCommand(stamp_to_ns(msg.header.stamp), _vector(msg.effort, len(joint_names), "effort", order))
+
+
+def forward_command(effort: np.ndarray) -> Float64MultiArray:
+    """The ros2_control `forward_command_controller` form: data only, joint order implied."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="joints", size=len(effort), stride=len(effort))]
+    msg.data = [float(x) for x in effort]
+    return msg
+
+
+def command_from_forward(msg: Float64MultiArray, n_joints: int) -> EffortCommand:
+    return EffortCommand(None, _vector(msg.data, n_joints, "data", None))
+
+
+# -- reports ----------------------------------------------------------------------------
+def _format(value: object) -> str:
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def status(name: str, message: str, values: Mapping[str, object], level: int = 0) -> DiagnosticStatus:
+    """A DiagnosticStatus whose key/values read well in `ros2 topic echo`; floats keep every digit."""
+    msg = DiagnosticStatus()
+    msg.level = bytes([level])
+    msg.name = name
+    msg.message = message
+    msg.hardware_id = ""
+    msg.values = [KeyValue(key=str(k), value=_format(v)) for k, v in values.items()]
+    return msg
+
+
+def status_values(msg: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.values}
+
+
+def parse_number(text: str) -> float | int:
+    """Read back a value written by `status` (ints stay ints)."""
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)
