@@ -44,8 +44,9 @@ class ParamSpec:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         if self.low is None and self.high is None:
             return "any " + self.kind
-        lo = "(-inf" if self.low is None else ("(" if self.low_open else "[") + f"{self.low:g}"
-        hi = "inf)" if self.high is None else f"{self.high:g}" + (")" if self.high_open else "]")
+        fmt = (lambda v: str(int(v))) if self.kind.startswith("int") else (lambda v: f"{v:g}")
+        lo = "(-inf" if self.low is None else ("(" if self.low_open else "[") + fmt(self.low)
+        hi = "inf)" if self.high is None else fmt(self.high) + (")" if self.high_open else "]")
         return f"{lo}, {hi}"
 
     def validate(self, value: object, where: str) -> ParamValue:

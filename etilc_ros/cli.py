@@ -1,0 +1,95 @@
+"""`etilc offline | launch | report`: the command line.
+
+Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Sequence
+
+from etilc_ros.params import ConfigError
+
+EXIT_ERROR = 1
+EXIT_DIVERGED = 2
+EXIT_ABORTED = 3
+
+
+def _config_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", action="append", required=True, metavar="YAML",
+                        help="ROS 2 parameter file; repeat to overlay (later files win)")
+    parser.add_argument("--law", choices=("etilc", "ptype", "rectified", "robust"), help="override the config's law")
+    parser.add_argument("--iterations", type=int, help="iterations N (default: the config's)")
+    parser.add_argument("--seed", type=int, help="seed of the random initial states (default: the config's)")
+    parser.add_argument("--json", metavar="PATH", help="write the JSON summary here")
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, dict[str, object]]:
+    over: dict[str, dict[str, object]] = {"etilc_trial_manager": {}, "etilc_controller": {}}
+    if args.iterations is not None:
+        over["etilc_trial_manager"]["iterations"] = args.iterations
+    if args.seed is not None:
+        over["etilc_trial_manager"]["seed"] = args.seed
+    if args.law is not None:
+        over["etilc_controller"]["law"] = args.law
+    return over
+
+
+def cmd_offline(args: argparse.Namespace) -> int:
+    from etilc_ros.config import load_config
+    from etilc_ros.experiment import DivergenceError, OfflineExperiment
+    from etilc_ros.summary import summary, write_summary
+
+    config = load_config(args.config, _overrides(args))
+    experiment = OfflineExperiment(config)
+    n = config.trial.iterations
+    law = config.controller.law
+    print(f"etilc offline: law {law}, {n} iterations, seed {config.trial.seed}, dt {config.shared.grid.dt_s:g} s")
+    print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'wall (s)':>8}")
+    rows: list[dict[str, object]] = []
+    start = time.monotonic()
+    status = 0
+    try:
+        for _ in range(n):
+            result = experiment.run_iteration()
+            rows.append(result.as_dict())
+            print(f"{result.k:>4}  {result.j:>12.6f}  {result.max_abs_tau:>14.3f}  {time.monotonic() - start:>8.2f}",
+                  flush=True)
+    except DivergenceError as err:
+        print(f"ERROR: {err}; stopping after {len(rows)} completed iterations", file=sys.stderr)
+        status = EXIT_DIVERGED
+    if args.json:
+        out = summary(law, config.as_dict(), rows, diverged=status == EXIT_DIVERGED)
+        print(f"summary: {write_summary(args.json, out)}")
+    if rows and status == 0:
+        first, last = rows[0]["J"], rows[-1]["J"]
+        print(f"J_0 = {first:.6f}, J_{len(rows) - 1} = {last:.6f}, ratio {float(last) / float(first):.3f}")  # type: ignore[arg-type]
+    return status
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="etilc", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    offline = sub.add_parser("offline", help="run the experiment without ROS (section VI)")
+    _config_args(offline)
+    offline.set_defaults(func=cmd_offline)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as err:
+        print(f"ERROR: {err}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
