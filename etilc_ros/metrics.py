@@ -6,7 +6,7 @@ J_k = max over t in [t_eps, T] of sum_i |q~_i(t)| (section VI, after fig. 15).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,12 +35,46 @@ class IterationMetrics:
         if t >= self.t_eps_s - 1e-12:
             qd, _, _ = self.reference.evaluate(t)
             err = float(np.sum(np.abs(q - qd)))
-            if not err <= self.j_k:  # also catches NaN
+            if err > self.j_k or err != err:  # a NaN is kept: no later sample hides it
                 self.j_k = err
         peak = float(np.max(np.abs(tau)))
-        if not peak <= self.max_abs_tau:
+        if peak > self.max_abs_tau or peak != peak:
             self.max_abs_tau = peak
 
     @property
     def finite(self) -> bool:
         return math.isfinite(self.j_k) and math.isfinite(self.max_abs_tau)
+
+
+@dataclass
+class LoopStatistics:
+    """What the simulator (or a driver) measures of one trial's 1 kHz loop.
+
+    `late`: integration steps that had no command answering the state before them (the held
+    command was used instead); `latency`: wall time from publishing a state to receiving the
+    command that answers it.
+    """
+
+    ticks: int = 0
+    late: int = 0
+    stale: int = 0
+    watchdog: int = 0
+    latencies_s: list[float] = field(default_factory=list)
+
+    def reset(self) -> None:
+        self.ticks = self.late = self.stale = self.watchdog = 0
+        self.latencies_s = []
+
+    def as_dict(self) -> dict[str, float | int]:
+        lat = np.asarray(self.latencies_s, dtype=float)
+        p50, p99, peak = (float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), float(lat.max())) if lat.size else (
+            float("nan"), float("nan"), float("nan"))
+        return {
+            "ticks": self.ticks,
+            "late": self.late,
+            "stale": self.stale,
+            "watchdog": self.watchdog,
+            "latency_p50_s": p50,
+            "latency_p99_s": p99,
+            "latency_max_s": peak,
+        }
