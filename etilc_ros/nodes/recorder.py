@@ -1,0 +1,196 @@
+"""`etilc_recorder`: records the etilc topics into a rosbag2 bag (rosbags, MCAP or sqlite3).
+
+    python -m etilc_ros.nodes.recorder --out runs/bag [--storage mcap|sqlite3] [--topic NAME[:TYPE]]...
+
+Every topic is subscribed with `raw=True`: the CDR bytes go to the bag untouched, never
+deserialized. The bag is split into one closed part per iteration (at each
+/etilc/iteration_report), and metadata.yaml is rewritten after every part, so a recorder killed
+with SIGKILL leaves a valid bag of every completed iteration. Log time of a message = the time
+the middleware received it (system clock, ns). SIGINT/SIGTERM close the bag cleanly.
+See docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from etilc_msgs_py import names
+from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter
+from etilc_ros.recording.core import BagRecorder
+from etilc_ros.recording.topics import DEEP_QUEUE, TopicSpec, offered_qos, parse_topics
+
+READY_LINE = "etilc_recorder: recording"
+
+
+class RecorderNode(Node):
+    """Subscribes to `topics` as serialized messages and writes them into the bag at `out`.
+
+    The bag directory is created at construction (an existing one is refused with
+    `RecorderError`); call `close()` (or `destroy_node()`) to finish it.
+    """
+
+    def __init__(
+        self,
+        out: str | Path,
+        *,
+        storage: str = "mcap",
+        topics: Sequence[str] | None = None,
+        split_topic: str | None = names.ITERATION_REPORT,
+        split_grace_s: float = 0.5,
+        max_part_s: float = 60.0,
+        depth: int = DEEP_QUEUE,
+        fsync: bool = True,
+        **node_kwargs: Any,
+    ) -> None:
+        specs = parse_topics(topics)  # validate before touching the disk or the graph
+        writer = SplitBagWriter(
+            out, storage=storage, fsync=fsync,
+            custom_data={"etilc.recorder": names.RECORDER_NODE, "etilc.split": "iteration_report"},
+        )
+        super().__init__(names.RECORDER_NODE, **node_kwargs)
+        self.out = Path(out)
+        self.specs = specs
+        self.recorder = BagRecorder(
+            writer, split_topic=split_topic, split_grace_s=split_grace_s, max_part_s=max_part_s,
+            log=self.get_logger().error,
+        )
+        try:
+            self.recorder.start()
+        except BaseException:
+            super().destroy_node()
+            raise
+        self.sequence_gaps: dict[str, int] = {s.name: 0 for s in specs}
+        self._subscriptions_by_topic = {}
+        for spec in specs:
+            self._subscriptions_by_topic[spec.name] = self.create_subscription(
+                spec.msg_class(), spec.name, self._callback(spec), spec.subscription_qos(depth), raw=True
+            )
+        self._health = self.create_timer(0.5, self._check_health)
+        self._closed = False
+        self.get_logger().info(
+            f"recording {len(specs)} topics to {self.out} ({storage}): {', '.join(s.name for s in specs)}"
+        )
+
+    def _callback(self, spec: TopicSpec) -> Callable[[bytes, dict], None]:
+        topic = spec.name
+        put = self.recorder.put
+        declared = False
+        last_seq = 0
+        gaps = self.sequence_gaps
+        time_ns = time.time_ns
+
+        def on_message(data: bytes, info: dict) -> None:
+            nonlocal declared, last_seq
+            if not declared:
+                self._declare(spec)
+                declared = True
+            seq = info.get("publication_sequence_number") or 0
+            if seq and last_seq and seq > last_seq + 1:
+                gaps[topic] += seq - last_seq - 1
+            last_seq = seq
+            put(topic, info.get("received_timestamp") or time_ns(), data)
+
+        return on_message
+
+    def _declare(self, spec: TopicSpec) -> None:
+        """Fix the topic's offered QoS for the whole bag: the publishers' own, from the graph."""
+        profiles = [p.qos_profile for p in self.get_publishers_info_by_topic(spec.name)]
+        self.recorder.declare(spec.name, spec.type_name, offered_qos(profiles or [spec.contract_qos]))
+
+    def _check_health(self) -> None:
+        if self.recorder.error is not None and not self._closed:
+            self.get_logger().error(f"stopping: {self.recorder.error}")
+            self.close()
+            raise SystemExit(1)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        s = self.recorder.stats
+        return {"received": s.received, "written": s.written, "parts": s.parts, "max_queue": s.max_queue,
+                "sequence_gaps": sum(self.sequence_gaps.values())}
+
+    def split(self) -> None:
+        """Close the current part now (e.g. before a pause)."""
+        self.recorder.request_split()
+
+    def close(self) -> None:
+        """Stop taking messages, write what is queued, finish the bag; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        for sub in self._subscriptions_by_topic.values():
+            self.destroy_subscription(sub)
+        self._subscriptions_by_topic.clear()
+        self.recorder.stop()
+
+    def destroy_node(self) -> None:
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m etilc_ros.nodes.recorder", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", "-o", required=True, metavar="DIR", help="bag directory to create (must not exist)")
+    parser.add_argument("--storage", "-s", choices=tuple(STORAGES), default="mcap", help="storage plugin (default mcap)")
+    parser.add_argument("--topic", "-t", action="append", dest="topics", metavar="NAME[:pkg/msg/Type]",
+                        help="topic to record; repeat (default: the etilc topics)")
+    parser.add_argument("--max-part-s", type=float, default=60.0,
+                        help="split a part open longer than this even without a report (0: never)")
+    parser.add_argument("--split-grace-s", type=float, default=0.5,
+                        help="close the iteration's part at most this long after its report")
+    parser.add_argument("--no-fsync", action="store_true", help="do not fsync closed parts (faster, not power-safe)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = rclpy.utilities.remove_ros_args(["recorder", *argv])[1:]
+    args = build_parser().parse_args(ros_args)
+    rclpy.init(args=["recorder", *argv])
+    node: RecorderNode | None = None
+    status = 0
+    try:
+        node = RecorderNode(
+            args.out, storage=args.storage, topics=args.topics, max_part_s=args.max_part_s,
+            split_grace_s=args.split_grace_s, fsync=not args.no_fsync,
+        )
+        print(f"{READY_LINE} {node.out}", flush=True)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except RecorderError as err:
+        print(f"ERROR: {err}", file=sys.stderr)
+        status = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SystemExit as err:
+        status = int(err.code or 0)
+    finally:
+        if node is not None:
+            try:
+                node.close()
+                stats = node.stats
+                print(f"etilc_recorder: closed {node.out}: {stats['written']} messages in {stats['parts']} parts, "
+                      f"max queue {stats['max_queue']}, sequence gaps {stats['sequence_gaps']}", flush=True)
+            except Exception as err:
+                print(f"ERROR: closing the bag failed: {err}", file=sys.stderr)
+                status = 1
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
