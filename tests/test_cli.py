@@ -1,0 +1,101 @@
+"""`etilc offline`: the table, the JSON summary and the exit statuses."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from etilc_ros.cli import EXIT_DIVERGED, EXIT_ERROR, main
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER = str(REPO / "config" / "paper.yaml")
+
+
+def test_offline_writes_the_json_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "runs" / "offline.json"
+    assert main(["offline", "--config", PAPER, "--iterations", "2", "--json", str(out)]) == 0
+    stdout = capsys.readouterr().out
+    assert "etilc offline: law etilc, 2 iterations, seed 0, dt 0.001 s" in stdout
+    assert "J_0 = 0.074541" in stdout
+    summary = json.loads(out.read_text(encoding="utf-8"))
+    assert summary["law"] == "etilc"
+    assert summary["config"]["sources"] == [PAPER]
+    assert summary["config"]["etilc_controller"]["gains.gamma1"] == 5.0
+    assert summary["config"]["etilc_trial_manager"]["iterations"] == 2
+    rows = summary["iterations"]
+    assert [row["k"] for row in rows] == [0, 1]
+    for row in rows:
+        assert {"k", "J", "max_abs_tau", "q0", "dq0"} <= set(row)
+        assert isinstance(row["J"], float) and 0.0 < row["J"] < 1.0
+        assert isinstance(row["max_abs_tau"], float) and 0.0 < row["max_abs_tau"] < 100.0
+        assert len(row["q0"]) == 2 and len(row["dq0"]) == 2
+    assert rows[0]["J"] == pytest.approx(0.07454147370538328, rel=1e-9)
+    assert summary.get("diverged") is False
+    assert [p.name for p in out.parent.iterdir()] == ["offline.json"]  # written atomically
+
+
+def test_law_and_seed_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ptype.json"
+    short = tmp_path / "short.yaml"
+    short.write_text("/**:\n  ros__parameters:\n    trial:\n      period_s: 1.0\n", encoding="utf-8")
+    assert main(["offline", "--config", PAPER, "--config", str(short), "--law", "ptype", "--seed", "3",
+                 "--iterations", "1", "--json", str(out)]) == 0
+    assert "law ptype, 1 iterations, seed 3" in capsys.readouterr().out
+    summary = json.loads(out.read_text(encoding="utf-8"))
+    assert summary["law"] == "ptype" and summary["config"]["etilc_trial_manager"]["seed"] == 3
+    assert summary["config"]["sources"] == [PAPER, str(short)]
+
+
+def test_diverging_run_exits_non_zero_without_nan(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    literal = tmp_path / "literal.yaml"
+    literal.write_text("etilc_controller:\n  ros__parameters:\n    sampling:\n      mode: literal\n", encoding="utf-8")
+    out = tmp_path / "diverged.json"
+    status = main(["offline", "--config", PAPER, "--config", str(literal), "--iterations", "6", "--json", str(out)])
+    captured = capsys.readouterr()
+    assert status == EXIT_DIVERGED != 0
+    assert "ERROR: iteration " in captured.err and " diverged at t = " in captured.err
+    assert "stopping after" in captured.err
+    text = captured.out + captured.err + out.read_text(encoding="utf-8")
+    assert "nan" not in text.lower() and "infinity" not in text.lower()
+    summary = json.loads(out.read_text(encoding="utf-8"))
+    assert summary["diverged"] is True
+    assert 0 < len(summary["iterations"]) < 6
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("etilc_controller:\n  ros__parameters:\n    gains:\n      mu: 2.0\n",
+         "ERROR: etilc_controller: gains.mu must be in (0, 1), got 2.0"),
+        ("etilc_controller:\n  ros__parameters:\n    gains: {mu: 0.5\n", "not valid YAML"),
+        ("nodes:\n  ros__parameters: {}\n", "unknown section 'nodes'"),
+    ],
+)
+def test_bad_config_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, message: str) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text, encoding="utf-8")
+    assert main(["offline", "--config", PAPER, "--config", str(bad), "--iterations", "1"]) == EXIT_ERROR == 1
+    err = capsys.readouterr().err
+    assert err.startswith("ERROR: ") and message in err
+    assert "Traceback" not in err
+
+
+def test_missing_config_file_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["offline", "--config", str(tmp_path / "none.yaml")]) == 1
+    assert capsys.readouterr().err.startswith("ERROR: cannot read config")
+
+
+def test_console_script(tmp_path: Path) -> None:
+    """The installed `etilc` entry point, as a user runs it."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("etilc_trial_manager:\n  ros__parameters:\n    iterations: 0\n", encoding="utf-8")
+    script = Path(sys.executable).with_name("etilc")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "etilc_ros.cli"]
+    result = subprocess.run(command + ["offline", "--config", PAPER, "--config", str(bad)],
+                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 1
+    assert result.stderr.strip() == "ERROR: etilc_trial_manager: iterations must be in [1, 100000], got 0"
