@@ -58,6 +58,11 @@ class IterationResult:
 def check_finite(k: int, t: float, x: Vector, tau: Vector) -> None:
     """Raise `DivergenceError` when the state or torque is non-finite or beyond any sense."""
     for name, v in (("state", x), ("torque", tau)):
+        values = np.asarray(v, dtype=float).tolist()
+        total = sum(values)
+        # fast path on floats: no NaN (it would make the sum NaN, and NaN != NaN), all within the limit
+        if total == total and max(values) <= DIVERGENCE_LIMIT and min(values) >= -DIVERGENCE_LIMIT:
+            continue
         peak = float(np.max(np.abs(v)))
         if not math.isfinite(peak):
             raise DivergenceError(k, t, f"{name} is not finite")

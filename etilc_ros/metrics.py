@@ -32,14 +32,15 @@ class IterationMetrics:
     def observe(self, t: float, q: Vector, tau: Vector) -> None:
         """Record one sample: its tracking error (counted from t_eps on) and its torque."""
         self.samples += 1
+        # on floats: a handful of joints costs less than the numpy calls around them
         if t >= self.t_eps_s - 1e-12:
-            qd, _, _ = self.reference.evaluate(t)
-            err = float(np.sum(np.abs(q - qd)))
+            err = sum(map(abs, (np.asarray(q, dtype=float) - self.reference.position(t)).tolist()))
             if err > self.j_k or err != err:  # a NaN is kept: no later sample hides it
                 self.j_k = err
-        peak = float(np.max(np.abs(tau)))
-        if peak > self.max_abs_tau or peak != peak:
-            self.max_abs_tau = peak
+        for value in np.asarray(tau, dtype=float).tolist():
+            peak = abs(value)
+            if peak > self.max_abs_tau or peak != peak:
+                self.max_abs_tau = peak
 
     @property
     def finite(self) -> bool:

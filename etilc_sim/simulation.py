@@ -64,6 +64,7 @@ class ArmSimulation:
         self.x = np.zeros(2 * n)
         self.tick = 0
         self._phases = np.zeros(n)
+        self._disturbed = self.disturbance.active  # constant: the disturbance is frozen
 
     @property
     def t(self) -> float:
@@ -86,8 +87,8 @@ class ArmSimulation:
 
     def step(self, tau: Vector) -> None:
         """Hold `tau` (N m) over one sample and advance the state."""
-        applied = np.asarray(tau, dtype=float)
-        if self.disturbance.active:
-            applied = applied + self.disturbance.value(self.t, self._phases)
+        applied = tau
+        if self._disturbed:
+            applied = np.asarray(tau, dtype=float) + self.disturbance.value(self.t, self._phases)
         self.x = step_zoh(self.model, self.integrator, self.t, self.x, applied)
         self.tick += 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -201,39 +202,55 @@ class TwoLinkArm:
         return np.array([self.p1 - self.p3 + l1 * l1 * m_p, self.p3 + l2 * l2 * m_p + i_p, self.p2 + l1 * l2 * m_p])
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
-        ddq = np.empty(2)
-        self.acceleration_into(t, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]),
-                               float(tau[0]), float(tau[1]), ddq)
-        return ddq
+        ddq1, ddq2 = self.acceleration2(t, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]),
+                                        float(tau[0]), float(tau[1]))
+        return np.array([ddq1, ddq2])
 
     def acceleration_into(
         self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float, out: Vector
     ) -> None:
-        """Scalar forward dynamics of eq. (48) written into `out`; the integrator's hot path."""
-        geo = self.geometry
-        l1, l2, g = geo.l1_m, geo.l2_m, geo.gravity_mps2
-        pay = self.payload
-        half_r2 = 0.5 * pay.radius_m * pay.radius_m
-        m_p = pay.mass0_kg + pay.rate_kgps * t
+        """Scalar forward dynamics of eq. (48) written into `out` (`acceleration2` into an array)."""
+        out[0], out[1] = self.acceleration2(t, q1, q2, dq1, dq2, tau1, tau2)
+
+    def acceleration2(
+        self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
+    ) -> tuple[float, float]:
+        """Scalar forward dynamics of eq. (48): `(ddq1, ddq2)`; the integrator's hot path.
+
+        Python floats throughout (no small arrays): the same operations, in the same order, as
+        `mass_matrix`, `coriolis_matrix`, `payload_rate_matrix` and `gravity` with a 2x2 solve.
+        """
+        l1, l2, g, l1l1_l2l2, two_l1l2, l2l2, l1l2, half_r2, mass0, rate = self._constants
+        m_p = mass0 + rate * t
         i_p = m_p * half_r2
-        dm_p = pay.rate_kgps
+        dm_p = rate
         di_p = dm_p * half_r2
         c2, s2 = math.cos(q2), math.sin(q2)
-        v1 = l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2
-        v2 = l2 * l2 + l1 * l2 * c2
-        v3 = l2 * l2
-        m11 = self.p1 + 2.0 * self.p2 * c2 + v1 * m_p + i_p
-        m12 = self.p3 + self.p2 * c2 + v2 * m_p + i_p
-        m22 = self.p3 + v3 * m_p + i_p
-        h = (self.p2 + l1 * l2 * m_p) * s2
+        v1 = l1l1_l2l2 + two_l1l2 * c2
+        v2 = l2l2 + l1l2 * c2
+        v3 = l2l2
+        p1, p2, p3 = self.p1, self.p2, self.p3
+        m11 = p1 + 2.0 * p2 * c2 + v1 * m_p + i_p
+        m12 = p3 + p2 * c2 + v2 * m_p + i_p
+        m22 = p3 + v3 * m_p + i_p
+        h = (p2 + l1l2 * m_p) * s2
         # C dq + F dq
         r1 = -dq2 * h * dq1 - (dq1 + dq2) * h * dq2 + (v1 * dm_p + di_p) * dq1 + (v2 * dm_p + di_p) * dq2
         r2 = dq1 * h * dq1 + (v2 * dm_p + di_p) * dq1 + (v3 * dm_p + di_p) * dq2
         if g != 0.0:
             c1, c12 = math.cos(q1), math.cos(q1 + q2)
-            r1 += g / l1 * ((self.p1 - self.p3) * c1 + self.p2 * c12) + m_p * g * (l1 * c1 + l2 * c12)
-            r2 += g / l1 * self.p2 * c12 + m_p * g * l2 * c12
+            r1 += g / l1 * ((p1 - p3) * c1 + p2 * c12) + m_p * g * (l1 * c1 + l2 * c12)
+            r2 += g / l1 * p2 * c12 + m_p * g * l2 * c12
         b1, b2 = tau1 - r1, tau2 - r2
         det = m11 * m22 - m12 * m12
-        out[0] = (m22 * b1 - m12 * b2) / det
-        out[1] = (m11 * b2 - m12 * b1) / det
+        return (m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det
+
+    @cached_property
+    def _constants(self) -> tuple[float, ...]:
+        """The geometry and payload constants of `acceleration2`, computed once per arm."""
+        geo, pay = self.geometry, self.payload
+        l1, l2 = geo.l1_m, geo.l2_m
+        return (
+            l1, l2, geo.gravity_mps2, l1 * l1 + l2 * l2, 2.0 * l1 * l2, l2 * l2, l1 * l2,
+            0.5 * pay.radius_m * pay.radius_m, pay.mass0_kg, pay.rate_kgps,
+        )

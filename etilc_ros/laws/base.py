@@ -57,8 +57,8 @@ class TrialGrid:
 
 
 def saturate(x: Vector, bound: float) -> Vector:
-    """sat of eq. (16): `sign(x) min(|x|, bound)`, elementwise."""
-    return np.clip(x, -bound, bound)
+    """sat of eq. (16): `sign(x) min(|x|, bound)`, elementwise (NaN stays NaN)."""
+    return np.minimum(np.maximum(x, -bound), bound)
 
 
 class LearningLaw(ABC):

@@ -21,16 +21,32 @@ class QuinticBlend:
     coefficients: np.ndarray  # shape (n_joints, 6)
     t_eps_s: float
 
+    def __post_init__(self) -> None:
+        # Contiguous columns and the derivative coefficients, once (frozen: past __setattr__);
+        # the coefficients are made read-only so that they cannot drift from these.
+        a = np.array(self.coefficients, dtype=float)
+        a.flags.writeable = False
+        object.__setattr__(self, "coefficients", a)
+        a0, a1, a2, a3, a4, a5 = (np.ascontiguousarray(a[:, i]) for i in range(6))
+        object.__setattr__(self, "_x", (a0, a1, a2, a3, a4, a5))
+        object.__setattr__(self, "_dx", (a1, 2.0 * a2, 3.0 * a3, 4.0 * a4, 5.0 * a5))
+        object.__setattr__(self, "_ddx", (2.0 * a2, 6.0 * a3, 12.0 * a4, 20.0 * a5))
+
     def evaluate(self, t: float) -> tuple[Vector, Vector, Vector]:
-        """Value, first and second derivative at t (the polynomial, for any t)."""
-        a = self.coefficients
+        """Value, first and second derivative at t (the polynomial, for any t):
+
+        x = a0 + a1 t + a2 t^2 + a3 t^3 + a4 t^4 + a5 t^5, dx = a1 + 2 a2 t + ..., ddx = 2 a2 + 6 a3 t + ...
+        """
         t2 = t * t
         t3 = t2 * t
         t4 = t3 * t
         t5 = t4 * t
-        x = a[:, 0] + a[:, 1] * t + a[:, 2] * t2 + a[:, 3] * t3 + a[:, 4] * t4 + a[:, 5] * t5
-        dx = a[:, 1] + 2.0 * a[:, 2] * t + 3.0 * a[:, 3] * t2 + 4.0 * a[:, 4] * t3 + 5.0 * a[:, 5] * t4
-        ddx = 2.0 * a[:, 2] + 6.0 * a[:, 3] * t + 12.0 * a[:, 4] * t2 + 20.0 * a[:, 5] * t3
+        a0, a1, a2, a3, a4, a5 = self._x
+        x = a0 + a1 * t + a2 * t2 + a3 * t3 + a4 * t4 + a5 * t5
+        b1, b2, b3, b4, b5 = self._dx
+        dx = b1 + b2 * t + b3 * t2 + b4 * t3 + b5 * t4
+        c2, c3, c4, c5 = self._ddx
+        ddx = c2 + c3 * t + c4 * t2 + c5 * t3
         return x, dx, ddx
 
 
@@ -64,10 +80,15 @@ class DesiredErrorTrajectory:
 
     blend: QuinticBlend
 
+    def __post_init__(self) -> None:
+        zero = np.zeros(self.blend.coefficients.shape[0])
+        zero.flags.writeable = False  # shared by every call on [t_eps, T]
+        object.__setattr__(self, "_zero", zero)
+
     def evaluate(self, t: float) -> tuple[Vector, Vector, Vector]:
-        """`(q~d, dq~d, ddq~d)` at time t."""
+        """`(q~d, dq~d, ddq~d)` at time t (read-only zeros on `[t_eps, T]`)."""
         if t >= self.blend.t_eps_s:
-            zero = np.zeros(self.blend.coefficients.shape[0])
+            zero = self._zero
             return zero, zero, zero
         return self.blend.evaluate(t)
 

@@ -63,9 +63,13 @@ class EtilcLaw(LearningLaw):
         self.gains = gains
         super().__init__(reference=reference, grid=grid, n_joints=model.n_joints)
         self._theta_decay = math.exp(-gains.mu / (1.0 - gains.mu) * grid.dt_s)
+        self._theta_rate = gains.gamma2 / gains.mu
         self._identity = np.eye(model.n_joints)
+        self._gamma1_identity = gains.gamma1 * self._identity
         self._error_trajectory: DesiredErrorTrajectory | None = None
         self._theta = np.zeros(model.n_theta)
+        self._theta_previous = self.memory.signals["theta"]
+        self._eta_previous = self.memory.signals["eta"]
 
     def signal_sizes(self) -> dict[str, int]:
         return {"theta": self.model.n_theta, "eta": self.model.n_eta}
@@ -81,6 +85,9 @@ class EtilcLaw(LearningLaw):
         qd, dqd, _ = self.reference.evaluate(0.0)
         self._error_trajectory = desired_error_trajectory(q0 - qd, dq0 - dqd, self.gains.t_eps_s)
         self._theta = self.memory.signals["theta"][-1].copy()  # theta_k(0) = theta_{k-1}(T)
+        # theta_{k-1}(t) of (14) and sat(eta_{k-1}(t)) of (15) on the whole grid, once per iteration
+        self._theta_previous = self.memory.signals["theta"]
+        self._eta_previous = saturate(self.memory.signals["eta"], self.gains.eta_bar)
 
     def tracking_terms(self, t: float, q: Vector, dq: Vector) -> TrackingTerms:
         """s_k (7) and Phi_k, W_k (49) at the sample (t, q, dq)."""
@@ -96,19 +103,16 @@ class EtilcLaw(LearningLaw):
 
     def _advance_theta(self, j: int, phi: Matrix, s_bar: Vector, dt: float) -> None:
         """(14) over one held sample: exact solution of the linear ODE."""
-        g = self.gains
-        theta_prev = self.memory.signals["theta"][j]
-        equilibrium = theta_prev - (g.gamma2 / g.mu) * (phi.T @ s_bar)
+        equilibrium = self._theta_previous[j] - self._theta_rate * (phi.T @ s_bar)  # theta_{k-1} - gamma2/mu Phi^T s
         self._theta = equilibrium + self._theta_decay * (self._theta - equilibrium)
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
         g = self.gains
         terms = self.tracking_terms(t, q, dq)
         w = terms.w
-        eta_memory = saturate(self.memory.signals["eta"][j], g.eta_bar)
-        gain = g.gamma1 * self._identity + g.gamma3 * (w @ w.T)
+        gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
         s_bar = g.sampling.sampled_error(terms.s, gain, dt)
-        eta = eta_memory - g.gamma3 * (w.T @ s_bar)
+        eta = self._eta_previous[j] - g.gamma3 * (w.T @ s_bar)
         tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta
         self._current["eta"][j] = eta
         self._current["theta"][j] = self._theta

@@ -38,7 +38,6 @@ class PTypeLaw(LearningLaw):
         pass
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
-        qd, _, _ = self.reference.evaluate(t)
-        tau = self.memory.signals["tau"][j] + self._gamma * (qd - q)
+        tau = self.memory.signals["tau"][j] + self._gamma * (self.reference.position(t) - q)
         self._current["tau"][j] = tau
         return tau

@@ -69,7 +69,9 @@ class RectifiedLaw(LearningLaw):
         ).shape[1]
         super().__init__(reference=reference, grid=grid, n_joints=model.n_joints)
         self._identity = np.eye(model.n_joints)
+        self._gamma4_identity = gains.gamma4 * self._identity
         self._blend: QuinticBlend | None = None
+        self._theta_previous = self.memory.signals["theta"]
 
     def signal_sizes(self) -> dict[str, int]:
         return {"theta": self._n_theta}
@@ -77,6 +79,8 @@ class RectifiedLaw(LearningLaw):
     def _begin(self, q0: Vector, dq0: Vector) -> None:
         qd, dqd, ddqd = self.reference.evaluate(self.gains.t_eps_s)
         self._blend = quintic_blend(q0, dq0, self.gains.t_eps_s, qd, dqd, ddqd)
+        # sat(theta_{k-1}(t)) of (52) on the whole grid, once per iteration
+        self._theta_previous = saturate(self.memory.signals["theta"], self.gains.theta_bar)
 
     def rectified_reference(self, t: float) -> tuple[Vector, Vector, Vector]:
         """q_{k,r}, its rate and acceleration (53)-(54)."""
@@ -94,8 +98,8 @@ class RectifiedLaw(LearningLaw):
         if g.reference_velocity == "filtered":
             dqr, ddqr = dqr - g.lam * e, ddqr - g.lam * de
         w_r = self.model.lumped_regressor(q, dq, dqr, ddqr)
-        gain = g.gamma4 * self._identity + g.gamma5 * (w_r @ w_r.T)
+        gain = self._gamma4_identity + g.gamma5 * (w_r @ w_r.T)
         s_bar = g.sampling.sampled_error(s_r, gain, dt)
-        theta = saturate(self.memory.signals["theta"][j], g.theta_bar) - g.gamma5 * (w_r.T @ s_bar)
+        theta = self._theta_previous[j] - g.gamma5 * (w_r.T @ s_bar)
         self._current["theta"][j] = theta
         return -g.gamma4 * s_bar + w_r @ theta

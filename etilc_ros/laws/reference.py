@@ -23,6 +23,13 @@ class CosineReference:
                 "reference.amplitude_rad and reference.angular_rate_radps must have the same length, "
                 f"got {len(self.amplitude_rad)} and {len(self.angular_rate_radps)}"
             )
+        # The per-sample arrays, built once (the dataclass is frozen: set them past __setattr__).
+        a = np.asarray(self.amplitude_rad, dtype=float)
+        w = np.asarray(self.angular_rate_radps, dtype=float)
+        object.__setattr__(self, "_a", a)
+        object.__setattr__(self, "_w", w)
+        object.__setattr__(self, "_neg_aw", -a * w)
+        object.__setattr__(self, "_neg_aww", -a * w * w)
 
     @property
     def n_joints(self) -> int:
@@ -30,10 +37,13 @@ class CosineReference:
 
     def evaluate(self, t: float) -> tuple[Vector, Vector, Vector]:
         """Return `(q_d, dq_d, ddq_d)` at time t."""
-        a = np.asarray(self.amplitude_rad, dtype=float)
-        w = np.asarray(self.angular_rate_radps, dtype=float)
-        c, s = np.cos(w * t), np.sin(w * t)
-        return a * c, -a * w * s, -a * w * w * c
+        wt = self._w * t
+        c = np.cos(wt)
+        return self._a * c, self._neg_aw * np.sin(wt), self._neg_aww * c
+
+    def position(self, t: float) -> Vector:
+        """q_d(t) alone (the first element of `evaluate`)."""
+        return self._a * np.cos(self._w * t)
 
     def sample(self, times: Vector) -> tuple[Vector, Vector, Vector]:
         """Evaluate on a grid: arrays of shape `(len(times), n_joints)`."""

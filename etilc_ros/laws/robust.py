@@ -49,17 +49,22 @@ class RobustLaw(EtilcLaw):
     def signal_sizes(self) -> dict[str, int]:
         return {**super().signal_sizes(), "d_hat": self.n_joints}
 
+    def _begin(self, q0: Vector, dq0: Vector) -> None:
+        super()._begin(q0, dq0)
+        # sat(d^_{k-1}(t)) of (60) on the whole grid, once per iteration
+        self._d_previous = saturate(self.memory.signals["d_hat"], self.robust.d_bar)
+
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
         g, r = self.gains, self.robust
         terms = self.tracking_terms(t, q, dq)
         w = terms.w
-        eta_memory = saturate(self.memory.signals["eta"][j], g.eta_bar)
-        d_memory = saturate(self.memory.signals["d_hat"][j], r.d_bar)
-        gain = g.gamma1 * self._identity + g.gamma3 * (w @ w.T) + np.diag(d_memory / r.nu)
+        d_memory = self._d_previous[j]
+        gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
+        gain.flat[:: self.n_joints + 1] += d_memory / r.nu  # + diag(d^_{k-1} / nu)
         s_bar = g.sampling.sampled_error(terms.s, gain, dt)
-        eta = eta_memory - g.gamma3 * (w.T @ s_bar)
+        eta = self._eta_previous[j] - g.gamma3 * (w.T @ s_bar)
         d_hat = d_memory + r.gamma4 * np.abs(s_bar)
-        tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta - d_hat * np.clip(s_bar / r.nu, -1.0, 1.0)
+        tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta - d_hat * saturate(s_bar / r.nu, 1.0)
         self._current["eta"][j] = eta
         self._current["theta"][j] = self._theta
         self._current["d_hat"][j] = d_hat

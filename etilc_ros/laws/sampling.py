@@ -43,11 +43,14 @@ class SamplingConfig:
         """`s_bar` for the feedback gain matrix `gain` (symmetric, positive semi-definite)."""
         if self.mode == "literal":
             return s
-        a = (dt / self.inertia_bound_kgm2) * gain
+        c = dt / self.inertia_bound_kgm2
+        if gain.shape == (2, 2):
+            # A = I + c K and A^-1 s by Cramer's rule, on floats (no 2x2 array work)
+            (k00, k01), (k10, k11) = gain.tolist()
+            a00, a01, a10, a11 = c * k00 + 1.0, c * k01, c * k10, c * k11 + 1.0
+            s0, s1 = float(s[0]), float(s[1])
+            det = a00 * a11 - a01 * a10
+            return np.array([(a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det])
+        a = c * gain
         a.flat[:: a.shape[0] + 1] += 1.0
-        if a.shape == (2, 2):
-            det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-            return np.array(
-                [(a[1, 1] * s[0] - a[0, 1] * s[1]) / det, (a[0, 0] * s[1] - a[1, 0] * s[0]) / det]
-            )
         return np.linalg.solve(a, s)
