@@ -106,3 +106,33 @@ def test_quintic_blend_meets_nonzero_targets() -> None:
 def test_non_positive_t_eps_is_rejected(te: float) -> None:
     with pytest.raises(LawError, match=r"t_eps_s must be > 0"):
         desired_error_trajectory(E0, DE0, te)
+
+
+def test_sample_is_evaluate_on_a_grid(trajectory: DesiredErrorTrajectory) -> None:
+    """The laws tabulate q~d once per iteration; the table holds exactly what evaluate gives."""
+    times = np.arange(1001) * 1e-3
+    table = trajectory.sample(times)
+    assert all(part.shape == (1001, 2) for part in table)
+    for j in (0, 1, 299, 599, 600, 601, 1000):
+        for row, value in zip(table, trajectory.evaluate(j * 1e-3)):
+            np.testing.assert_array_equal(row[j], value)
+    for part in table:
+        np.testing.assert_array_equal(part[600:], 0.0)
+        assert np.all(np.abs(part[1:590]).sum(axis=1) > 0.0)
+
+
+def test_blend_sample_is_evaluate_on_a_grid() -> None:
+    blend = quintic_blend(E0, DE0, T_EPS, np.array([0.5, 0.1]), np.array([-0.4, 0.2]), np.array([0.3, -0.3]))
+    times = np.linspace(0.0, 1.0, 17)
+    table = blend.sample(times)
+    for i, t in enumerate(times):
+        for row, value in zip(table, blend.evaluate(float(t))):
+            np.testing.assert_array_equal(row[i], value)
+
+
+def test_coefficients_are_read_only(trajectory: DesiredErrorTrajectory) -> None:
+    with pytest.raises(ValueError, match=r"read-only"):
+        trajectory.blend.coefficients[0, 0] = 1.0
+    zero, _, _ = trajectory.evaluate(1.0)
+    with pytest.raises(ValueError, match=r"read-only"):
+        zero[0] = 1.0

@@ -108,3 +108,16 @@ def test_error_trajectory_before_any_iteration() -> None:
     law = EtilcLaw(model=GEOMETRY, reference=CosineReference(), grid=TrialGrid(), gains=EtilcGains())
     with pytest.raises(RuntimeError, match=r"no iteration started"):
         law.error_trajectory  # noqa: B018
+
+
+def test_tabulated_terms_equal_the_evaluated_ones() -> None:
+    """The loop looks q_d and q~d up on the grid; the result is the same as evaluating them at t."""
+    law = make_law("implicit")
+    law.start_iteration(Q0, DQ0)
+    rng = np.random.default_rng(5)
+    for j in (0, 1, 250, 599, 600, 3000, 5000):
+        q, dq = rng.normal(size=2), rng.normal(size=2)
+        looked_up = law._tracking_terms_at(j, q, dq)
+        evaluated = law.tracking_terms(j * DT, q, dq)
+        for name in ("s", "phi", "w"):
+            np.testing.assert_array_equal(getattr(looked_up, name), getattr(evaluated, name))

@@ -79,7 +79,7 @@ def test_step_does_not_modify_its_input() -> None:
 
 
 def test_generic_model_path_matches_the_fast_path() -> None:
-    """A model without acceleration_into goes through acceleration(); the result is the same."""
+    """A model without the scalar acceleration2 is integrated on arrays; the numbers are the same."""
 
     class Generic:
         def __init__(self, arm: TwoLinkArm) -> None:
@@ -95,7 +95,7 @@ def test_generic_model_path_matches_the_fast_path() -> None:
     for j in range(50):
         x_fast = step_zoh(arm, config, j * DT, x_fast, held_torque(j))
         x_generic = step_zoh(Generic(arm), config, j * DT, x_generic, held_torque(j))  # type: ignore[arg-type]
-    np.testing.assert_allclose(x_fast, x_generic, rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(x_fast, x_generic)
 
 
 @pytest.mark.parametrize(

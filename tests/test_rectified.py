@@ -67,3 +67,12 @@ def test_bad_reference_velocity() -> None:
 def test_reference_before_any_iteration() -> None:
     with pytest.raises(RuntimeError, match=r"no iteration started"):
         make_law().rectified_reference(0.1)
+
+
+def test_tabulated_reference_equals_the_evaluated_one() -> None:
+    law = make_law()
+    law.start_iteration(Q0, DQ0)
+    table = law._rectified_on_grid
+    for j in (0, 1, 599, 600, 601, 5000):
+        for row, value in zip(table, law.rectified_reference(j * DT)):
+            np.testing.assert_array_equal(row[j], value)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
@@ -35,7 +36,7 @@ class TrialGrid:
         if abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise LawError(f"trial.period_s={self.period_s} is not a whole number of dt_s={self.dt_s}")
 
-    @property
+    @cached_property
     def n_ticks(self) -> int:
         """Control periods in one trial (the plant is integrated over each)."""
         return int(round(self.period_s / self.dt_s))
@@ -72,6 +73,8 @@ class LearningLaw(ABC):
         self.reference = reference
         self.grid = grid
         self.n_joints = n_joints
+        # q_d, dq_d, ddq_d at every sample t_j, once: the loop looks them up instead of evaluating
+        self._reference_on_grid = reference.sample(grid.times())
         self.memory = IterationMemory(
             law=self.name,
             n_samples=grid.n_samples,

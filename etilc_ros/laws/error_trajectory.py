@@ -49,6 +49,10 @@ class QuinticBlend:
         ddx = c2 + c3 * t + c4 * t2 + c5 * t3
         return x, dx, ddx
 
+    def sample(self, times: Vector) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`evaluate` on a grid: arrays of shape `(len(times), n_joints)`, the same numbers."""
+        return self.evaluate(np.asarray(times, dtype=float)[:, None])  # type: ignore[arg-type]
+
 
 def quintic_blend(
     x0: Vector, v0: Vector, t_eps_s: float, x_end: Vector, v_end: Vector, a_end: Vector
@@ -91,6 +95,15 @@ class DesiredErrorTrajectory:
             zero = self._zero
             return zero, zero, zero
         return self.blend.evaluate(t)
+
+    def sample(self, times: Vector) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`evaluate` on a grid: arrays of shape `(len(times), n_joints)`, zero from t_eps on."""
+        times = np.asarray(times, dtype=float)
+        parts = self.blend.sample(times)
+        after = times >= self.blend.t_eps_s
+        for part in parts:
+            part[after] = 0.0
+        return parts
 
 
 def desired_error_trajectory(e0: Vector, de0: Vector, t_eps_s: float) -> DesiredErrorTrajectory:

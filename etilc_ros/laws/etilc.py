@@ -88,12 +88,25 @@ class EtilcLaw(LearningLaw):
         # theta_{k-1}(t) of (14) and sat(eta_{k-1}(t)) of (15) on the whole grid, once per iteration
         self._theta_previous = self.memory.signals["theta"]
         self._eta_previous = saturate(self.memory.signals["eta"], self.gains.eta_bar)
+        # q~d, dq~d, ddq~d of this iteration at every sample, once
+        self._error_on_grid = self._error_trajectory.sample(self.grid.times())
 
     def tracking_terms(self, t: float, q: Vector, dq: Vector) -> TrackingTerms:
         """s_k (7) and Phi_k, W_k (49) at the sample (t, q, dq)."""
-        lam = self.gains.lam
         qd, dqd, ddqd = self.reference.evaluate(t)
         e_d, de_d, dde_d = self.error_trajectory.evaluate(t)
+        return self._terms(q, dq, qd, dqd, ddqd, e_d, de_d, dde_d)
+
+    def _tracking_terms_at(self, j: int, q: Vector, dq: Vector) -> TrackingTerms:
+        """`tracking_terms` at sample j of the grid, with q_d and q~d looked up (the same numbers)."""
+        qd, dqd, ddqd = self._reference_on_grid
+        e_d, de_d, dde_d = self._error_on_grid
+        return self._terms(q, dq, qd[j], dqd[j], ddqd[j], e_d[j], de_d[j], dde_d[j])
+
+    def _terms(
+        self, q: Vector, dq: Vector, qd: Vector, dqd: Vector, ddqd: Vector, e_d: Vector, de_d: Vector, dde_d: Vector
+    ) -> TrackingTerms:
+        lam = self.gains.lam
         z = q - qd - e_d
         dz = dq - dqd - de_d
         dqz = dqd + de_d - lam * z
@@ -108,7 +121,7 @@ class EtilcLaw(LearningLaw):
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
         g = self.gains
-        terms = self.tracking_terms(t, q, dq)
+        terms = self._tracking_terms_at(j, q, dq)
         w = terms.w
         gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
         s_bar = g.sampling.sampled_error(terms.s, gain, dt)

@@ -38,6 +38,6 @@ class PTypeLaw(LearningLaw):
         pass
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
-        tau = self.memory.signals["tau"][j] + self._gamma * (self.reference.position(t) - q)
+        tau = self.memory.signals["tau"][j] + self._gamma * (self._reference_on_grid[0][j] - q)
         self._current["tau"][j] = tau
         return tau

@@ -81,6 +81,13 @@ class RectifiedLaw(LearningLaw):
         self._blend = quintic_blend(q0, dq0, self.gains.t_eps_s, qd, dqd, ddqd)
         # sat(theta_{k-1}(t)) of (52) on the whole grid, once per iteration
         self._theta_previous = saturate(self.memory.signals["theta"], self.gains.theta_bar)
+        # q_{k,r}, dq_{k,r}, ddq_{k,r} of this iteration at every sample, once
+        times = self.grid.times()
+        blend = self._blend.sample(times)
+        rectifying = times < self.gains.t_eps_s
+        self._rectified_on_grid = tuple(
+            np.where(rectifying[:, None], b, r) for b, r in zip(blend, self._reference_on_grid)
+        )
 
     def rectified_reference(self, t: float) -> tuple[Vector, Vector, Vector]:
         """q_{k,r}, its rate and acceleration (53)-(54)."""
@@ -92,7 +99,8 @@ class RectifiedLaw(LearningLaw):
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
         g = self.gains
-        qr, dqr, ddqr = self.rectified_reference(t)
+        qr_grid, dqr_grid, ddqr_grid = self._rectified_on_grid
+        qr, dqr, ddqr = qr_grid[j], dqr_grid[j], ddqr_grid[j]  # rectified_reference(t), looked up
         e, de = q - qr, dq - dqr
         s_r = de + g.lam * e
         if g.reference_velocity == "filtered":

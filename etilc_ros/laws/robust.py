@@ -56,7 +56,7 @@ class RobustLaw(EtilcLaw):
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
         g, r = self.gains, self.robust
-        terms = self.tracking_terms(t, q, dq)
+        terms = self._tracking_terms_at(j, q, dq)
         w = terms.w
         d_memory = self._d_previous[j]
         gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
