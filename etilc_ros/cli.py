@@ -69,12 +69,33 @@ def cmd_offline(args: argparse.Namespace) -> int:
     return status
 
 
+def cmd_launch(args: argparse.Namespace) -> int:
+    from etilc_ros.launch import LaunchError, LaunchOptions, run
+
+    options = LaunchOptions(
+        config_paths=args.config, mode=args.mode, iterations=args.iterations, seed=args.seed, law=args.law,
+        in_process=args.in_process, json_path=args.json, record_dir=args.record, domain_id=args.domain_id,
+    )
+    try:
+        return run(options)
+    except LaunchError as err:
+        print(f"ERROR: {err}", file=sys.stderr)
+        return EXIT_ERROR
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="etilc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     offline = sub.add_parser("offline", help="run the experiment without ROS (section VI)")
     _config_args(offline)
     offline.set_defaults(func=cmd_offline)
+    launch = sub.add_parser("launch", help="run the experiment through the ROS 2 stack")
+    _config_args(launch)
+    launch.add_argument("--mode", choices=("realtime", "lockstep"), help="simulator mode (default: the config's)")
+    launch.add_argument("--in-process", action="store_true", help="compose all nodes in one process")
+    launch.add_argument("--record", metavar="DIR", help="record a rosbag2 bag of the run into DIR")
+    launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: etilc_launcher.domain_id)")
+    launch.set_defaults(func=cmd_launch)
     return parser
 
 

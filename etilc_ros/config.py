@@ -51,6 +51,8 @@ class SharedConfig:
     t_eps_s: float
     geometry: TwoLinkGeometry
     reference: CosineReference
+    command_stamped: bool = True
+    command_topic: str = "/etilc/effort_command"
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,6 @@ class SimConfig:
     disturbance: SinusoidalDisturbance
     mode: str
     watchdog_timeout_s: float
-    command_stamped: bool
 
 
 @dataclass(frozen=True)
@@ -72,8 +73,6 @@ class ControllerConfig:
     rectified: RectifiedGains
     robust: RobustGains
     checkpoint_dir: str
-    command_stamped: bool
-    command_topic: str
 
 
 @dataclass(frozen=True)
@@ -137,7 +136,10 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
         amplitude_rad=_n(values, "reference.amplitude_rad", n, SHARED),
         angular_rate_radps=_n(values, "reference.angular_rate_radps", n, SHARED),
     )
-    return SharedConfig(joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference)
+    return SharedConfig(
+        joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
+        command_stamped=bool(values["command.stamped"]), command_topic=str(values["command.topic"]),
+    )
 
 
 def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
@@ -170,7 +172,6 @@ def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
         ),
         mode=str(values["mode"]),
         watchdog_timeout_s=float(values["watchdog_timeout_s"]),  # type: ignore[arg-type]
-        command_stamped=bool(values["command_stamped"]),
     )
 
 
@@ -193,8 +194,6 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
         ),
         robust=RobustGains(gamma4=f("robust.gamma4"), nu=f("robust.nu"), d_bar=f("robust.d_bar")),
         checkpoint_dir=str(values["checkpoint_dir"]),
-        command_stamped=bool(values["command_stamped"]),
-        command_topic=str(values["command_topic"]),
     )
 
 

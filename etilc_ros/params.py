@@ -117,6 +117,9 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     _f("robot.gravity_mps2", 0.0, "Gravity along -y (m/s^2); the paper's example has none", 0.0, 100.0),
     _fa("reference.amplitude_rad", [0.8, 0.5], "q_d,i = amplitude_i cos(rate_i t): amplitudes (rad)"),
     _fa("reference.angular_rate_radps", [1.0, 1.5707963267948966], "q_d,i angular rates (rad/s)"),
+    ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
+              "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
+    ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
 )
 
 SIM_PARAMS: tuple[ParamSpec, ...] = (
@@ -138,8 +141,14 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
               choices=("realtime", "lockstep")),
     _f("watchdog_timeout_s", 0.02, "Command zero effort when no command came for this long (s)", 0.0, 10.0,
        low_open=True),
-    ParamSpec("command_stamped", "bool", True, "Expect stamped commands (JointState effort); "
-              "false: Float64MultiArray like ros2_control"),
+    ParamSpec("reset.mode", "str", "random", "What /etilc_sim/reset does: random (the paper's distribution "
+              "for reset.seed, reset.iteration) or given (reset.q_rad, reset.dq_radps)",
+              choices=("random", "given"), read_only=False),
+    ParamSpec("reset.seed", "int", 0, "Seed of the next random reset", 0, 2**31 - 1, read_only=False),
+    ParamSpec("reset.iteration", "int", 0, "Iteration k of the next random reset", 0, 2**31 - 1, read_only=False),
+    ParamSpec("reset.q_rad", "float[]", [1.0, 0.8], "Positions of the next given reset (rad)", read_only=False),
+    ParamSpec("reset.dq_radps", "float[]", [0.0, 0.0], "Velocities of the next given reset (rad/s)",
+              read_only=False),
 )
 
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
@@ -167,9 +176,6 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        low_open=True),
     ParamSpec("checkpoint_dir", "str", "", "Directory for the memory checkpoint after each iteration "
               "('' = none)"),
-    ParamSpec("command_stamped", "bool", True, "Publish stamped commands (JointState effort); "
-              "false: Float64MultiArray like ros2_control"),
-    ParamSpec("command_topic", "str", "/etilc/effort_command", "Topic of the effort command"),
 )
 
 TRIAL_PARAMS: tuple[ParamSpec, ...] = (

@@ -1,0 +1,209 @@
+"""The plain launcher: the stack as separate processes (default) or composed in one.
+
+`etilc launch --config config/paper.yaml [--mode realtime|lockstep] [--iterations N] [--seed S]
+[--in-process] [--json PATH] [--record DIR]`. The nodes read the same parameter files as the
+offline run, plus one generated overlay for the command-line choices. Discovery stays on this
+host and the domain ID comes from the config (`etilc_launcher.domain_id`) or `--domain-id`.
+The launcher starts the trial through `/etilc/start_trial`, prints a line per iteration, writes
+the JSON summary, and ends every process it started (children also die with it: PDEATHSIG).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+from etilc_ros.config import ExperimentConfig, load_config
+
+NODE_MODULES = {
+    "etilc_sim": "etilc_ros.nodes.sim",
+    "etilc_controller": "etilc_ros.nodes.controller",
+    "etilc_trial_manager": "etilc_ros.nodes.trial_manager",
+}
+STARTUP_TIMEOUT_S = 30.0
+EXIT_OK, EXIT_ERROR, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 3, 130
+
+
+class LaunchError(RuntimeError):
+    """The stack could not be started or stopped as asked."""
+
+
+@dataclass
+class LaunchOptions:
+    config_paths: list[str]
+    mode: str | None = None
+    iterations: int | None = None
+    seed: int | None = None
+    law: str | None = None
+    in_process: bool = False
+    json_path: str | None = None
+    record_dir: str | None = None
+    domain_id: int | None = None
+    quiet: bool = False
+    extra_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def overrides(options: LaunchOptions) -> dict[str, dict[str, Any]]:
+    """Command-line choices as parameter-file sections (validated like the files)."""
+    over: dict[str, dict[str, Any]] = {"etilc_sim": {}, "etilc_controller": {}, "etilc_trial_manager": {}}
+    if options.mode is not None:
+        over["etilc_sim"]["mode"] = options.mode
+    if options.iterations is not None:
+        over["etilc_trial_manager"]["iterations"] = options.iterations
+    if options.seed is not None:
+        over["etilc_trial_manager"]["seed"] = options.seed
+    if options.law is not None:
+        over["etilc_controller"]["law"] = options.law
+    for section, values in options.extra_overrides.items():
+        over.setdefault(section, {}).update(values)
+    return over
+
+
+def write_overlay(path: Path, config: ExperimentConfig, over: dict[str, dict[str, Any]]) -> None:
+    """The generated parameter file: the overrides, and `use_sim_time` in lockstep."""
+    lockstep = config.sim.mode == "lockstep"
+    doc: dict[str, Any] = {}
+    for section in ("etilc_sim", "etilc_controller", "etilc_trial_manager"):
+        values = dict(over.get(section, {}))
+        if section != "etilc_sim":
+            values["use_sim_time"] = lockstep
+        doc[section] = {"ros__parameters": values}
+    path.write_text(yaml.safe_dump(doc, sort_keys=True), encoding="utf-8")
+
+
+def ros_environment(config: ExperimentConfig, domain_id: int | None) -> dict[str, str]:
+    env = {"ROS_DOMAIN_ID": str(config.launcher.domain_id if domain_id is None else domain_id)}
+    if config.launcher.localhost_only:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class Processes:
+    """Child processes started by the launcher, ended by PID."""
+
+    def __init__(self) -> None:
+        self.children: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, argv: list[str], env: dict[str, str], log_dir: Path) -> None:
+        log = open(log_dir / f"{name}.log", "wb")  # noqa: SIM115 - kept open for the child's life
+        self.children[name] = subprocess.Popen(
+            argv, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent
+        )
+        log.close()
+
+    def exited(self) -> dict[str, int]:
+        return {name: p.returncode for name, p in self.children.items() if p.poll() is not None}
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL, each by PID, until every child is gone."""
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            alive = [p for p in self.children.values() if p.poll() is None]
+            if not alive:
+                return
+            for p in alive:
+                try:
+                    os.kill(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            for p in alive:
+                try:
+                    p.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+
+
+def run(options: LaunchOptions) -> int:
+    """Start the stack, run the trial, write the summary; the exit status of `etilc launch`."""
+    over = overrides(options)
+    config = load_config(options.config_paths, over)  # a bad value fails here, before any process
+    env_extra = ros_environment(config, options.domain_id)
+    os.environ.update(env_extra)
+    run_dir = Path(tempfile.mkdtemp(prefix="etilc-launch-"))
+    overlay = run_dir / "overrides.yaml"
+    write_overlay(overlay, config, over)
+    ros_args = ["--ros-args"]
+    for path in [*options.config_paths, str(overlay)]:
+        ros_args += ["--params-file", str(Path(path).resolve())]
+
+    from etilc_ros.nodes.monitor import MonitorNode, spin_monitor
+
+    say = (lambda _msg: None) if options.quiet else (lambda msg: print(msg, flush=True))
+    mode = config.sim.mode
+    say(
+        f"etilc launch: law {config.controller.law}, {config.trial.iterations} iterations, seed {config.trial.seed}, "
+        f"{mode}, {'in-process' if options.in_process else 'multi-process'}, "
+        f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']}, logs in {run_dir}"
+    )
+    processes = Processes()
+    record_argv = None
+    if options.record_dir is not None:
+        record_argv = [sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", options.record_dir]
+    status = EXIT_ERROR
+    import rclpy
+
+    try:
+        if record_argv is not None:
+            processes.start("etilc_recorder", record_argv + ros_args, {**os.environ}, run_dir)
+        if options.in_process:
+            from etilc_ros.nodes.controller import ControllerNode
+            from etilc_ros.nodes.sim import SimNode
+            from etilc_ros.nodes.trial_manager import TrialManagerNode
+
+            rclpy.init(args=ros_args)
+            try:
+                nodes = [SimNode(), ControllerNode(), TrialManagerNode()]
+                monitor = MonitorNode(config, say=say, processes=processes)
+                status = spin_monitor(monitor, nodes)
+            finally:
+                rclpy.try_shutdown()
+        else:
+            for name, module in NODE_MODULES.items():
+                processes.start(name, [sys.executable, "-m", module, *ros_args], {**os.environ}, run_dir)
+            rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"])
+            try:
+                monitor = MonitorNode(config, say=say, processes=processes)
+                status = spin_monitor(monitor, [])
+            finally:
+                rclpy.try_shutdown()
+    except KeyboardInterrupt:
+        say("interrupted: stopping the stack")
+        status = EXIT_INTERRUPTED
+        monitor = None  # type: ignore[assignment]
+    finally:
+        processes.stop()
+    if status in (EXIT_OK, EXIT_ABORTED) and options.json_path and monitor is not None:
+        from etilc_ros.summary import summary, write_summary
+
+        out = summary(config.controller.law, {**config.as_dict(), "mode": mode, "in_process": options.in_process},
+                      monitor.iterations, aborted=status == EXIT_ABORTED, reason=monitor.reason)
+        say(f"summary: {write_summary(options.json_path, out)}")
+    if status not in (EXIT_OK, EXIT_INTERRUPTED):
+        for name in processes.children:
+            log = run_dir / f"{name}.log"
+            if log.exists():
+                tail = log.read_text(errors="replace").splitlines()[-5:]
+                if tail:
+                    print(f"--- last lines of {log}:", *tail, sep="\n", file=sys.stderr)
+    return status
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from etilc_ros.cli import main as cli_main
+
+    return cli_main(["launch", *(argv or sys.argv[1:])])

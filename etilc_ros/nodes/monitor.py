@@ -1,0 +1,121 @@
+"""The launcher's own node: waits for the stack, starts the trial, prints progress, collects
+the iteration reports for the JSON summary, and notices a node process that died."""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Callable, Sequence
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from etilc_msgs_py import names
+from etilc_msgs_py.convert import status_values
+from etilc_msgs_py.qos import REPORT_QOS
+from etilc_ros.config import ExperimentConfig
+from etilc_ros.nodes.common import make_executor, steady_clock
+from etilc_ros.nodes.trial_manager import parse_report
+
+if TYPE_CHECKING:
+    from etilc_ros.launch import Processes
+
+EXIT_OK, EXIT_ERROR, EXIT_ABORTED = 0, 1, 3
+STARTUP_TIMEOUT_S = 30.0
+
+
+class MonitorNode(Node):
+    def __init__(self, config: ExperimentConfig, *, say: Callable[[str], None], processes: Processes | None) -> None:
+        super().__init__("etilc_launcher")
+        self.config = config
+        self.say = say
+        self.processes = processes
+        self.iterations: list[dict[str, object]] = []
+        self.finished = False
+        self.exit_status = EXIT_ERROR
+        self.reason = ""
+        self.started = time.monotonic()
+        self.trial_started: float | None = None
+        self.start_future = None
+        self.done_seen: float | None = None  # the final report may arrive after "done"
+        self.stack_clients = [
+            self.create_client(Trigger, names.TRIAL_START),
+            self.create_client(Trigger, names.SIM_RESET),
+            self.create_client(Trigger, names.CONTROLLER_START),
+            self.create_client(Trigger, names.CONTROLLER_ABORT),
+        ]
+        self.create_subscription(DiagnosticStatus, names.ITERATION_REPORT, self.on_report, REPORT_QOS)
+        self.create_subscription(DiagnosticStatus, names.TRIAL_STATUS, self.on_status, REPORT_QOS)
+        self.create_timer(0.05, self.on_timer, clock=steady_clock())
+
+    def stop(self, status: int, reason: str = "") -> None:
+        if not self.finished:
+            self.finished = True
+            self.exit_status = status
+            self.reason = reason
+
+    def on_timer(self) -> None:
+        if self.done_seen is not None and (
+            len(self.iterations) >= self.config.trial.iterations or time.monotonic() - self.done_seen > 2.0
+        ):
+            self.stop(EXIT_OK)
+            return
+        if self.processes is not None:
+            for name, code in self.processes.exited().items():
+                self.say(f"ERROR: {name} exited with status {code}")
+                self.stop(EXIT_ERROR, f"{name} exited with status {code}")
+                return
+        if self.trial_started is None:
+            if all(c.service_is_ready() for c in self.stack_clients) and self.start_future is None:
+                self.start_future = self.stack_clients[0].call_async(Trigger.Request())
+                self.trial_started = time.monotonic()
+            elif time.monotonic() - self.started > STARTUP_TIMEOUT_S:
+                missing = [c.srv_name for c in self.stack_clients if not c.service_is_ready()]
+                self.say(f"ERROR: the stack did not come up within {STARTUP_TIMEOUT_S:g} s (missing {missing})")
+                self.stop(EXIT_ERROR, f"startup timeout, missing {missing}")
+        elif self.start_future is not None and self.start_future.done():
+            answer = self.start_future.result()
+            self.start_future = None
+            if not answer.success:
+                self.say(f"ERROR: {names.TRIAL_START} refused: {answer.message}")
+                self.stop(EXIT_ERROR, answer.message)
+
+    def on_report(self, msg: DiagnosticStatus) -> None:
+        entry = parse_report(status_values(msg))
+        self.iterations.append(entry)
+        n = self.config.trial.iterations
+        wall = time.monotonic() - (self.trial_started or self.started)
+        loop = entry.get("loop", {})
+        late = loop.get("late", "?") if isinstance(loop, dict) else "?"
+        self.say(
+            f"{int(entry['k']) + 1:>4}/{n}  J_{entry['k']} = {float(entry['J']):.6f} rad  "  # type: ignore[arg-type]
+            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  late {late}  wall {wall:7.2f} s"  # type: ignore[arg-type]
+        )
+
+    def on_status(self, msg: DiagnosticStatus) -> None:
+        values = status_values(msg)
+        state = values.get("state")
+        if state == "done" and self.done_seen is None:
+            self.done_seen = time.monotonic()
+        elif state == "aborted":
+            self.say(f"ABORTED: {msg.message}")
+            self.stop(EXIT_ABORTED, values.get("reason", msg.message))
+
+
+def spin_monitor(monitor: MonitorNode, nodes: Sequence[Node]) -> int:
+    """Spin the monitor (and, in-process, the stack's nodes) until the trial ends."""
+    executor = make_executor()
+    for node in [monitor, *nodes]:
+        executor.add_node(node)
+    try:
+        while not monitor.finished:
+            executor.spin_once(timeout_sec=0.05)
+        # Let the last messages (a final report) through before tearing down.
+        deadline = time.monotonic() + 0.2
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+    finally:
+        executor.shutdown()
+        for node in [*nodes, monitor]:
+            node.destroy_node()
+    return monitor.exit_status

@@ -1,0 +1,288 @@
+"""Simulator node: the offline physics behind the arm's topic contract.
+
+Publishes `/joint_states` and takes effort commands, as a torque-controlled arm's driver does.
+
+- `realtime`: a wall-clock loop at 1/dt. Each tick integrates one sample with the newest
+  accepted command held (zero-order hold) and publishes the new state. A command is on time
+  when it answers the state published at the previous tick; otherwise the step is *late* and
+  the previous command is held. So a realtime run without late steps integrates exactly what
+  lockstep does. No accepted command for `watchdog_timeout_s` -> zero effort, as a driver does.
+- `lockstep`: one step per command answering the current state; publishes `/clock`.
+
+After `/etilc_sim/reset` the arm is held at its new initial state (republished) until the
+first command answering it releases the trial; after `T` it is held again.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Sequence
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from etilc_msgs_py import names
+from etilc_msgs_py.convert import (
+    STALE,
+    UNEXPECTED,
+    RejectedMessage,
+    RejectionCounter,
+    command_from_forward,
+    command_from_joint_state,
+    joint_state,
+    ns_to_stamp,
+    status,
+)
+from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
+from etilc_ros.config import build_shared, build_sim
+from etilc_ros.metrics import LoopStatistics
+from etilc_ros.nodes.common import declare_table, run_nodes, steady_clock, steady_clock
+from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
+from etilc_sim.simulation import ArmSimulation
+
+HELD, RUNNING = "held", "running"
+LOCKSTEP_START_NS = 1_000_000_000  # sim time of the first state (s = 1)
+HELD_REPUBLISH_S = 0.02  # lockstep: republish a held state this often (wall time)
+
+
+class SimNode(Node):
+    """One simulated arm; its parameters are the `/**` and `etilc_sim` tables."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(names.SIM_NODE, **kwargs)  # type: ignore[arg-type]
+        self.shared = build_shared(declare_table(self, SHARED_PARAMS, SHARED))
+        self.config = build_sim(declare_table(self, SIM_PARAMS, SIM), self.shared)
+        self.lockstep = self.config.mode == "lockstep"
+        self.joint_names = list(self.shared.joint_names)
+        self.n_ticks = self.shared.grid.n_ticks
+        self.dt_ns = int(round(self.shared.grid.dt_s * 1e9))
+        self.sim = ArmSimulation(self.config.arm, self.config.integrator, self.config.disturbance)
+        self.rejections = RejectionCounter(log=self.get_logger().warning)
+        self.stats = LoopStatistics()
+        self.trials = 0
+
+        self.phase = HELD
+        self.can_start = True  # a trial may start (again false from T until the next reset)
+        self.release_origin_ns: int | None = None
+        self.origin_ns = 0  # stamp of trial time 0
+        self.stamp_ns = LOCKSTEP_START_NS  # stamp of the last published state
+        self.published_at: deque[tuple[int, float]] = deque(maxlen=256)  # (stamp, monotonic s)
+        self.pending: tuple[int | None, np.ndarray] | None = None  # newest accepted command
+        self.held_effort = np.zeros(len(self.joint_names))
+        self.last_command_wall = 0.0
+        self.applied = np.zeros(len(self.joint_names))
+        q0, dq0 = self.config.initial_state.draw(0, 0)
+        self.sim.reset(q0, dq0, self.config.disturbance.phases(0, 0))
+
+        self.state_pub = self.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
+        self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS) if self.lockstep else None
+        if self.shared.command_stamped:
+            self.create_subscription(JointState, self.shared.command_topic, self.on_command, LOOP_QOS)
+        else:
+            self.create_subscription(Float64MultiArray, self.shared.command_topic, self.on_forward_command, LOOP_QOS)
+        self.create_service(Trigger, names.SIM_RESET, self.on_reset)
+        if self.lockstep:
+            self.create_timer(HELD_REPUBLISH_S, self.on_held_timer, clock=steady_clock())
+        else:
+            self.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
+            self.stamp_ns = self.base_ns
+            self.tick_index = 0
+            self.create_timer(self.shared.grid.dt_s, self.on_tick)
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
+        self.reset_stamp_ns = self.stamp_ns
+        self.publish_state()
+        self.get_logger().info(
+            f"simulated arm ready: {self.config.mode}, dt {self.shared.grid.dt_s:g} s, "
+            f"command on {self.shared.command_topic} ({'stamped' if self.shared.command_stamped else 'unstamped'})"
+        )
+
+    # -- publishing ------------------------------------------------------------------------
+    def publish_state(self) -> None:
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=ns_to_stamp(self.stamp_ns)))
+        self.published_at.append((self.stamp_ns, time.monotonic()))
+        self.state_pub.publish(joint_state(self.stamp_ns, self.joint_names, self.sim.q, self.sim.dq, self.applied))
+
+    def publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        counts = {f"rejected.{k}": v for k, v in sorted(self.rejections.counts.items())}
+        msg.status = [status(names.SIM_NODE, f"{self.phase}, {self.rejections.total} rejected", counts)]
+        self.diag_pub.publish(msg)
+
+    def finish_trial(self) -> None:
+        """At T: hold the arm and publish the loop statistics of the trial."""
+        self.phase = HELD
+        self.can_start = False
+        self.release_origin_ns = None
+        self.trials += 1
+        values = {"trial": self.trials, **self.stats.as_dict()}
+        text = f"trial {self.trials}: {self.stats.ticks} ticks, {self.stats.late} late"
+        self.stats_pub.publish(status(names.SIM_NODE, text, values))
+
+    # -- commands --------------------------------------------------------------------------
+    def on_command(self, msg: JointState) -> None:
+        try:
+            command = command_from_joint_state(msg, self.joint_names)
+        except RejectedMessage as err:
+            self.rejections.reject("command", err)
+            return
+        self.accept(command.stamp_ns, command.effort)
+
+    def on_forward_command(self, msg: Float64MultiArray) -> None:
+        try:
+            command = command_from_forward(msg, len(self.joint_names))
+        except RejectedMessage as err:
+            self.rejections.reject("command", err)
+            return
+        self.accept(None, command.effort)
+
+    def accept(self, stamp_ns: int | None, effort: np.ndarray) -> None:
+        """Check a command against the published states; keep it, or count why not.
+
+        Running, a stamped command must answer the last published state. Held, it may answer
+        any state published since the reset (they are all the same state); the first one
+        accepted fixes the trial's time origin, so the plant's time is the controller's.
+        """
+        now = time.monotonic()
+        if stamp_ns is not None:
+            oldest = self.reset_stamp_ns if self.phase == HELD else self.stamp_ns
+            if stamp_ns > self.stamp_ns:
+                self.rejections.reject("command", RejectedMessage(UNEXPECTED, f"stamp {stamp_ns} is in the future"))
+                return
+            if stamp_ns < oldest:
+                self.stats.stale += 1
+                self.rejections.reject(
+                    "command", RejectedMessage(STALE, f"stamp {stamp_ns} answers an old state ({self.stamp_ns})")
+                )
+                return
+            for stamp, published in reversed(self.published_at):
+                if stamp == stamp_ns:
+                    self.stats.latencies_s.append(now - published)
+                    break
+        if self.phase == HELD and self.release_origin_ns is None and self.can_start:
+            self.release_origin_ns = self.stamp_ns if stamp_ns is None else stamp_ns
+        self.last_command_wall = now
+        self.pending = (stamp_ns, effort)
+        if self.lockstep:
+            self.lockstep_step()
+
+    # -- the two loops ---------------------------------------------------------------------
+    def trial_tick(self) -> int:
+        """Trial sample index of the last published state."""
+        return (self.stamp_ns - self.origin_ns) // self.dt_ns
+
+    def release(self) -> None:
+        """Start the trial at the state the first accepted command answered."""
+        assert self.release_origin_ns is not None
+        self.phase = RUNNING
+        self.can_start = False
+        self.origin_ns = self.release_origin_ns
+        self.release_origin_ns = None
+        self.stats.reset()
+        self.stats.late += self.trial_tick()  # held samples the controller already counted
+
+    def integrate(self, effort: np.ndarray) -> None:
+        self.applied = effort
+        self.sim.tick = self.trial_tick()
+        self.sim.step(effort)
+        self.stats.ticks += 1
+        self.stamp_ns += self.dt_ns
+
+    def lockstep_step(self) -> None:
+        assert self.pending is not None
+        _, effort = self.pending
+        self.pending = None
+        if self.phase == HELD:
+            if self.release_origin_ns is None:
+                return  # finished, waiting for a reset
+            self.release()
+        self.integrate(effort)
+        self.publish_state()
+        if self.trial_tick() >= self.n_ticks:
+            self.finish_trial()
+
+    def on_held_timer(self) -> None:
+        if self.phase == HELD:
+            self.publish_state()
+
+    def on_tick(self) -> None:
+        index = (self.get_clock().now().nanoseconds - self.base_ns + self.dt_ns // 2) // self.dt_ns
+        steps = int(index - self.tick_index)
+        if steps <= 0:
+            return
+        self.tick_index = index
+        pending, self.pending = self.pending, None
+        if self.phase == HELD and self.release_origin_ns is not None:
+            self.release()
+        if self.phase == RUNNING:
+            on_time = pending is not None and pending[0] in (None, self.stamp_ns)
+            if pending is not None:
+                self.held_effort = pending[1]
+            if time.monotonic() - self.last_command_wall > self.config.watchdog_timeout_s:
+                self.held_effort = np.zeros(len(self.joint_names))
+                self.stats.watchdog += steps
+            for step in range(steps):
+                if step > 0 or not on_time:
+                    self.stats.late += 1
+                self.integrate(self.held_effort)
+                if self.trial_tick() >= self.n_ticks:
+                    break
+            self.publish_state()
+            if self.trial_tick() >= self.n_ticks:
+                self.finish_trial()
+                self.stamp_ns = self.base_ns + index * self.dt_ns
+            return
+        self.stamp_ns = self.base_ns + index * self.dt_ns
+        self.publish_state()
+
+    # -- reset -----------------------------------------------------------------------------
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        mode = self.get_parameter("reset.mode").value
+        if mode == "given":
+            q0 = np.asarray(self.get_parameter("reset.q_rad").value, dtype=float)
+            dq0 = np.asarray(self.get_parameter("reset.dq_radps").value, dtype=float)
+            n = len(self.joint_names)
+            if q0.shape != (n,) or dq0.shape != (n,) or not (np.all(np.isfinite(q0)) and np.all(np.isfinite(dq0))):
+                response.success = False
+                response.message = f"reset.q_rad and reset.dq_radps must be {n} finite values each"
+                return response
+            phases = np.zeros(n)
+            what = "given"
+        else:
+            seed = int(self.get_parameter("reset.seed").value)
+            k = int(self.get_parameter("reset.iteration").value)
+            q0, dq0 = self.config.initial_state.draw(seed, k)
+            phases = self.config.disturbance.phases(seed, k)
+            what = f"random seed {seed} iteration {k}"
+        self.sim.reset(q0, dq0, phases)
+        self.applied = np.zeros(len(self.joint_names))
+        self.held_effort = np.zeros(len(self.joint_names))
+        self.pending = None
+        self.phase = HELD
+        self.can_start = True
+        self.release_origin_ns = None
+        self.stats.reset()
+        if self.lockstep:
+            self.stamp_ns += self.dt_ns
+            self.publish_state()
+        self.reset_stamp_ns = self.stamp_ns
+        response.success = True
+        response.message = f"{what}: q0={[float(v) for v in q0]} dq0={[float(v) for v in dq0]}"
+        return response
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_nodes([SimNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
