@@ -1,0 +1,73 @@
+"""Fixtures for end-to-end tests: a private ROS domain per test, processes ended by PID."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A domain no other test of this run uses (pid-salted, in 100..199)."""
+    return 100 + (os.getpid() * 7 + random.randrange(1000)) % 100
+
+
+@pytest.fixture
+def ros_env(domain_id: int) -> dict[str, str]:
+    return {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "PYTHONUNBUFFERED": "1"}
+
+
+class Procs:
+    """Processes a test started; `close()` ends each by PID (SIGINT, then SIGKILL)."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env = env
+        self.items: list[subprocess.Popen[str]] = []
+
+    def start(self, *argv: str, **kwargs: object) -> subprocess.Popen[str]:
+        p = subprocess.Popen(list(argv), env=self.env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             text=True, **kwargs)  # type: ignore[call-overload]
+        self.items.append(p)
+        return p
+
+    def close(self) -> None:
+        for p in self.items:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for p in self.items:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.kill(p.pid, signal.SIGKILL)
+                p.wait(timeout=5.0)
+
+
+@pytest.fixture
+def procs(ros_env: dict[str, str]) -> Iterator[Procs]:
+    p = Procs(ros_env)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def etilc(*args: str) -> list[str]:
+    return [sys.executable, "-m", "etilc_ros.cli", *args]
+
+
+def node(module: str, *ros_args: str) -> list[str]:
+    return [sys.executable, "-m", f"etilc_ros.nodes.{module}", "--ros-args", "--params-file",
+            str(REPO / "config" / "paper.yaml"), *ros_args]

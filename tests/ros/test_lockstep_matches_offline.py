@@ -1,0 +1,43 @@
+"""A lockstep ROS run reproduces the offline run sample by sample: the same J_k to 1e-9."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from etilc_ros.config import load_config
+from etilc_ros.experiment import OfflineExperiment
+from tests.ros.conftest import REPO, etilc
+
+ITERATIONS = 3
+
+
+@pytest.fixture(scope="module")
+def offline_j() -> list[float]:
+    experiment = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7)
+    return [experiment.run_iteration().j for _ in range(ITERATIONS)]
+
+
+@pytest.mark.parametrize("in_process", [False, True], ids=["multi-process", "in-process"])
+def test_lockstep_reproduces_offline(
+    in_process: bool, offline_j: list[float], tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    summary = tmp_path / "summary.json"
+    argv = etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", str(ITERATIONS),
+                 "--seed", "7", "--domain-id", str(domain_id), "--json", str(summary))
+    if in_process:
+        argv.append("--in-process")
+    done = subprocess.run(argv, env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert f"{ITERATIONS}/{ITERATIONS}" in done.stdout  # a progress line per iteration
+    data = json.loads(summary.read_text())
+    ros_j = [it["J"] for it in data["iterations"]]
+    assert [it["k"] for it in data["iterations"]] == list(range(ITERATIONS))
+    assert ros_j == pytest.approx(offline_j, rel=0, abs=1e-9)
+    for it in data["iterations"]:
+        loop = it["loop"]
+        assert loop["ticks"] == 5000 and loop["late"] == 0 and loop["stale"] == 0
+        assert 0.0 < loop["latency_p50_s"] <= loop["latency_p99_s"] <= loop["latency_max_s"]
