@@ -1,7 +1,8 @@
 """Wall time per simulated millisecond of the offline loop, per law, against the 50 us/tick target.
 
 For each law, one trial of the paper's experiment (T = 5 s at 1 kHz: 5001 ticks) is timed
-`--repeat` times and the median is reported, split three ways:
+`--repeat` times and the median is reported (and the best trial, the least disturbed by
+other load on the machine), split three ways:
 
   loop   the whole tick of `OfflineExperiment.run_iteration`: law update, divergence check,
          metrics, plant step (RK4 with the torque held)
@@ -32,6 +33,10 @@ TARGET_US = 50.0
 
 def median_us_per_tick(samples: list[float], ticks: int) -> float:
     return statistics.median(samples) / ticks * 1e6
+
+
+def best_us_per_tick(samples: list[float], ticks: int) -> float:
+    return min(samples) / ticks * 1e6
 
 
 def bench_law(config_paths: list[str], law: str, repeat: int) -> dict[str, float]:
@@ -76,6 +81,7 @@ def bench_law(config_paths: list[str], law: str, repeat: int) -> dict[str, float
 
     return {
         "loop_us": median_us_per_tick(loop, ticks),
+        "loop_best_us": best_us_per_tick(loop, ticks),
         "plant_us": median_us_per_tick(plant, ticks),
         "law_us": median_us_per_tick(law_only, ticks),
         "ticks": ticks,
@@ -93,12 +99,13 @@ def main(argv: list[str] | None = None) -> int:
     laws = args.law or list(LAW_NAMES)
 
     print(f"offline loop, {args.repeat} trials each, median; target {TARGET_US:g} us per tick (1 ms simulated)")
-    print(f"{'law':<10} {'loop us/tick':>12} {'x target':>9} {'plant us':>9} {'law us':>8}")
+    print(f"{'law':<10} {'loop us/tick':>12} {'x target':>9} {'best':>6} {'plant us':>9} {'law us':>8}")
     figures = {}
     for law in laws:
         f = bench_law(paths, law, args.repeat)
         figures[law] = {**f, "ratio_to_target": f["loop_us"] / TARGET_US}
-        print(f"{law:<10} {f['loop_us']:>12.1f} {f['loop_us'] / TARGET_US:>9.2f} {f['plant_us']:>9.1f} "
+        print(f"{law:<10} {f['loop_us']:>12.1f} {f['loop_us'] / TARGET_US:>9.2f} {f['loop_best_us']:>6.1f} "
+              f"{f['plant_us']:>9.1f} "
               f"{f['law_us']:>8.1f}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps({"target_us": TARGET_US, "laws": figures}, indent=2) + "\n")

@@ -109,10 +109,11 @@ class EtilcLaw(LearningLaw):
         lam = self.gains.lam
         z = q - qd - e_d
         dz = dq - dqd - de_d
-        dqz = dqd + de_d - lam * z
+        lam_z = lam * z
+        dqz = dqd + de_d - lam_z
         ddqz = ddqd + dde_d - lam * dz
         phi, w = self.model.regressors(q, dq, dqz, ddqz)
-        return TrackingTerms(s=dz + lam * z, phi=phi, w=w)
+        return TrackingTerms(s=dz + lam_z, phi=phi, w=w)
 
     def _advance_theta(self, j: int, phi: Matrix, s_bar: Vector, dt: float) -> None:
         """(14) over one held sample: exact solution of the linear ODE."""
