@@ -1,0 +1,130 @@
+"""Malformed and stale messages are rejected and counted; the loop keeps running."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from etilc_msgs_py import names
+from etilc_msgs_py.convert import effort_command, joint_state, stamp_to_ns
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS
+from tests.ros.conftest import Procs, node
+
+JOINTS = ["joint1", "joint2"]
+
+
+class Probe:
+    """A node of the test's own, in a private context on the test's domain."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node("probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.states: list[JointState] = []
+        self.commands: list[JointState] = []
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(JointState, names.JOINT_STATES, self.states.append, LOOP_QOS)
+        self.node.create_subscription(JointState, names.EFFORT_COMMAND, self.commands.append, LOOP_QOS)
+        self.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for s in msg.status:
+            self.diagnostics[s.name] = {kv.key: kv.value for kv in s.values}
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float = 15.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            if condition():
+                return True
+        return False
+
+    def call(self, service: str) -> Trigger.Response:
+        client = self.node.create_client(Trigger, service)
+        assert client.wait_for_service(timeout_sec=15.0), service
+        future = client.call_async(Trigger.Request())
+        self.executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert future.done(), service
+        return future.result()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def probe(domain_id: int) -> Iterator[Probe]:
+    p = Probe(domain_id)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def counts(probe: Probe, node_name: str) -> dict[str, int]:
+    return {k: int(v) for k, v in probe.diagnostics.get(node_name, {}).items()}
+
+
+def test_simulator_rejects_bad_commands(procs: Procs, probe: Probe) -> None:
+    procs.start(*node("sim", "-p", "etilc_sim:mode:=lockstep"))
+    pub = probe.node.create_publisher(JointState, names.EFFORT_COMMAND, LOOP_QOS)
+    assert probe.spin_until(lambda: bool(probe.states) and pub.get_subscription_count() > 0)
+    held = stamp_to_ns(probe.states[-1].header.stamp)
+
+    bad = [
+        effort_command(held, ["joint1", "elbow"], [0.0, 0.0]),  # wrong names
+        effort_command(held, JOINTS, [0.0]),  # wrong length
+        effort_command(held, JOINTS, [math.nan, 0.0]),  # NaN
+        effort_command(held - 1_000_000, JOINTS, [0.0, 0.0]),  # an old state's stamp
+        effort_command(held + 5_000_000, JOINTS, [0.0, 0.0]),  # a state not yet published
+    ]
+    bad[1].effort = [0.0]
+    for msg in bad:
+        pub.publish(msg)
+    expected = {"rejected.wrong_joint_names": 1, "rejected.wrong_length": 1, "rejected.non_finite": 1,
+                "rejected.stale_stamp": 1, "rejected.unexpected": 1}
+    assert probe.spin_until(lambda: counts(probe, names.SIM_NODE) == expected), probe.diagnostics
+    stamps = {stamp_to_ns(s.header.stamp) for s in probe.states}
+    assert stamps == {held}  # nothing moved the arm
+
+    # The loop still runs: a good command answering the held state advances one sample.
+    pub.publish(effort_command(held, JOINTS, [0.1, -0.1]))
+    assert probe.spin_until(lambda: stamp_to_ns(probe.states[-1].header.stamp) == held + 1_000_000)
+    assert list(probe.states[-1].effort) == [0.1, -0.1]
+
+
+def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
+    procs.start(*node("controller"))
+    pub = probe.node.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
+    assert probe.call(names.CONTROLLER_START).success
+    assert probe.spin_until(lambda: pub.get_subscription_count() > 0)
+    t0 = 5_000_000_000
+    q, dq = [1.05, 0.85], [0.01, 0.02]
+    wrong_names = joint_state(t0, ["joint2", "joint3"], q, dq)
+    wrong_length = joint_state(t0, JOINTS, q, dq)
+    wrong_length.velocity = [0.0]
+    not_finite = joint_state(t0, JOINTS, [math.inf, 0.8], dq)
+    for msg in (wrong_names, wrong_length, not_finite):
+        pub.publish(msg)
+    pub.publish(joint_state(t0, JOINTS, q, dq))  # sample 0 of the iteration
+    assert probe.spin_until(lambda: len(probe.commands) == 1)
+    assert stamp_to_ns(probe.commands[0].header.stamp) == t0
+    assert all(math.isfinite(v) for v in probe.commands[0].effort)
+    pub.publish(joint_state(t0, JOINTS, q, dq))  # the same sample again
+    pub.publish(joint_state(t0 + 1_000_000, JOINTS, q, dq))  # sample 1
+    assert probe.spin_until(lambda: len(probe.commands) == 2)
+    assert stamp_to_ns(probe.commands[1].header.stamp) == t0 + 1_000_000
+    expected = {"rejected.wrong_joint_names": 1, "rejected.wrong_length": 1, "rejected.non_finite": 1,
+                "rejected.stale_stamp": 1}
+    assert probe.spin_until(lambda: counts(probe, names.CONTROLLER_NODE) == expected), probe.diagnostics
