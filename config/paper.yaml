@@ -16,6 +16,8 @@
     reference:                     # q_d = [0.8 cos t, 0.5 cos(pi t / 2)]
       amplitude_rad: [0.8, 0.5]
       angular_rate_radps: [1.0, 1.5707963267948966]
+    abort:
+      max_tau_nm: 10000.0    # the controller stops (zero effort) past this; the trial aborts
 
 etilc_sim:
   ros__parameters:
@@ -53,7 +55,7 @@ etilc_trial_manager:
   ros__parameters:
     iterations: 20
     seed: 0
-    abort: {max_j_rad: 50.0, max_tau_nm: 10000.0}
+    abort: {max_j_rad: 50.0}
     timeout_s: 10.0
 
 etilc_launcher:

@@ -102,12 +102,23 @@ def state_from_joint_state(msg: JointState, joint_names: Sequence[str]) -> State
     )
 
 
+def set_stamp(stamp: Time, ns: int) -> None:
+    """Write `ns` into an existing Time (the 1 kHz publishers reuse their messages)."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
 def joint_state(
-    stamp_ns: int, joint_names: Sequence[str], q: np.ndarray, dq: np.ndarray, effort: np.ndarray | None = None
+    stamp_ns: int,
+    joint_names: Sequence[str],
+    q: np.ndarray,
+    dq: np.ndarray,
+    effort: np.ndarray | None = None,
+    *,
+    reuse: JointState | None = None,
 ) -> JointState:
-    msg = JointState()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.name = list(joint_names)
+    """The state message; `reuse` fills a message made before (names kept) instead of a new one."""
+    msg = reuse if reuse is not None else JointState(name=list(joint_names))
+    set_stamp(msg.header.stamp, stamp_ns)
     msg.position = [float(x) for x in q]
     msg.velocity = [float(x) for x in dq]
     msg.effort = [] if effort is None else [float(x) for x in effort]
@@ -123,11 +134,12 @@ class EffortCommand:
     effort: np.ndarray
 
 
-def effort_command(stamp_ns: int, joint_names: Sequence[str], effort: np.ndarray) -> JointState:
+def effort_command(
+    stamp_ns: int, joint_names: Sequence[str], effort: np.ndarray, *, reuse: JointState | None = None
+) -> JointState:
     """The stamped command: a JointState with names and efforts only, stamp of the state."""
-    msg = JointState()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.name = list(joint_names)
+    msg = reuse if reuse is not None else JointState(name=list(joint_names))
+    set_stamp(msg.header.stamp, stamp_ns)
     msg.effort = [float(x) for x in effort]
     return msg
 

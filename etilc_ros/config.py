@@ -53,6 +53,7 @@ class SharedConfig:
     reference: CosineReference
     command_stamped: bool = True
     command_topic: str = "/etilc/effort_command"
+    max_tau_nm: float = 1.0e4
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,6 @@ class TrialConfig:
     iterations: int
     seed: int
     max_j_rad: float
-    max_tau_nm: float
     timeout_s: float
 
 
@@ -139,6 +139,7 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
     return SharedConfig(
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
         command_stamped=bool(values["command.stamped"]), command_topic=str(values["command.topic"]),
+        max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
     )
 
 
@@ -202,7 +203,6 @@ def build_trial(values: dict[str, ParamValue]) -> TrialConfig:
         iterations=int(values["iterations"]),  # type: ignore[arg-type]
         seed=int(values["seed"]),  # type: ignore[arg-type]
         max_j_rad=float(values["abort.max_j_rad"]),  # type: ignore[arg-type]
-        max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
         timeout_s=float(values["timeout_s"]),  # type: ignore[arg-type]
     )
 

@@ -110,8 +110,8 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("joint_names", "str[]", ["joint1", "joint2"], "Joint names, in the order of every vector"),
     _f("trial.period_s", 5.0, "Trial length T (s)", 0.0, 3600.0, low_open=True),
     _f("trial.dt_s", 0.001, "Sample period of the control loop (s)", 0.0, 0.1, low_open=True),
-    _f("trial.t_eps_s", 0.6, "t_eps: end of the desired error trajectory, start of J_k (s); in (0, T)",
-       0.0, 3600.0, low_open=True, high_open=True),
+    # Its range (0, T) depends on trial.period_s: checked in etilc_ros.config.build_shared.
+    _f("trial.t_eps_s", 0.6, "t_eps: end of the desired error trajectory, start of J_k (s); in (0, T)"),
     _fa("robot.link_lengths_m", [1.0, 0.6], "Link lengths l1, l2 (m): kinematics known to every node",
         0.0, None, low_open=True),
     _f("robot.gravity_mps2", 0.0, "Gravity along -y (m/s^2); the paper's example has none", 0.0, 100.0),
@@ -120,6 +120,8 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
               "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
+    _f("abort.max_tau_nm", 1.0e4, "The controller commands zero and the trial aborts when |tau| exceeds "
+       "this (N m)", 0.0, None, low_open=True),
 )
 
 SIM_PARAMS: tuple[ParamSpec, ...] = (
@@ -182,7 +184,6 @@ TRIAL_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("iterations", "int", 20, "Iterations N of the trial", 1, 100000),
     ParamSpec("seed", "int", 0, "Seed of the random initial states", 0, 2**31 - 1),
     _f("abort.max_j_rad", 50.0, "Abort when J_k exceeds this (rad)", 0.0, None, low_open=True),
-    _f("abort.max_tau_nm", 1.0e4, "Abort when |tau| exceeds this (N m)", 0.0, None, low_open=True),
     _f("timeout_s", 10.0, "Abort when a node does not answer within this (s)", 0.0, None, low_open=True),
 )
 

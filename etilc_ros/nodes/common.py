@@ -14,6 +14,8 @@ from rclpy.parameter import Parameter
 
 from etilc_ros.params import ConfigError, ParamSpec, ParamValue
 
+DIAGNOSTICS_PERIOD_S = 0.5  # /diagnostics: rejection counters and liveness, per node
+
 _TYPES = {
     "float": Parameter.Type.DOUBLE,
     "int": Parameter.Type.INTEGER,

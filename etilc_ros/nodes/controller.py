@@ -36,7 +36,7 @@ from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
 from etilc_ros.metrics import IterationMetrics
-from etilc_ros.nodes.common import declare_table, run_nodes, steady_clock
+from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
 
 IDLE, ARMED, RUNNING = "idle", "armed", "running"
@@ -63,6 +63,7 @@ class ControllerNode(Node):
         if self.checkpoint_dir is not None:
             self.resume_from_checkpoint()
 
+        self.command_msg = JointState(name=self.joint_names)  # reused every sample
         if self.shared.command_stamped:
             self.command_pub = self.create_publisher(JointState, self.shared.command_topic, LOOP_QOS)
         else:
@@ -72,7 +73,7 @@ class ControllerNode(Node):
         self.create_subscription(JointState, names.JOINT_STATES, self.on_joint_state, LOOP_QOS)
         self.create_service(Trigger, names.CONTROLLER_START, self.on_start)
         self.create_service(Trigger, names.CONTROLLER_ABORT, self.on_abort)
-        self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
         self.get_logger().info(f"law {self.law.name} ready at iteration {self.law.iteration}")
 
     # -- memory ----------------------------------------------------------------------------
@@ -104,6 +105,13 @@ class ControllerNode(Node):
         response.message = f"aborted ({was}); zero effort commanded"
         return response
 
+    def fail(self, reason: str) -> None:
+        """Stop the iteration on an unsafe torque: zero effort, and a result saying why."""
+        k = self.law.iteration
+        self.abort(reason)
+        values = {"k": k, "law": self.law.name, "status": "aborted", "reason": reason}
+        self.result_pub.publish(status(names.CONTROLLER_NODE, f"iteration {k} aborted: {reason}", values, 2))
+
     def abort(self, reason: str) -> None:
         if self.law.active:
             self.law.abort_iteration()
@@ -114,7 +122,7 @@ class ControllerNode(Node):
     # -- the loop --------------------------------------------------------------------------
     def publish_command(self, stamp_ns: int, tau: np.ndarray) -> None:
         if self.shared.command_stamped:
-            self.command_pub.publish(effort_command(stamp_ns, self.joint_names, tau))
+            self.command_pub.publish(effort_command(stamp_ns, self.joint_names, tau, reuse=self.command_msg))
         else:
             self.command_pub.publish(forward_command(tau))
 
@@ -138,10 +146,15 @@ class ControllerNode(Node):
             tau = self.law.update(j * self.dt, self.dt, sample.q, sample.dq)
             if not np.all(np.isfinite(tau)):
                 raise RejectedMessage(NON_FINITE, f"law gave a non-finite torque at sample {j}")
+            peak = float(np.max(np.abs(tau)))
+            if peak > self.shared.max_tau_nm:
+                self.last_stamp_ns = sample.stamp_ns
+                self.fail(f"|tau| = {peak:.6g} N m at sample {j} exceeds abort.max_tau_nm = {self.shared.max_tau_nm:g}")
+                return
         except RejectedMessage as err:
             self.rejections.reject("joint state", err)
-            if err.reason == NON_FINITE and self.phase == RUNNING:
-                self.abort(str(err))
+            if err.reason == NON_FINITE and self.phase == RUNNING and "law gave" in err.detail:
+                self.fail(err.detail)
             return
         except LawError as err:
             self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, str(err)))
@@ -163,6 +176,7 @@ class ControllerNode(Node):
         values = {
             "k": k,
             "law": self.law.name,
+            "status": "done",
             "J": self.metrics.j_k,
             "max_abs_tau": self.metrics.max_abs_tau,
             "samples": self.metrics.samples,
@@ -176,7 +190,8 @@ class ControllerNode(Node):
         msg = DiagnosticArray()
         msg.header.stamp = ns_to_stamp(self.last_stamp_ns)
         counts = {f"rejected.{k}": v for k, v in sorted(self.rejections.counts.items())}
-        msg.status = [status(names.CONTROLLER_NODE, f"{self.phase}, iteration {self.law.iteration}", counts)]
+        values = {"phase": self.phase, "iteration": self.law.iteration, "sample": self.last_j, **counts}
+        msg.status = [status(names.CONTROLLER_NODE, f"{self.phase}, iteration {self.law.iteration}", values)]
         self.diag_pub.publish(msg)
 
 

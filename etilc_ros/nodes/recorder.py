@@ -16,10 +16,11 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 
 from etilc_msgs_py import names
@@ -30,11 +31,33 @@ from etilc_ros.recording.topics import DEEP_QUEUE, TopicSpec, offered_qos, parse
 READY_LINE = "etilc_recorder: recording"
 
 
+class _PolledGroup(CallbackGroup):
+    """Keeps the recorder's subscriptions out of every rclpy executor's wait set: the node
+    drains them itself from one timer, so the executor wakes every `poll_period_s` instead
+    of once per message (~10x less CPU at 2-3 kHz; see docs/recording.md)."""
+
+    def can_execute(self, entity: object) -> bool:
+        return False
+
+    def beginning_execution(self, entity: object) -> bool:
+        return False
+
+    def ending_execution(self, entity: object) -> None:
+        pass
+
+
+def _never_called(_msg: object) -> None:  # pragma: no cover - the subscriptions are polled
+    raise AssertionError("recorder subscriptions are drained by the poll timer")
+
+
 class RecorderNode(Node):
     """Subscribes to `topics` as serialized messages and writes them into the bag at `out`.
 
     The bag directory is created at construction (an existing one is refused with
-    `RecorderError`); call `close()` (or `destroy_node()`) to finish it.
+    `RecorderError`); `close()` (or `destroy_node()`) finishes it. Spin it in any of rclpy's
+    Python executors (single- or multi-threaded, alone or with other nodes): its only callback
+    is the poll timer, which takes the queued messages of every topic, orders them by receive
+    time and hands them to the writer thread.
     """
 
     def __init__(
@@ -47,10 +70,14 @@ class RecorderNode(Node):
         split_grace_s: float = 0.5,
         max_part_s: float = 60.0,
         depth: int = DEEP_QUEUE,
+        poll_period_s: float = 0.01,
         fsync: bool = True,
+        threaded: bool = True,
         **node_kwargs: Any,
     ) -> None:
         specs = parse_topics(topics)  # validate before touching the disk or the graph
+        for spec in specs:
+            spec.msg_class()
         writer = SplitBagWriter(
             out, storage=storage, fsync=fsync,
             custom_data={"etilc.recorder": names.RECORDER_NODE, "etilc.split": "iteration_report"},
@@ -60,7 +87,7 @@ class RecorderNode(Node):
         self.specs = specs
         self.recorder = BagRecorder(
             writer, split_topic=split_topic, split_grace_s=split_grace_s, max_part_s=max_part_s,
-            log=self.get_logger().error,
+            log=self.get_logger().error, threaded=threaded,
         )
         try:
             self.recorder.start()
@@ -68,48 +95,68 @@ class RecorderNode(Node):
             super().destroy_node()
             raise
         self.sequence_gaps: dict[str, int] = {s.name: 0 for s in specs}
-        self._subscriptions_by_topic = {}
-        for spec in specs:
-            self._subscriptions_by_topic[spec.name] = self.create_subscription(
-                spec.msg_class(), spec.name, self._callback(spec), spec.subscription_qos(depth), raw=True
-            )
-        self._health = self.create_timer(0.5, self._check_health)
+        self._last_seq: dict[str, int] = {s.name: 0 for s in specs}
+        self._declared: set[str] = set()
+        self._group = _PolledGroup()
+        self._subs = [
+            (spec, self.create_subscription(spec.msg_class(), spec.name, _never_called, spec.subscription_qos(depth),
+                                            raw=True, callback_group=self._group))
+            for spec in specs
+        ]
         self._closed = False
+        self._poll_timer = self.create_timer(poll_period_s, self.poll)
         self.get_logger().info(
             f"recording {len(specs)} topics to {self.out} ({storage}): {', '.join(s.name for s in specs)}"
         )
 
-    def _callback(self, spec: TopicSpec) -> Callable[[bytes, dict], None]:
-        topic = spec.name
-        put = self.recorder.put
-        declared = False
-        last_seq = 0
-        gaps = self.sequence_gaps
+    def poll(self) -> int:
+        """Take every queued message of every topic; returns how many were taken."""
+        if self._closed:
+            return 0
+        if self.recorder.error is not None:
+            self.get_logger().error(f"stopping: {self.recorder.error}")
+            self.close()
+            raise SystemExit(1)
+        batch: list[tuple[int, int, str, bytes]] = []
         time_ns = time.time_ns
-
-        def on_message(data: bytes, info: dict) -> None:
-            nonlocal declared, last_seq
-            if not declared:
-                self._declare(spec)
-                declared = True
-            seq = info.get("publication_sequence_number") or 0
-            if seq and last_seq and seq > last_seq + 1:
-                gaps[topic] += seq - last_seq - 1
-            last_seq = seq
-            put(topic, info.get("received_timestamp") or time_ns(), data)
-
-        return on_message
+        order = 0
+        for spec, sub in self._subs:
+            topic = spec.name
+            taken = 0
+            last_seq = self._last_seq[topic]
+            gaps = 0
+            with sub.handle:
+                take = sub.handle.take_message
+                while True:
+                    got = take(sub.msg_type, True)
+                    if got is None:
+                        break
+                    data, info = got
+                    seq = info.get("publication_sequence_number") or 0
+                    if seq and last_seq and seq > last_seq + 1:
+                        gaps += seq - last_seq - 1
+                    last_seq = seq
+                    batch.append((info.get("received_timestamp") or time_ns(), order, topic, data))
+                    order += 1
+                    taken += 1
+            if taken:
+                self._last_seq[topic] = last_seq
+                if gaps:
+                    self.sequence_gaps[topic] += gaps
+                if topic not in self._declared:
+                    self._declare(spec)
+        if batch:
+            batch.sort()
+            self.recorder.put_batch([(topic, t, data) for t, _, topic, data in batch])
+        else:
+            self.recorder.poll()
+        return len(batch)
 
     def _declare(self, spec: TopicSpec) -> None:
         """Fix the topic's offered QoS for the whole bag: the publishers' own, from the graph."""
         profiles = [p.qos_profile for p in self.get_publishers_info_by_topic(spec.name)]
         self.recorder.declare(spec.name, spec.type_name, offered_qos(profiles or [spec.contract_qos]))
-
-    def _check_health(self) -> None:
-        if self.recorder.error is not None and not self._closed:
-            self.get_logger().error(f"stopping: {self.recorder.error}")
-            self.close()
-            raise SystemExit(1)
+        self._declared.add(spec.name)
 
     @property
     def stats(self) -> dict[str, int]:
@@ -122,14 +169,18 @@ class RecorderNode(Node):
         self.recorder.request_split()
 
     def close(self) -> None:
-        """Stop taking messages, write what is queued, finish the bag; idempotent."""
+        """Take what is still queued, finish the bag, drop the subscriptions; idempotent."""
         if self._closed:
             return
-        self._closed = True
-        for sub in self._subscriptions_by_topic.values():
-            self.destroy_subscription(sub)
-        self._subscriptions_by_topic.clear()
-        self.recorder.stop()
+        try:
+            if self.context.ok():
+                self.poll()
+        finally:
+            self._closed = True
+            self.recorder.stop()
+            for _, sub in self._subs:
+                self.destroy_subscription(sub)
+            self._subs = []
 
     def destroy_node(self) -> None:
         try:

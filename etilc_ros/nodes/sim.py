@@ -37,12 +37,13 @@ from etilc_msgs_py.convert import (
     command_from_joint_state,
     joint_state,
     ns_to_stamp,
+    set_stamp,
     status,
 )
 from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
 from etilc_ros.metrics import LoopStatistics
-from etilc_ros.nodes.common import declare_table, run_nodes, steady_clock, steady_clock
+from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
 from etilc_sim.simulation import ArmSimulation
 
@@ -80,6 +81,8 @@ class SimNode(Node):
         q0, dq0 = self.config.initial_state.draw(0, 0)
         self.sim.reset(q0, dq0, self.config.disturbance.phases(0, 0))
 
+        self.state_msg = JointState(name=self.joint_names)  # reused: one message object per topic
+        self.clock_msg = Clock()
         self.state_pub = self.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
         self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
@@ -96,7 +99,7 @@ class SimNode(Node):
             self.stamp_ns = self.base_ns
             self.tick_index = 0
             self.create_timer(self.shared.grid.dt_s, self.on_tick)
-        self.create_timer(1.0, self.publish_diagnostics, clock=steady_clock())
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
         self.reset_stamp_ns = self.stamp_ns
         self.publish_state()
         self.get_logger().info(
@@ -107,15 +110,18 @@ class SimNode(Node):
     # -- publishing ------------------------------------------------------------------------
     def publish_state(self) -> None:
         if self.clock_pub is not None:
-            self.clock_pub.publish(Clock(clock=ns_to_stamp(self.stamp_ns)))
+            set_stamp(self.clock_msg.clock, self.stamp_ns)
+            self.clock_pub.publish(self.clock_msg)
+        msg = joint_state(self.stamp_ns, self.joint_names, self.sim.q, self.sim.dq, self.applied, reuse=self.state_msg)
         self.published_at.append((self.stamp_ns, time.monotonic()))
-        self.state_pub.publish(joint_state(self.stamp_ns, self.joint_names, self.sim.q, self.sim.dq, self.applied))
+        self.state_pub.publish(msg)
 
     def publish_diagnostics(self) -> None:
         msg = DiagnosticArray()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
         counts = {f"rejected.{k}": v for k, v in sorted(self.rejections.counts.items())}
-        msg.status = [status(names.SIM_NODE, f"{self.phase}, {self.rejections.total} rejected", counts)]
+        values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "trials": self.trials, **counts}
+        msg.status = [status(names.SIM_NODE, f"{self.phase}, {self.rejections.total} rejected", values)]
         self.diag_pub.publish(msg)
 
     def finish_trial(self) -> None:

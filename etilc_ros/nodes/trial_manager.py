@@ -5,8 +5,10 @@ call `/etilc_sim/reset`, wait until `/joint_states` shows the new initial state,
 `/etilc_controller/start_iteration`, then wait for the controller's result and the
 simulator's loop statistics, merge them into `/etilc/iteration_report`, and go on.
 
-It aborts (controller abort: zero effort; the arm's watchdog does the rest) when J_k or |tau|
-pass `abort.*`, or when a node does not answer within `timeout_s`, and says why on
+It aborts (controller abort: zero effort; the arm's watchdog does the rest) when J_k passes
+`abort.max_j_rad`, when the controller stopped an iteration for |tau| past `abort.max_tau_nm`
+(checked where the torque is computed, every sample), or when a node shows no progress on
+`/diagnostics` or does not answer a request within `timeout_s`; it says why on
 `/etilc/trial_status`. Nothing here blocks: a 100 Hz timer advances the state machine.
 """
 
@@ -14,22 +16,21 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import RejectedMessage, parse_number, state_from_joint_state, status, status_values
-from etilc_msgs_py.qos import LOOP_QOS, REPORT_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_trial
 from etilc_ros.nodes.common import declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
@@ -55,9 +56,6 @@ class IterationState:
     q0: np.ndarray | None = None
     result: dict[str, str] | None = None
     loop: dict[str, str] | None = None
-    last_state: float = 0.0
-    last_command: float = 0.0
-    extra: dict[str, object] = field(default_factory=dict)
 
 
 class TrialManagerNode(Node):
@@ -80,13 +78,11 @@ class TrialManagerNode(Node):
         self.abort_client = self.create_client(Trigger, names.CONTROLLER_ABORT)
         self.report_pub = self.create_publisher(DiagnosticStatus, names.ITERATION_REPORT, REPORT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TRIAL_STATUS, REPORT_QOS)
-        self.create_subscription(JointState, names.JOINT_STATES, self.on_joint_state, LOOP_QOS)
+        self.state_sub = None  # /joint_states, only while waiting for a reset state
         self.create_subscription(DiagnosticStatus, names.CONTROLLER_RESULT, self.on_result, REPORT_QOS)
         self.create_subscription(DiagnosticStatus, names.SIM_LOOP_STATS, self.on_loop_stats, REPORT_QOS)
-        if self.shared.command_stamped:
-            self.create_subscription(JointState, self.shared.command_topic, self.on_command, LOOP_QOS)
-        else:
-            self.create_subscription(Float64MultiArray, self.shared.command_topic, self.on_forward_command, LOOP_QOS)
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
+        self.health: dict[str, tuple[float, str]] = {}  # node -> (last heard, progress marker)
         self.create_service(Trigger, names.TRIAL_START, self.on_start_trial)
         self.create_service(Trigger, names.TRIAL_ABORT, self.on_abort_trial)
         self.create_timer(0.01, self.on_timer, clock=steady_clock())
@@ -126,6 +122,8 @@ class TrialManagerNode(Node):
 
     def begin_iteration(self, k: int) -> None:
         self.iteration = IterationState(k=k, started=time.monotonic())
+        now = time.monotonic()
+        self.health = {node: (now, "") for node in (names.SIM_NODE, names.CONTROLLER_NODE)}
         self.publish_status(OK, f"iteration {k + 1}/{self.config.iterations}: resetting")
         params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
                   Parameter("reset.iteration", value=k)]
@@ -151,11 +149,13 @@ class TrialManagerNode(Node):
         self.iteration.q0 = np.array([float(v) for v in match.group(1).split(",")])
         self.waiting_for_state = True
         self.state_deadline = time.monotonic() + self.config.timeout_s
+        if self.state_sub is None:
+            self.state_sub = self.create_subscription(JointState, names.JOINT_STATES, self.on_joint_state, LOOP_QOS)
 
     def arm_reports_initial_state(self) -> None:
         assert self.iteration is not None
         self.waiting_for_state = False
-        self.iteration.last_state = self.iteration.last_command = time.monotonic()
+        self.drop_state_subscription()
         self.request(self.start_client.call_async(Trigger.Request()), names.CONTROLLER_START, self.after_start)
 
     def after_start(self, answer: object) -> None:
@@ -163,8 +163,6 @@ class TrialManagerNode(Node):
             self.abort(f"{names.CONTROLLER_START} failed: {answer.message}")  # type: ignore[attr-defined]
             return
         assert self.iteration is not None
-        now = time.monotonic()
-        self.iteration.last_state = self.iteration.last_command = now
         self.publish_status(OK, f"iteration {self.iteration.k + 1}/{self.config.iterations}: running")
 
     def finish_iteration(self) -> None:
@@ -193,39 +191,45 @@ class TrialManagerNode(Node):
         self.state = "aborted"
         self.pending = None
         self.waiting_for_state = False
+        self.drop_state_subscription()
         self.abort_client.call_async(Trigger.Request())
         self.get_logger().error(f"trial aborted: {reason}")
         self.publish_status(ERROR, f"aborted: {reason}", reason=reason)
 
     # -- inputs ----------------------------------------------------------------------------
+    def drop_state_subscription(self) -> None:
+        if self.state_sub is not None:
+            self.destroy_subscription(self.state_sub)
+            self.state_sub = None
+
     def on_joint_state(self, msg: JointState) -> None:
+        if not (self.waiting_for_state and self.iteration is not None and self.iteration.q0 is not None):
+            return
         try:
             sample = state_from_joint_state(msg, self.joint_names)
         except RejectedMessage:
             return
-        if self.iteration is not None:
-            self.iteration.last_state = time.monotonic()
-        if self.waiting_for_state and self.iteration is not None and self.iteration.q0 is not None:
-            if np.allclose(sample.q, self.iteration.q0, rtol=0.0, atol=1e-12):
-                self.arm_reports_initial_state()
+        if np.allclose(sample.q, self.iteration.q0, rtol=0.0, atol=1e-12):
+            self.arm_reports_initial_state()
 
-    def check_torque(self, effort: Sequence[float]) -> None:
-        if self.state != "running" or self.iteration is None:
-            return
-        self.iteration.last_command = time.monotonic()
-        peak = max((abs(v) for v in effort), default=0.0)
-        if not peak <= self.config.max_tau_nm:
-            self.abort(f"|tau| = {peak:.6g} N m exceeds abort.max_tau_nm = {self.config.max_tau_nm:g}")
-
-    def on_command(self, msg: JointState) -> None:
-        self.check_torque(msg.effort)
-
-    def on_forward_command(self, msg: Float64MultiArray) -> None:
-        self.check_torque(msg.data)
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Liveness: each node's /diagnostics, with a marker that moves while it works."""
+        now = time.monotonic()
+        for s in msg.status:
+            if s.name in (names.SIM_NODE, names.CONTROLLER_NODE):
+                values = status_values(s)
+                marker = values.get("stamp_ns", values.get("sample", ""))
+                last = self.health.get(s.name)
+                if last is None or last[1] != marker:
+                    self.health[s.name] = (now, marker)
 
     def on_result(self, msg: DiagnosticStatus) -> None:
         if self.state == "running" and self.iteration is not None and self.pending is None:
-            self.iteration.result = status_values(msg)
+            values = status_values(msg)
+            if values.get("status") == "aborted":
+                self.abort(f"{names.CONTROLLER_NODE}: {values.get('reason', msg.message)}")
+                return
+            self.iteration.result = values
             self.maybe_finish()
 
     def on_loop_stats(self, msg: DiagnosticStatus) -> None:
@@ -259,13 +263,14 @@ class TrialManagerNode(Node):
             if now > self.state_deadline:
                 self.abort(f"the arm did not report its new initial state within {self.config.timeout_s:g} s")
             return
-        it = self.iteration
-        if it is None:
+        if self.iteration is None or self.waiting_for_state:
             return
-        if it.loop is None and now - it.last_state > self.config.timeout_s:
-            self.abort(f"no {names.JOINT_STATES} for {self.config.timeout_s:g} s: {names.SIM_NODE} stopped answering")
-        elif it.result is None and now - it.last_command > self.config.timeout_s:
-            self.abort(f"no effort command for {self.config.timeout_s:g} s: {names.CONTROLLER_NODE} stopped answering")
+        for node in (names.SIM_NODE, names.CONTROLLER_NODE):
+            heard = self.health.get(node)
+            if heard is None or now - heard[0] > self.config.timeout_s:
+                self.abort(f"{node} stopped answering: no progress on {names.DIAGNOSTICS} for "
+                           f"{self.config.timeout_s:g} s")
+                return
 
 
 def parse_report(values: dict[str, str]) -> dict[str, object]:

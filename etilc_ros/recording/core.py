@@ -32,6 +32,7 @@ _DECLARE = 0
 _MESSAGE = 1
 _SPLIT = 2
 _STOP = 3
+_BATCH = 4
 
 
 @dataclass
@@ -56,6 +57,7 @@ class BagRecorder:
         max_part_s: float = 60.0,
         log: Callable[[str], None] = print,
         clock: Callable[[], float] = time.monotonic,
+        threaded: bool = True,
     ) -> None:
         self.writer = writer
         self.split_topic = split_topic
@@ -64,6 +66,7 @@ class BagRecorder:
         self.max_part_s = max_part_s
         self.log = log
         self.clock = clock
+        self.threaded = threaded
         self.stats = RecorderStats()
         self._queue: queue.SimpleQueue[tuple] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
@@ -75,24 +78,55 @@ class BagRecorder:
     # -- any thread -------------------------------------------------------------------------
     def start(self) -> None:
         self.writer.open()
-        self._thread = threading.Thread(target=self._run, name="etilc_recorder_writer", daemon=True)
-        self._thread.start()
+        if self.threaded:
+            self._thread = threading.Thread(target=self._run, name="etilc_recorder_writer", daemon=True)
+            self._thread.start()
 
     def declare(self, topic: str, msgtype: str, offered_qos: list[Qos]) -> None:
-        self._queue.put((_DECLARE, topic, msgtype, offered_qos))
+        if self.threaded:
+            self._queue.put((_DECLARE, topic, msgtype, offered_qos))
+        else:
+            self.writer.add_topic(topic, msgtype, offered_qos)
 
     def put(self, topic: str, t_ns: int, data: bytes) -> None:
-        self._queue.put((_MESSAGE, topic, t_ns, data))
         self.stats.received += 1
+        if self.threaded:
+            self._queue.put((_MESSAGE, topic, t_ns, data))
+        else:
+            self._message(topic, t_ns, data)
+            self._check_timers()
+
+    def put_batch(self, items: list[tuple[str, int, bytes]]) -> None:
+        """Several `(topic, t_ns, data)` in arrival order, as one queue entry."""
+        if not items:
+            return
+        self.stats.received += len(items)
+        if self.threaded:
+            self._queue.put((_BATCH, items))
+        else:
+            for topic, t_ns, data in items:
+                self._message(topic, t_ns, data)
+            self._check_timers()
+
+    def poll(self) -> None:
+        """Inline mode: apply the timed split rules (call it periodically)."""
+        if not self.threaded and not self._stopped:
+            self._check_timers()
 
     def request_split(self) -> None:
-        self._queue.put((_SPLIT,))
+        if self.threaded:
+            self._queue.put((_SPLIT,))
+        else:
+            self._split()
 
     def stop(self, timeout_s: float = 30.0) -> None:
         """Write everything queued, close the bag; idempotent."""
         if self._stopped:
             return
         self._stopped = True
+        if not self.threaded:
+            self.writer.close()
+            return
         if self._thread is None:
             return
         self._queue.put((_STOP,))
@@ -135,11 +169,13 @@ class BagRecorder:
                 self._check_timers()
                 continue
             kind = item[0]
-            if kind == _MESSAGE:
+            if kind == _BATCH:
+                for topic, t_ns, data in item[1]:
+                    self._message(topic, t_ns, data)
+                self._note_queue()
+            elif kind == _MESSAGE:
                 self._message(item[1], item[2], item[3])
-                depth = self._queue.qsize()
-                if depth > self.stats.max_queue:
-                    self.stats.max_queue = depth
+                self._note_queue()
             elif kind == _DECLARE:
                 self.writer.add_topic(item[1], item[2], item[3])
             elif kind == _SPLIT:
@@ -147,6 +183,11 @@ class BagRecorder:
             elif kind == _STOP:
                 return
             self._check_timers()
+
+    def _note_queue(self) -> None:
+        depth = self._queue.qsize()
+        if depth > self.stats.max_queue:
+            self.stats.max_queue = depth
 
     def _timeout(self) -> float | None:
         deadlines = []

@@ -82,6 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--samples", type=int, default=500, help="states per iteration")
     parser.add_argument("--rate", type=float, default=1000.0, help="states per second (0: as fast as possible)")
+    parser.add_argument("--dt", type=float, default=0.001, help="stamp step of the states, s (trial time)")
     parser.add_argument("--law", default="etilc")
     parser.add_argument("--hold", action="store_true", help="stop in the middle of the last iteration and wait")
     parser.add_argument("--subscribers", type=int, default=1, help="matched subscriptions to wait for")
@@ -111,7 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     published = 0
     start = time.monotonic()
     for k in range(args.iterations):
-        samples = iteration_samples(k, args.samples)
+        samples = iteration_samples(k, args.samples, args.dt)
         last = k == args.iterations - 1
         if args.hold and last:
             samples = samples[: len(samples) // 2]
