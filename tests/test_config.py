@@ -157,7 +157,7 @@ ERRORS = [
     ),
     pytest.param(
         section("/**", "trial:\n  t_eps_s: 0.0"),
-        r"/\*\*: trial\.t_eps_s must be in \(0, 3600\), got 0\.0",
+        r"/\*\*: trial\.t_eps_s must be in \(0, trial\.period_s=5\), got 0",
         id="t_eps = 0",
     ),
     pytest.param(
