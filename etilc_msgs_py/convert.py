@@ -66,7 +66,7 @@ def ns_to_stamp(ns: int) -> Time:
 # -- joint vectors ----------------------------------------------------------------------
 def _order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
     """Indices taking `names` into the `expected` order; None when already in order."""
-    if list(names) == list(expected):
+    if names == expected or list(names) == list(expected):
         return None
     if len(names) != len(expected) or set(names) != set(expected) or len(set(names)) != len(names):
         raise RejectedMessage(WRONG_NAMES, f"joints {list(names)}, expected {list(expected)}")
@@ -76,12 +76,11 @@ def _order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
 def _vector(values: Sequence[float], n: int, what: str, order: list[int] | None) -> np.ndarray:
     if len(values) != n:
         raise RejectedMessage(WRONG_LENGTH, f"{what} has {len(values)} values for {n} joints")
-    v = np.asarray(values, dtype=float)
-    if order is not None:
-        v = v[order]
-    if not np.all(np.isfinite(v)):
-        raise RejectedMessage(NON_FINITE, f"{what} is not finite: {v.tolist()}")
-    return v
+    v = [float(x) for x in values] if order is None else [float(values[i]) for i in order]
+    for x in v:  # a Python loop beats numpy's call overhead for a handful of joints
+        if not math.isfinite(x):
+            raise RejectedMessage(NON_FINITE, f"{what} is not finite: {v}")
+    return np.array(v)
 
 
 @dataclass(frozen=True)

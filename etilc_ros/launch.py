@@ -30,7 +30,8 @@ NODE_MODULES = {
     "etilc_controller": "etilc_ros.nodes.controller",
     "etilc_trial_manager": "etilc_ros.nodes.trial_manager",
 }
-STARTUP_TIMEOUT_S = 30.0
+REALTIME_NODES = ("etilc_sim", "etilc_controller")  # the 1 kHz loop: SCHED_FIFO when allowed
+DEFAULT_RT_PRIORITY = 40
 EXIT_OK, EXIT_ERROR, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 3, 130
 
 
@@ -50,6 +51,7 @@ class LaunchOptions:
     record_dir: str | None = None
     domain_id: int | None = None
     quiet: bool = False
+    rt_priority: int = DEFAULT_RT_PRIORITY
     extra_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -174,7 +176,8 @@ def run(options: LaunchOptions) -> int:
                 rclpy.try_shutdown()
         else:
             for name, module in NODE_MODULES.items():
-                processes.start(name, [sys.executable, "-m", module, *ros_args], {**os.environ}, run_dir)
+                own = ["--rt-priority", str(options.rt_priority)] if name in REALTIME_NODES else []
+                processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
             rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"])
             try:
                 monitor = MonitorNode(config, say=say, processes=processes)

@@ -55,6 +55,14 @@ class Iteration:
     report: dict[str, str] | None = None
     complete: bool = True
 
+    @property
+    def missing_states(self) -> int:
+        """Commanded stamps without a recorded state (e.g. a recorder that joined late)."""
+        if not self.t_cmd.size:
+            return 0
+        have = set(np.round(self.t * 1e9).astype(np.int64).tolist())
+        return sum(1 for t in np.round(self.t_cmd * 1e9).astype(np.int64).tolist() if t not in have)
+
     def j_from_states(self, reference: object, t_eps_s: float) -> float:
         mask = self.t >= t_eps_s - 1e-12
         if not np.any(mask):
@@ -208,7 +216,7 @@ def _iteration(k: int, cmds: list[tuple[int, int, np.ndarray]], states: list[tup
     st = [by_stamp[s] for s in sorted(by_stamp)]
     if not st:
         return None
-    t0 = st[0][0]
+    t0 = first  # the first command answers the state at t = 0, recorded or not
     cmds = sorted(cmds, key=lambda c: c[1])
     if report is not None and "k" in report:
         try:
@@ -370,22 +378,28 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
                   + (f" (+{partial} in progress, not plotted)" if partial else "")
                   + f"; iteration reports: {len(data.reports)}.", ""]
         lines.append("| k | J_k (rad) | J_k from bag (rad) | max abs tau (N m) | ticks | late | "
-                     "latency p50 (ms) | latency p99 (ms) | latency max (ms) |")
-        lines.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+                     "latency p50 (ms) | latency p99 (ms) | latency max (ms) | states / commands in bag |")
+        lines.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         rows = 0
+        notes: list[str] = []
         for it in done:
             r = it.report
             j_bag = it.j_from_states(shared.reference, shared.t_eps_s)
             lines.append(f"| {it.k} | {_cell(r, 'J')} | {j_bag:.6g} | {_cell(r, 'max_abs_tau')} | {_cell(r, 'ticks')} "
                          f"| {_cell(r, 'late')} | {_ms(r, 'latency_p50_s')} | {_ms(r, 'latency_p99_s')} "
-                         f"| {_ms(r, 'latency_max_s')} |")
+                         f"| {_ms(r, 'latency_max_s')} | {it.t.size} / {it.t_cmd.size} |")
             rows += 1
+            if it.missing_states:
+                notes.append(f"iteration {it.k}: {it.missing_states} commanded states are not in the bag "
+                             "(the recorder missed them); its J_k from bag and q~(0) are approximate.")
         if not rows:
             for i, r in enumerate(data.reports):
                 lines.append(f"| {_cell(r, 'k') if r.get('k') else i} | {_cell(r, 'J')} | - | {_cell(r, 'max_abs_tau')} "
                              f"| {_cell(r, 'ticks')} | {_cell(r, 'late')} | {_ms(r, 'latency_p50_s')} "
-                             f"| {_ms(r, 'latency_p99_s')} | {_ms(r, 'latency_max_s')} |")
+                             f"| {_ms(r, 'latency_p99_s')} | {_ms(r, 'latency_max_s')} | - |")
         lines.append("")
+        if notes:
+            lines += [f"Note: {n}" for n in notes] + [""]
         if figures.get(data.label):
             lines.append("Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figures[data.label]))
             lines.append("")

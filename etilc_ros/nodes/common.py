@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
+import gc
+import os
 import sys
 from typing import Callable, Iterable, Sequence
 
@@ -88,12 +91,48 @@ def make_executor() -> rclpy.executors.Executor:
     return EventsExecutor()
 
 
+def prepare_realtime(priority: int) -> str:
+    """Ask for SCHED_FIFO at `priority` (before rclpy starts its threads, which inherit it).
+
+    Real arm drivers and ros2_control loops run so; on this 2-core machine it halves the
+    tail of the 1 kHz round trip. Without the privilege the node runs as a normal process.
+    """
+    if priority <= 0:
+        return "normal scheduling"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as err:
+        return f"normal scheduling (SCHED_FIFO {priority} refused: {err})"
+    return f"SCHED_FIFO priority {priority}"
+
+
+def quiet_garbage_collector() -> None:
+    """Move everything built at start-up out of the collector's way (no multi-ms pauses)."""
+    gc.collect()
+    gc.freeze()
+
+
+def split_args(args: Sequence[str] | None) -> tuple[argparse.Namespace, list[str]]:
+    """The process's own options (before `--ros-args`) and the rest, for rclpy."""
+    argv = list(sys.argv[1:] if args is None else args)
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (0: normal)")
+    own, rest = parser.parse_known_args(argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv)
+    ros = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    return own, [*rest, *ros]
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> int:
     """`main` of a node process: init, build nodes, spin one executor, shut down cleanly."""
-    rclpy.init(args=list(args) if args is not None else None)
+    own, ros_args = split_args(args)
+    scheduling = prepare_realtime(own.rt_priority)
+    rclpy.init(args=ros_args)
     nodes: list[Node] = []
     try:
         nodes = [factory() for factory in factories]
+        for node in nodes:
+            node.get_logger().info(scheduling)
+        quiet_garbage_collector()
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)

@@ -144,9 +144,9 @@ class ControllerNode(Node):
             if j > self.n_ticks:
                 raise RejectedMessage(UNEXPECTED, f"state {sample.stamp_ns} is past the trial end")
             tau = self.law.update(j * self.dt, self.dt, sample.q, sample.dq)
-            if not np.all(np.isfinite(tau)):
+            peak = max(abs(float(v)) for v in tau)
+            if not math.isfinite(peak):
                 raise RejectedMessage(NON_FINITE, f"law gave a non-finite torque at sample {j}")
-            peak = float(np.max(np.abs(tau)))
             if peak > self.shared.max_tau_nm:
                 self.last_stamp_ns = sample.stamp_ns
                 self.fail(f"|tau| = {peak:.6g} N m at sample {j} exceeds abort.max_tau_nm = {self.shared.max_tau_nm:g}")

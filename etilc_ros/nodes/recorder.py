@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -22,6 +23,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter
@@ -29,6 +31,8 @@ from etilc_ros.recording.core import BagRecorder
 from etilc_ros.recording.topics import DEEP_QUEUE, TopicSpec, offered_qos, parse_topics
 
 READY_LINE = "etilc_recorder: recording"
+READY_SERVICE = "/etilc_recorder/ready"  # std_srvs/srv/Trigger: success once matched (see is_ready)
+REQUIRED_TOPICS = (names.JOINT_STATES, names.EFFORT_COMMAND)
 
 
 class _PolledGroup(CallbackGroup):
@@ -104,19 +108,32 @@ class RecorderNode(Node):
             for spec in specs
         ]
         self._closed = False
+        self._drain_lock = threading.Lock()
         self._poll_timer = self.create_timer(poll_period_s, self.poll)
+        self._ready_srv = self.create_service(Trigger, READY_SERVICE, self._on_ready)
         self.get_logger().info(
             f"recording {len(specs)} topics to {self.out} ({storage}): {', '.join(s.name for s in specs)}"
         )
 
     def poll(self) -> int:
-        """Take every queued message of every topic; returns how many were taken."""
+        """The timer: take every queued message of every topic; returns how many were taken.
+        A failed writer (disk full, ...) closes the node and raises SystemExit(1)."""
         if self._closed:
             return 0
         if self.recorder.error is not None:
             self.get_logger().error(f"stopping: {self.recorder.error}")
-            self.close()
+            try:
+                self.close()
+            except Exception:  # noqa: BLE001 - the writer's error, already logged
+                pass
             raise SystemExit(1)
+        return self._drain()
+
+    def _drain(self) -> int:
+        with self._drain_lock:  # close() may come from another thread than the executor's
+            return self._drain_locked()
+
+    def _drain_locked(self) -> int:
         batch: list[tuple[int, int, str, bytes]] = []
         time_ns = time.time_ns
         order = 0
@@ -152,9 +169,29 @@ class RecorderNode(Node):
             self.recorder.poll()
         return len(batch)
 
+    def matched(self) -> dict[str, tuple[int, int]]:
+        """Per topic: (publishers matched to our subscription, publishers in the graph)."""
+        return {spec.name: (sub.get_publisher_count(), self.count_publishers(spec.name)) for spec, sub in self._subs}
+
+    def is_ready(self) -> tuple[bool, str]:
+        """Ready to record a trial: /joint_states and /etilc/effort_command (when recorded) have a
+        matched publisher, and every publisher the graph shows on a recorded topic is matched.
+        Start the trial only then, or its first samples may be missed (discovery is not instant)."""
+        counts = self.matched()
+        ok = all(counts[t][0] > 0 for t in REQUIRED_TOPICS if t in counts)
+        ok = ok and all(m >= g for m, g in counts.values())
+        return ok, " ".join(f"{t}={m}/{g}" for t, (m, g) in counts.items())
+
+    def _on_ready(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self.is_ready()
+        return response
+
     def _declare(self, spec: TopicSpec) -> None:
         """Fix the topic's offered QoS for the whole bag: the publishers' own, from the graph."""
-        profiles = [p.qos_profile for p in self.get_publishers_info_by_topic(spec.name)]
+        try:
+            profiles = [p.qos_profile for p in self.get_publishers_info_by_topic(spec.name)]
+        except Exception:  # noqa: BLE001 - e.g. after a ROS shutdown: the contract's profile
+            profiles = []
         self.recorder.declare(spec.name, spec.type_name, offered_qos(profiles or [spec.contract_qos]))
         self._declared.add(spec.name)
 
@@ -173,14 +210,16 @@ class RecorderNode(Node):
         if self._closed:
             return
         try:
-            if self.context.ok():
-                self.poll()
+            self._drain()  # what the middleware still holds (taking works after a ROS shutdown too)
+        except Exception as err:  # noqa: BLE001 - the bag must still be closed
+            self.get_logger().error(f"last poll failed: {err!r}")
         finally:
             self._closed = True
             self.recorder.stop()
             for _, sub in self._subs:
                 self.destroy_subscription(sub)
             self._subs = []
+            self.destroy_service(self._ready_srv)
 
     def destroy_node(self) -> None:
         try:

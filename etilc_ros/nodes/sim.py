@@ -221,7 +221,11 @@ class SimNode(Node):
             self.publish_state()
 
     def on_tick(self) -> None:
-        index = (self.get_clock().now().nanoseconds - self.base_ns + self.dt_ns // 2) // self.dt_ns
+        now_ns = self.get_clock().now().nanoseconds
+        if self.tick_index == 0:
+            # Align the schedule with the timer's own phase, so jitter never rounds a tick away.
+            self.base_ns = now_ns - self.dt_ns
+        index = (now_ns - self.base_ns + self.dt_ns // 2) // self.dt_ns
         steps = int(index - self.tick_index)
         if steps <= 0:
             return

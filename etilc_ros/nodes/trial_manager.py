@@ -41,12 +41,14 @@ _Q0 = re.compile(r"q0=\[([^\]]*)\]")
 
 @dataclass
 class Pending:
-    """A request in flight: what to do with its answer, and until when to wait."""
+    """A request: sent once its service is ready, answered into `on_done`, or timed out."""
 
-    future: Future
+    send: Callable[[], Future]
+    ready: Callable[[], bool]
     deadline: float
     what: str
     on_done: Callable[[object], None]
+    future: Future | None = None
 
 
 @dataclass
@@ -117,8 +119,16 @@ class TrialManagerNode(Node):
         return response
 
     # -- the sequence ----------------------------------------------------------------------
-    def request(self, future: Future, what: str, on_done: Callable[[object], None]) -> None:
-        self.pending = Pending(future, time.monotonic() + self.config.timeout_s, what, on_done)
+    def request(
+        self, send: Callable[[], Future], ready: Callable[[], bool], what: str, on_done: Callable[[object], None]
+    ) -> None:
+        """Send when the server is discovered (a request sent earlier may be lost)."""
+        self.pending = Pending(send, ready, time.monotonic() + self.config.timeout_s, what, on_done)
+        self.send_pending()
+
+    def send_pending(self) -> None:
+        if self.pending is not None and self.pending.future is None and self.pending.ready():
+            self.pending.future = self.pending.send()
 
     def begin_iteration(self, k: int) -> None:
         self.iteration = IterationState(k=k, started=time.monotonic())
@@ -127,15 +137,16 @@ class TrialManagerNode(Node):
         self.publish_status(OK, f"iteration {k + 1}/{self.config.iterations}: resetting")
         params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
                   Parameter("reset.iteration", value=k)]
-        self.request(self.sim_params.set_parameters(params), f"{names.SIM_NODE} parameter service",
-                     self.after_params)
+        self.request(lambda: self.sim_params.set_parameters(params), self.sim_params.services_are_ready,
+                     f"{names.SIM_NODE} parameter service", self.after_params)
 
     def after_params(self, answer: object) -> None:
         failed = [r.reason for r in answer.results if not r.successful]  # type: ignore[attr-defined]
         if failed:
             self.abort(f"{names.SIM_NODE} refused the reset parameters: {failed}")
             return
-        self.request(self.reset_client.call_async(Trigger.Request()), names.SIM_RESET, self.after_reset)
+        self.request(lambda: self.reset_client.call_async(Trigger.Request()), self.reset_client.service_is_ready,
+                     names.SIM_RESET, self.after_reset)
 
     def after_reset(self, answer: object) -> None:
         assert self.iteration is not None
@@ -156,7 +167,8 @@ class TrialManagerNode(Node):
         assert self.iteration is not None
         self.waiting_for_state = False
         self.drop_state_subscription()
-        self.request(self.start_client.call_async(Trigger.Request()), names.CONTROLLER_START, self.after_start)
+        self.request(lambda: self.start_client.call_async(Trigger.Request()), self.start_client.service_is_ready,
+                     names.CONTROLLER_START, self.after_start)
 
     def after_start(self, answer: object) -> None:
         if not answer.success:  # type: ignore[attr-defined]
@@ -248,10 +260,11 @@ class TrialManagerNode(Node):
             return
         now = time.monotonic()
         if self.pending is not None:
-            if self.pending.future.done():
+            self.send_pending()
+            if self.pending.future is not None and self.pending.future.done():
                 pending, self.pending = self.pending, None
                 try:
-                    answer = pending.future.result()
+                    answer = pending.future.result()  # type: ignore[union-attr]
                 except Exception as err:  # noqa: BLE001 - a remote failure is reported, not raised
                     self.abort(f"{pending.what} failed: {err}")
                     return

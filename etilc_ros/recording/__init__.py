@@ -1,12 +1,12 @@
 """Recording the etilc topics into rosbag2 bags that survive a crash (see docs/recording.md).
 
-`SplitBagWriter` (no ROS) writes a bag as one closed part per iteration; `BagRecorder` feeds it
-from a writer thread and applies the split rule; the ROS node is `etilc_ros.nodes.recorder`.
+`SplitBagWriter` writes a bag as one closed part per iteration, `BagRecorder` feeds it from a
+writer thread and applies the split rule (both without ROS); the ROS node is
+`etilc_ros.nodes.recorder`, its topic and QoS table `etilc_ros.recording.topics` (rclpy).
 """
 
 from etilc_ros.recording.bag import RecorderError, SplitBagWriter, jazzy_typestore
-from etilc_ros.recording.core import BagRecorder, RecorderStats
-from etilc_ros.recording.topics import DEFAULT_TOPICS, LOOP_TOPICS, TopicSpec, parse_topic, parse_topics
+from etilc_ros.recording.core import DEFAULT_TOPICS, LOOP_TOPICS, BagRecorder, RecorderStats
 
 __all__ = [
     "DEFAULT_TOPICS",
@@ -15,8 +15,5 @@ __all__ = [
     "RecorderError",
     "RecorderStats",
     "SplitBagWriter",
-    "TopicSpec",
     "jazzy_typestore",
-    "parse_topic",
-    "parse_topics",
 ]

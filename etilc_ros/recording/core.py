@@ -26,7 +26,19 @@ from rosbags.interfaces import Qos
 
 from etilc_msgs_py import names
 from etilc_ros.recording.bag import SplitBagWriter
-from etilc_ros.recording.topics import LOOP_TOPICS
+
+#: Recorded when no topic list is given (/clock only carries messages in lockstep mode).
+DEFAULT_TOPICS: tuple[str, ...] = (
+    names.JOINT_STATES,
+    names.EFFORT_COMMAND,
+    names.CLOCK,
+    names.ITERATION_REPORT,
+    names.TRIAL_STATUS,
+    names.CONTROLLER_RESULT,
+    names.SIM_LOOP_STATS,
+)
+#: Topics whose next message after an iteration report closes the iteration's part.
+LOOP_TOPICS: frozenset[str] = frozenset({names.JOINT_STATES, names.EFFORT_COMMAND, names.CLOCK})
 
 _DECLARE = 0
 _MESSAGE = 1

@@ -19,19 +19,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from etilc_msgs_py import names
 from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.recording.bag import RecorderError
-
-#: Recorded when no topic list is given (/clock only carries messages in lockstep mode).
-DEFAULT_TOPICS: tuple[str, ...] = (
-    names.JOINT_STATES,
-    names.EFFORT_COMMAND,
-    names.CLOCK,
-    names.ITERATION_REPORT,
-    names.TRIAL_STATUS,
-    names.CONTROLLER_RESULT,
-    names.SIM_LOOP_STATS,
-)
-#: Topics whose next message after an iteration report closes the iteration's part.
-LOOP_TOPICS: frozenset[str] = frozenset({names.JOINT_STATES, names.EFFORT_COMMAND, names.CLOCK})
+from etilc_ros.recording.core import DEFAULT_TOPICS, LOOP_TOPICS  # noqa: F401 - re-exported
 
 #: Samples a subscription holds while the recorder is busy (5 s at 1 kHz).
 DEEP_QUEUE = 5000
