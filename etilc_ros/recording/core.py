@@ -137,6 +137,7 @@ class BagRecorder:
             return
         self._stopped = True
         if not self.threaded:
+            self._split()
             self.writer.close()
             return
         if self._thread is None:
@@ -193,6 +194,7 @@ class BagRecorder:
             elif kind == _SPLIT:
                 self._split()
             elif kind == _STOP:
+                self._split()
                 return
             self._check_timers()
 
