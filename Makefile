@@ -5,21 +5,27 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench clean
+.PHONY: run offline test bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
+RUN_DIR := runs/$(shell date +%Y%m%d-%H%M%S)
+
 run: $(STAMP)
-	$(BIN)/etilc offline --config config/paper.yaml --json runs/offline.json
+	$(BIN)/etilc launch --config config/paper.yaml --mode realtime --json $(RUN_DIR)/summary.json
+
+offline: $(STAMP)
+	$(BIN)/etilc offline --config config/paper.yaml --json $(RUN_DIR)/offline.json
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python bench/offline.py
+	$(BIN)/python bench/loop.py
 
 clean:
 	rm -rf $(VENV) runs
