@@ -221,14 +221,19 @@ class SimNode(Node):
             self.publish_state()
 
     def on_tick(self) -> None:
-        now_ns = self.get_clock().now().nanoseconds
+        self.tick(self.get_clock().now().nanoseconds)
+
+    def tick(self, now_ns: int) -> None:
+        """One period of the wall-clock loop at ROS time `now_ns`. A callback that runs late but
+        within its period is still that period's tick; only a stall past a whole period adds
+        (late) steps."""
         if self.tick_index == 0:
-            # Align the schedule with the timer's own phase, so jitter never rounds a tick away.
-            self.base_ns = now_ns - self.dt_ns
-        index = (now_ns - self.base_ns + self.dt_ns // 2) // self.dt_ns
+            self.base_ns = now_ns - self.dt_ns  # the schedule follows the timer's own phase
+        index = self.tick_index + 1
+        behind_ns = now_ns - (self.base_ns + index * self.dt_ns)
+        if behind_ns >= self.dt_ns:
+            index += behind_ns // self.dt_ns
         steps = int(index - self.tick_index)
-        if steps <= 0:
-            return
         self.tick_index = index
         pending, self.pending = self.pending, None
         if self.phase == HELD and self.release_origin_ns is not None:
@@ -284,7 +289,9 @@ class SimNode(Node):
         if self.lockstep:
             self.stamp_ns += self.dt_ns
             self.publish_state()
-        self.reset_stamp_ns = self.stamp_ns
+            self.reset_stamp_ns = self.stamp_ns  # the new state, published above
+        else:
+            self.reset_stamp_ns = self.stamp_ns + 1  # states of the next ticks, not the last one
         response.success = True
         response.message = f"{what}: q0={[float(v) for v in q0]} dq0={[float(v) for v in dq0]}"
         return response

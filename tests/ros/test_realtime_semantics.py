@@ -1,0 +1,94 @@
+"""Realtime mode: a run in which no command is late integrates exactly what lockstep does.
+
+The simulator node's wall-clock tick is driven by hand here (no timing noise), and the
+commands come from the offline law, answering each published state before the next tick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+
+from etilc_ros.config import load_config, make_law
+from etilc_ros.experiment import OfflineExperiment
+from etilc_ros.metrics import IterationMetrics
+from etilc_ros.nodes.sim import SimNode
+from tests.ros.conftest import REPO
+
+DT_NS = 1_000_000
+
+
+@pytest.fixture
+def sim(domain_id: int) -> Iterator[SimNode]:
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               args=["--ros-args", "--params-file", str(REPO / "config" / "paper.yaml")])
+    node = SimNode(context=context)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def reset(sim: SimNode, k: int) -> None:
+    sim.set_parameters([Parameter("reset.seed", value=0), Parameter("reset.iteration", value=k)])
+    response = sim.on_reset(None, type("R", (), {"success": False, "message": ""})())  # type: ignore[arg-type]
+    assert response.success
+
+
+def run_iteration(sim: SimNode, law, metrics: IterationMetrics, now_ns: int, late_at: set[int]) -> int:  # type: ignore[no-untyped-def]
+    """Answer every published state before the next tick, except the samples in `late_at`."""
+    n = sim.n_ticks
+    now_ns += DT_NS
+    sim.tick(now_ns)  # publishes the held initial state
+    t0 = sim.stamp_ns
+    law.start_iteration(sim.sim.q.copy(), sim.sim.dq.copy())
+    metrics.reset()
+    for j in range(n + 1):
+        assert sim.stamp_ns == t0 + j * DT_NS
+        q, dq = sim.sim.q.copy(), sim.sim.dq.copy()
+        tau = law.update(j * 1e-3, 1e-3, q, dq)
+        metrics.observe(j * 1e-3, q, tau)
+        if j == n:
+            break
+        if j in late_at:
+            now_ns += DT_NS
+            sim.tick(now_ns)  # the tick comes first: this sample is late, the old command is held
+            sim.accept(t0 + j * DT_NS, tau)  # ... and the command then arrives for an old state
+        else:
+            sim.accept(t0 + j * DT_NS, tau)
+            now_ns += DT_NS
+            sim.tick(now_ns)
+        if j in late_at:
+            break
+    return now_ns
+
+
+def test_on_time_realtime_equals_lockstep(sim: SimNode) -> None:
+    config = load_config([REPO / "config" / "paper.yaml"])
+    offline = OfflineExperiment(config, seed=0)
+    expected = [offline.run_iteration().j for _ in range(2)]
+    law = make_law(config.controller, config.shared)
+    metrics = IterationMetrics(config.shared.reference, config.shared.t_eps_s)
+    now = sim.get_clock().now().nanoseconds
+    for k in range(2):
+        reset(sim, k)
+        now = run_iteration(sim, law, metrics, now, late_at=set())
+        law.end_iteration()
+        assert sim.stats.ticks == sim.n_ticks and sim.stats.late == 0 and sim.stats.stale == 0
+        assert metrics.j_k == expected[k]  # bit for bit
+
+
+def test_a_late_command_is_counted_and_the_previous_one_held(sim: SimNode) -> None:
+    config = load_config([REPO / "config" / "paper.yaml"])
+    law = make_law(config.controller, config.shared)
+    metrics = IterationMetrics(config.shared.reference, config.shared.t_eps_s)
+    reset(sim, 0)
+    run_iteration(sim, law, metrics, sim.get_clock().now().nanoseconds, late_at={100})
+    assert sim.stats.late == 1 and sim.stats.stale == 1
+    assert np.array_equal(sim.applied, sim.held_effort)  # step 100 used the command of sample 99
