@@ -1,0 +1,71 @@
+"""The trial manager stops the arm and the trial, and says why, when a bound is passed or a
+node stops answering; the launcher exits 3 and keeps what was done."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+from tests.ros.conftest import REPO, Procs, etilc
+
+
+def overlay(tmp_path: Path, text: str) -> str:
+    path = tmp_path / "overlay.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+def launch(tmp_path: Path, env: dict[str, str], domain_id: int, extra: str, iterations: int = 3):
+    summary = tmp_path / "summary.json"
+    argv = etilc("launch", "--config", "config/paper.yaml", "--config", overlay(tmp_path, extra), "--mode",
+                 "lockstep", "--iterations", str(iterations), "--domain-id", str(domain_id), "--json", str(summary))
+    done = subprocess.run(argv, env=env, cwd=REPO, capture_output=True, text=True, timeout=180)
+    return done, (json.loads(summary.read_text()) if summary.exists() else None)
+
+
+def test_torque_bound_aborts(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+    done, summary = launch(tmp_path, ros_env, domain_id, "/**:\n  ros__parameters:\n    abort:\n      max_tau_nm: 5.0\n")
+    assert done.returncode == 3, done.stdout + done.stderr
+    assert "exceeds abort.max_tau_nm = 5" in done.stdout
+    assert summary is not None and summary["aborted"] is True and summary["iterations"] == []
+    assert "max_tau_nm" in summary["reason"]
+
+
+def test_tracking_error_bound_aborts_after_the_iteration(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+    done, summary = launch(tmp_path, ros_env, domain_id,
+                           "etilc_trial_manager:\n  ros__parameters:\n    abort:\n      max_j_rad: 0.06\n")
+    assert done.returncode == 3, done.stdout + done.stderr
+    assert summary is not None and [it["k"] for it in summary["iterations"]] == [0]  # J_0 = 0.0745 > 0.06
+    assert "exceeds abort.max_j_rad = 0.06" in summary["reason"]
+
+
+def test_a_frozen_controller_aborts_the_trial(procs: Procs, tmp_path: Path, domain_id: int) -> None:
+    summary = tmp_path / "summary.json"
+    extra = overlay(tmp_path, "etilc_trial_manager:\n  ros__parameters:\n    timeout_s: 2.0\n")
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "lockstep",
+                               "--iterations", "20", "--domain-id", str(domain_id), "--json", str(summary)))
+    time.sleep(1.0)
+    deadline = time.monotonic() + 60
+    controller = None
+    while controller is None and time.monotonic() < deadline:
+        for pid in subprocess.run(["pgrep", "-P", str(stack.pid)], capture_output=True, text=True).stdout.split():
+            if "etilc_ros.nodes.controller" in Path(f"/proc/{pid}/cmdline").read_text():
+                controller = int(pid)
+        time.sleep(0.2)
+    assert controller is not None
+    time.sleep(3.0)  # the trial is running
+    os.kill(controller, signal.SIGSTOP)
+    try:
+        out, _ = stack.communicate(timeout=60)
+    finally:
+        try:
+            os.kill(controller, signal.SIGCONT)
+        except ProcessLookupError:
+            pass  # the launcher ended it, as it should
+    assert stack.returncode == 3, out
+    assert "etilc_controller stopped answering" in out
+    assert json.loads(summary.read_text())["aborted"] is True
