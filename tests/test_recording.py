@@ -340,8 +340,10 @@ def test_recorder_round_trip(tmp_path: Path, procs: list[Proc], storage: str) ->
     env = ros_env()
     bag = tmp_path / "run"
     rec = start_recorder(procs, env, bag, storage)
+    published_from = time.time_ns()
     pub = start_synthetic(procs, env)
     assert pub.wait(60.0) == 0, pub.output
+    published_until = time.time_ns()
     wait_for_parts(bag, 3, 20.0)  # the last part closes split_grace_s after the last report
     rec.signal(signal.SIGINT)
     assert rec.wait(30.0) == 0, rec.output
@@ -352,6 +354,10 @@ def test_recorder_round_trip(tmp_path: Path, procs: list[Proc], storage: str) ->
     assert meta["relative_file_paths"] == [f"run_{k}{SUFFIX[storage]}" for k in range(3)]
     assert [f["message_count"] for f in meta["files"]] == [1001, 1001, 1001]
     msgs = read_messages(bag)
+    # log time = receive time on the system clock (the stamps are the synthetic trial times)
+    log_times = [t for topic in msgs.values() for t, _ in topic]
+    assert published_from < min(log_times) and max(log_times) < published_until
+    assert [t for t, _ in msgs[names.JOINT_STATES]] == sorted(t for t, _ in msgs[names.JOINT_STATES])
     states = [stamp_ns(m) for _, m in msgs[names.JOINT_STATES]]
     commands = [stamp_ns(m) for _, m in msgs[names.EFFORT_COMMAND]]
     expected = [s for k in range(3) for s in iteration_samples(k, 500, 0.01)]

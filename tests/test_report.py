@@ -1,0 +1,289 @@
+"""`etilc report`: figures and the J_k summary from bags (offline-made bags, and one recorded)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from etilc_msgs_py import names
+from etilc_ros.recording import SplitBagWriter, jazzy_typestore
+from etilc_ros.recording.synthetic import Sample, iteration_samples, report_values
+from etilc_ros.report import ReportError, main, read_bag, register, write_report
+
+REPO = Path(__file__).resolve().parents[1]
+TS = jazzy_typestore()
+JS = "sensor_msgs/msg/JointState"
+DS = "diagnostic_msgs/msg/DiagnosticStatus"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+JOINTS = ("joint1", "joint2")
+PER_BAG = ("positions", "velocities", "errors", "z", "torques", "J")
+
+
+def _time(ns: int) -> object:
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return TS.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+
+
+def _js(stamp: int, position: np.ndarray, velocity: np.ndarray, effort: np.ndarray, joints=JOINTS) -> bytes:
+    T = TS.types
+    msg = T[JS](header=T["std_msgs/msg/Header"](stamp=_time(stamp), frame_id=""), name=list(joints),
+                position=np.asarray(position, float), velocity=np.asarray(velocity, float),
+                effort=np.asarray(effort, float))
+    return bytes(TS.serialize_cdr(msg, JS))
+
+
+def _format(value: object) -> str:
+    """As the trial manager writes values (etilc_msgs_py.convert.status): floats with repr."""
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def _status(message: str, values: dict[str, object]) -> bytes:
+    T = TS.types
+    msg = T[DS](level=0, name="etilc_trial_manager", message=message, hardware_id="",
+                values=[T["diagnostic_msgs/msg/KeyValue"](key=k, value=_format(v)) for k, v in values.items()])
+    return bytes(TS.serialize_cdr(msg, DS))
+
+
+def make_bag(path: Path, law: str, iterations: int = 3, *, scale: float = 1.0, reports: bool = True,
+             partial: bool = False, held_states: bool = True, swap_joints: bool = False) -> list[dict[str, object]]:
+    """A bag as the recorder writes it from the stack: states (plus held ones between
+    iterations), stamped commands, one report per iteration; returns the report values."""
+    writer = SplitBagWriter(path, fsync=False)
+    writer.open()
+    writer.add_topic(names.JOINT_STATES, JS)
+    writer.add_topic(names.EFFORT_COMMAND, JS)
+    writer.add_topic(names.ITERATION_REPORT, DS)
+    log = 10**18
+    values_out = []
+    order = [1, 0] if swap_joints else [0, 1]
+    joints = [JOINTS[i] for i in order]
+    for k in range(iterations + (1 if partial else 0)):
+        samples = iteration_samples(k, 500, 0.01)
+        samples = [Sample(s.stamp_ns, s.q * 1.0, s.dq, s.tau * scale) for s in samples]
+        if held_states:  # the arm held at the new initial state before the trial is released
+            for _ in range(3):
+                log += 1000
+                writer.write(names.JOINT_STATES, log, _js(samples[0].stamp_ns - 10**7, samples[0].q[order],
+                                                           samples[0].dq[order], np.zeros(2), joints))
+        last = k == iterations
+        for s in samples[: 250 if last else None]:
+            log += 1000
+            writer.write(names.JOINT_STATES, log, _js(s.stamp_ns, s.q[order], s.dq[order], s.tau[order], joints))
+            log += 1000
+            writer.write(names.EFFORT_COMMAND, log, _js(s.stamp_ns, [], [], s.tau[order], joints))
+        if last:
+            break
+        values = report_values(k, samples, law)
+        values["J"] = float(values["J"]) * scale  # distinct curves per law
+        values_out.append(values)
+        if reports:
+            log += 10**6
+            writer.write(names.ITERATION_REPORT, log, _status(f"iteration {k}: J={values['J']:.6g} rad", values))
+        writer.split()
+    writer.close()
+    return values_out
+
+
+def table_rows(summary: str, section: str) -> list[list[str]]:
+    """The cells of the first table after `## section`."""
+    lines = summary.splitlines()
+    start = lines.index(f"## {section}")
+    rows = []
+    in_table = False
+    for line in lines[start + 1:]:
+        if line.startswith("## "):
+            break
+        if line.startswith("|"):
+            in_table = True
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if not set(cells[0]) <= set("-:"):
+                rows.append(cells)
+        elif in_table:
+            break
+    return rows[1:]  # without the header
+
+
+def assert_png(path: Path) -> None:
+    assert path.is_file() and path.stat().st_size > 1000, path
+    assert path.read_bytes()[:8] == PNG_SIGNATURE, path
+    image = imread(path)
+    assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+    assert float(np.ptp(image[..., :3])) > 0.1  # not blank
+
+
+# -- reading and cutting ------------------------------------------------------------------
+def test_iterations_are_the_commanded_states_cut_at_the_reports(tmp_path: Path) -> None:
+    values = make_bag(tmp_path / "bag", "etilc", 3, partial=True, swap_joints=True)
+    from etilc_ros.config import load_config
+
+    config = load_config([REPO / "config" / "paper.yaml"])
+    data = read_bag(tmp_path / "bag", config.shared.joint_names)
+    assert data.law == "etilc"
+    assert [it.k for it in data.complete] == [0, 1, 2]
+    assert len(data.iterations) == 4 and not data.iterations[-1].complete  # the one in progress
+    for it, want in zip(data.complete, values):
+        samples = iteration_samples(it.k, 500, 0.01)
+        np.testing.assert_allclose(it.t, np.arange(500) * 0.01, atol=1e-12)  # held states left out
+        np.testing.assert_array_equal(it.q, np.array([s.q for s in samples]))  # joint order restored
+        np.testing.assert_array_equal(it.tau, np.array([s.tau for s in samples]))
+        assert math.isclose(it.j_from_states(config.shared.reference, config.shared.t_eps_s), float(want["J"]),
+                            rel_tol=1e-9)
+        assert it.report is not None and it.report["J"] == repr(float(want["J"]))
+
+
+def test_without_reports_iterations_are_cut_at_stamp_gaps(tmp_path: Path) -> None:
+    make_bag(tmp_path / "bag", "ptype", 3, reports=False, held_states=False)
+    data = read_bag(tmp_path / "bag", JOINTS)
+    assert data.law == "bag"  # no report: the bag's name
+    assert [it.t.size for it in data.iterations] == [500, 500, 500]
+    assert all(it.complete and it.report is None for it in data.iterations)
+
+
+# -- figures and summary ------------------------------------------------------------------
+def test_report_of_one_bag_writes_the_figures_and_the_j_table(tmp_path: Path) -> None:
+    values = make_bag(tmp_path / "bag", "etilc", 3, partial=True)
+    summary = write_report([tmp_path / "bag"], tmp_path / "out")
+    assert summary == tmp_path / "out" / "summary.md"
+    for what in PER_BAG:
+        assert_png(tmp_path / "out" / f"etilc_{what}.png")
+    assert not (tmp_path / "out" / "J_compare.png").exists()
+    text = summary.read_text()
+    rows = table_rows(text, "etilc")
+    assert [r[0] for r in rows] == ["0", "1", "2"]
+    assert [r[1] for r in rows] == [repr(float(v["J"])) for v in values]  # the reports' J, verbatim
+    for r, v in zip(rows, values):
+        assert math.isclose(float(r[2]), float(v["J"]), rel_tol=1e-5)  # recomputed from the states
+        assert float(r[3]) == float(v["max_abs_tau"]) and r[4] == "500" and r[9] == "500 / 500"
+    assert "+1 in progress" in text
+
+
+def test_report_of_three_laws_overlays_their_j_curves(tmp_path: Path) -> None:
+    bags = []
+    want = {}
+    for law, scale in (("etilc", 1.0), ("ptype", 3.0), ("rectified", 0.5)):
+        bags.append(tmp_path / law)
+        want[law] = make_bag(bags[-1], law, 4, scale=scale)
+    summary = write_report(bags, tmp_path / "out")
+    assert_png(tmp_path / "out" / "J_compare.png")
+    for law in want:
+        for what in PER_BAG:
+            assert_png(tmp_path / "out" / f"{law}_{what}.png")
+        assert [r[1] for r in table_rows(summary.read_text(), law)] == [repr(float(v["J"])) for v in want[law]]
+    rows = table_rows(summary.read_text(), "Comparison")
+    assert len(rows) == 4
+    for k, row in enumerate(rows):
+        assert row[0] == str(k)
+        for law, cell in zip(want, row[1:]):
+            assert math.isclose(float(cell), float(want[law][k]["J"]), rel_tol=1e-5)
+
+
+def test_two_bags_of_one_law_are_told_apart(tmp_path: Path) -> None:
+    make_bag(tmp_path / "run1", "etilc", 2)
+    make_bag(tmp_path / "run2", "etilc", 2)
+    write_report([tmp_path / "run1", tmp_path / "run2"], tmp_path / "out")
+    assert_png(tmp_path / "out" / "etilc_run1_J.png")
+    assert_png(tmp_path / "out" / "etilc_run2_J.png")
+
+
+# -- command line -------------------------------------------------------------------------
+def test_register_adds_the_report_subcommand(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    make_bag(tmp_path / "bag", "etilc", 2)
+    parser = argparse.ArgumentParser(prog="etilc")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["report", str(tmp_path / "bag"), "--out", str(tmp_path / "out"),
+                              "--config", str(REPO / "config" / "paper.yaml")])
+    assert args.func(args) == 0
+    assert f"summary: {tmp_path / 'out' / 'summary.md'}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("kind", ["missing", "not_a_bag", "broken_metadata", "no_states"])
+def test_report_of_a_bad_bag_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixture[str], kind: str) -> None:
+    bag = tmp_path / "bag"
+    if kind == "not_a_bag":
+        bag.mkdir()
+    elif kind == "broken_metadata":
+        bag.mkdir()
+        (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9, relative_file_paths: [x.mcap]")
+    elif kind == "no_states":
+        writer = SplitBagWriter(bag, fsync=False)
+        writer.open()
+        writer.add_topic(names.ITERATION_REPORT, DS)
+        writer.write(names.ITERATION_REPORT, 1, _status("r", {"k": 0}))
+        writer.close()
+    assert main([str(bag), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("ERROR: ") and str(bag) in err
+    with pytest.raises(ReportError):
+        write_report([bag], tmp_path / "out2")
+
+
+def test_report_with_a_bad_config_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    make_bag(tmp_path / "bag", "etilc", 1)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("nonsense_section:\n  ros__parameters: {}\n")
+    assert main([str(tmp_path / "bag"), "--out", str(tmp_path / "out"), "--config", str(bad)]) == 1
+    assert capsys.readouterr().err.startswith("ERROR: ")
+
+
+def test_etilc_report_from_the_main_command_line(tmp_path: Path) -> None:
+    """`etilc report` once etilc_ros.cli calls report.register; `python -m etilc_ros.report` always."""
+    make_bag(tmp_path / "bag", "etilc", 2)
+    from etilc_ros import cli
+
+    parser = cli.build_parser()
+    choices = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    commands = [[sys.executable, "-m", "etilc_ros.report"]]
+    if "report" in choices:
+        commands.append([sys.executable, "-m", "etilc_ros.cli", "report"])
+    for i, cmd in enumerate(commands):
+        out = tmp_path / f"out{i}"
+        result = subprocess.run([*cmd, str(tmp_path / "bag"), "--out", str(out)], cwd=REPO, capture_output=True,
+                                text=True, timeout=120)
+        assert result.returncode == 0, result.stderr
+        assert f"summary: {out / 'summary.md'}" in result.stdout
+        result = subprocess.run([*cmd, str(tmp_path / "nothing"), "--out", str(out)], cwd=REPO, capture_output=True,
+                                text=True, timeout=120)
+        assert result.returncode == 1 and "ERROR: " in result.stderr
+
+
+# -- on a recorded bag --------------------------------------------------------------------
+@pytest.mark.ros
+def test_report_on_a_recorded_bag(tmp_path: Path) -> None:
+    from tests.test_recording import Proc, ros_env, wait_for_parts
+
+    env = ros_env()
+    bag = tmp_path / "run"
+    procs: list[Proc] = []
+    try:
+        rec = Proc([sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", str(bag)], env)
+        procs.append(rec)
+        rec.wait_for_line("etilc_recorder: recording", 30.0)
+        pub = Proc([sys.executable, "-m", "etilc_ros.recording.synthetic", "--iterations", "3", "--samples", "500",
+                    "--dt", "0.01", "--law", "rectified"], env)
+        procs.append(pub)
+        assert pub.wait(60.0) == 0, pub.output
+        wait_for_parts(bag, 3, 20.0)
+        rec.signal(signal.SIGINT)
+        assert rec.wait(30.0) == 0, rec.output
+    finally:
+        for p in procs:
+            p.end()
+    out = tmp_path / "report"
+    result = subprocess.run([sys.executable, "-m", "etilc_ros.report", str(bag), "--out", str(out)], cwd=REPO,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert f"summary: {out / 'summary.md'}" in result.stdout
+    for what in PER_BAG:
+        assert_png(out / f"rectified_{what}.png")
+    rows = table_rows((out / "summary.md").read_text(), "rectified")
+    want = [report_values(k, iteration_samples(k, 500, 0.01), "rectified") for k in range(3)]
+    assert [r[1] for r in rows] == [repr(float(v["J"])) for v in want]
+    assert [r[9] for r in rows] == ["500 / 500"] * 3
