@@ -75,7 +75,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     options = LaunchOptions(
         config_paths=args.config, mode=args.mode, iterations=args.iterations, seed=args.seed, law=args.law,
         in_process=args.in_process, json_path=args.json, record_dir=args.record, domain_id=args.domain_id,
-        rt_priority=args.rt_priority,
+        rt_priority=args.rt_priority, checkpoint_dir=args.checkpoint_dir,
     )
     try:
         return run(options)
@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--in-process", action="store_true", help="compose all nodes in one process")
     launch.add_argument("--record", metavar="DIR", help="record a rosbag2 bag of the run into DIR")
     launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: etilc_launcher.domain_id)")
+    launch.add_argument("--checkpoint-dir", metavar="DIR",
+                        help="where the controller saves its memory after each iteration (default: the run's log dir); "
+                             "a memory found there is resumed")
     launch.add_argument("--rt-priority", type=int, default=40, metavar="P",
                         help="SCHED_FIFO priority of the simulator and controller processes (0: normal; default 40)")
     launch.set_defaults(func=cmd_launch)

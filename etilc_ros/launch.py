@@ -51,6 +51,7 @@ class LaunchOptions:
     record_dir: str | None = None
     domain_id: int | None = None
     quiet: bool = False
+    checkpoint_dir: str | None = None
     rt_priority: int = DEFAULT_RT_PRIORITY
     extra_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
@@ -133,10 +134,12 @@ class Processes:
 def run(options: LaunchOptions) -> int:
     """Start the stack, run the trial, write the summary; the exit status of `etilc launch`."""
     over = overrides(options)
+    run_dir = Path(tempfile.mkdtemp(prefix="etilc-launch-"))
+    checkpoints = Path(options.checkpoint_dir) if options.checkpoint_dir else run_dir / "checkpoints"
+    over["etilc_controller"].setdefault("checkpoint_dir", str(checkpoints.resolve()))
     config = load_config(options.config_paths, over)  # a bad value fails here, before any process
     env_extra = ros_environment(config, options.domain_id)
     os.environ.update(env_extra)
-    run_dir = Path(tempfile.mkdtemp(prefix="etilc-launch-"))
     overlay = run_dir / "overrides.yaml"
     write_overlay(overlay, config, over)
     ros_args = ["--ros-args"]
@@ -194,7 +197,8 @@ def run(options: LaunchOptions) -> int:
         from etilc_ros.summary import summary, write_summary
 
         out = summary(config.controller.law, {**config.as_dict(), "mode": mode, "in_process": options.in_process},
-                      monitor.iterations, aborted=status == EXIT_ABORTED, reason=monitor.reason)
+                      monitor.iterations, aborted=status == EXIT_ABORTED, reason=monitor.reason,
+                      checkpoint_dir=config.controller.checkpoint_dir)
         say(f"summary: {write_summary(options.json_path, out)}")
     if status not in (EXIT_OK, EXIT_INTERRUPTED):
         for name in processes.children:

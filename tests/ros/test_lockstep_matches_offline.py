@@ -6,24 +6,35 @@ import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from etilc_ros.config import load_config
 from etilc_ros.experiment import OfflineExperiment
+from etilc_ros.laws import IterationMemory
 from tests.ros.conftest import REPO, etilc
 
 ITERATIONS = 3
 
 
 @pytest.fixture(scope="module")
-def offline_j() -> list[float]:
+def offline() -> OfflineExperiment:
+    experiment = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7)
+    for _ in range(ITERATIONS):
+        experiment.run_iteration()
+    return experiment
+
+
+@pytest.fixture(scope="module")
+def offline_j(offline: OfflineExperiment) -> list[float]:
     experiment = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7)
     return [experiment.run_iteration().j for _ in range(ITERATIONS)]
 
 
 @pytest.mark.parametrize("in_process", [False, True], ids=["multi-process", "in-process"])
 def test_lockstep_reproduces_offline(
-    in_process: bool, offline_j: list[float], tmp_path: Path, ros_env: dict[str, str], domain_id: int
+    in_process: bool, offline: OfflineExperiment, offline_j: list[float], tmp_path: Path, ros_env: dict[str, str],
+    domain_id: int,
 ) -> None:
     summary = tmp_path / "summary.json"
     argv = etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", str(ITERATIONS),
@@ -37,6 +48,11 @@ def test_lockstep_reproduces_offline(
     ros_j = [it["J"] for it in data["iterations"]]
     assert [it["k"] for it in data["iterations"]] == list(range(ITERATIONS))
     assert ros_j == pytest.approx(offline_j, rel=0, abs=1e-9)
+    # The controller's checkpoint after the last iteration is the offline memory, exactly.
+    memory = IterationMemory.load(Path(data["checkpoint_dir"]) / "etilc_memory.npz")
+    assert memory.iteration == ITERATIONS
+    for name, values in offline.law.memory.signals.items():
+        assert np.array_equal(memory.signals[name], values), name
     for it in data["iterations"]:
         loop = it["loop"]
         assert loop["ticks"] == 5000 and loop["late"] == 0 and loop["stale"] == 0
