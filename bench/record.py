@@ -1,0 +1,169 @@
+"""The recorder against its target: 2-3 kHz of loop messages (1 kHz states + 1 kHz commands,
++ 1 kHz /clock in lockstep) without losing one, at a small CPU cost.
+
+- synthetic: the recorder process (`python -m etilc_ros.nodes.recorder`) against the synthetic
+  stand-in (`python -m etilc_ros.recording.synthetic`) at several rates; per rate: messages
+  published and recorded, lost (published - recorded), the recorder's own count of
+  publication-sequence gaps, and its CPU time per message (utime+stime from /proc, from "ready"
+  to the end of publishing);
+- stack (`--stack`): `etilc launch --mode lockstep|realtime --record DIR`, then per iteration
+  the commanded samples against the states in the bag, and the time `etilc report` takes.
+
+Each run gets its own ROS_DOMAIN_ID and stays on this host. The machine is shared and noisy:
+quote medians. Run: `.venv/bin/python bench/record.py [--rates 1000 2000 3000 5000]
+[--seconds 10] [--repeats 3] [--stack] [--stack-iterations 3]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from rosbags.rosbag2 import Reader  # noqa: E402
+
+from etilc_msgs_py import names  # noqa: E402
+
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def env_for(domain: int) -> dict[str, str]:
+    return {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "PYTHONUNBUFFERED": "1"}
+
+
+def cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
+
+
+def wait_line(proc: subprocess.Popen[str], text: str, timeout_s: float) -> str:
+    deadline = time.monotonic() + timeout_s
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        if text in line:
+            return line
+    raise SystemExit(f"no {text!r} from the recorder")
+
+
+def end(proc: subprocess.Popen[str], sig: int = signal.SIGINT, timeout_s: float = 30.0) -> str:
+    if proc.poll() is None:
+        os.kill(proc.pid, sig)
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=5.0)
+    return out or ""
+
+
+def synthetic_run(rate: int, seconds: float, storage: str) -> dict[str, float]:
+    domain = random.randrange(100, 200)
+    env = env_for(domain)
+    samples = int(rate * seconds / 2)
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        rec = subprocess.Popen([sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", str(bag), "--storage", storage],
+                               cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            wait_line(rec, "etilc_recorder: recording", 30.0)
+            cpu0 = cpu_s(rec.pid)
+            pub = subprocess.run([sys.executable, "-m", "etilc_ros.recording.synthetic", "--iterations", "2",
+                                  "--samples", str(samples), "--rate", str(rate)],
+                                 cwd=REPO, env=env, capture_output=True, text=True, timeout=seconds * 4 + 60)
+            if pub.returncode != 0:
+                raise SystemExit(f"synthetic publisher failed:\n{pub.stdout}\n{pub.stderr}")
+            time.sleep(1.0)  # the last part closes split_grace_s after the last report
+            cpu1 = cpu_s(rec.pid)
+        finally:
+            out = end(rec)
+        match = re.search(r"sequence gaps (\d+)", out)
+        with Reader(bag) as reader:
+            counts = {c.topic: c.msgcount for c in reader.connections}
+    published = 2 * 2 * samples
+    recorded = counts.get(names.JOINT_STATES, 0) + counts.get(names.EFFORT_COMMAND, 0)
+    rate_match = re.search(r"\((\d+) msg/s\)", pub.stdout)
+    return {
+        "offered_msg_s": float(rate_match.group(1)) if rate_match else float("nan"),
+        "published": published,
+        "recorded": recorded,
+        "lost": published - recorded,
+        "gaps": int(match.group(1)) if match else -1,
+        "cpu_us_per_msg": (cpu1 - cpu0) / max(recorded, 1) * 1e6,
+        "cpu_share": (cpu1 - cpu0) / (2 * samples / rate + 1.0),
+    }
+
+
+def stack_run(mode: str, iterations: int) -> None:
+    from etilc_ros.config import load_config
+    from etilc_ros.report import read_bag, write_report
+
+    domain = random.randrange(100, 200)
+    config_path = REPO / "config" / "paper.yaml"
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        start = time.monotonic()
+        done = subprocess.run([sys.executable, "-m", "etilc_ros.cli", "launch", "--config", str(config_path),
+                               "--mode", mode, "--iterations", str(iterations), "--domain-id", str(domain),
+                               "--record", str(bag)], cwd=REPO, env=env_for(domain), capture_output=True, text=True,
+                              timeout=120 + 40 * iterations)
+        wall = time.monotonic() - start
+        if done.returncode != 0:
+            print(f"  {mode}: etilc launch failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
+            return
+        config = load_config([config_path])
+        data = read_bag(bag, config.shared.joint_names)
+        size = sum(p.stat().st_size for p in bag.iterdir())
+        t0 = time.monotonic()
+        write_report([bag], Path(tmp) / "report", config=config)
+        report_s = time.monotonic() - t0
+        with Reader(bag) as reader:
+            counts = {c.topic: c.msgcount for c in reader.connections}
+        print(f"  {mode}: {iterations} iterations in {wall:.1f} s, bag {size / 1e6:.1f} MB in "
+              f"{len(list(bag.glob('bag_*')))} parts, {sum(counts.values())} messages; etilc report {report_s:.1f} s")
+        for it in data.iterations:
+            ticks = it.report.get("ticks", "?") if it.report else "?"
+            print(f"    k={it.k}: commands {it.t_cmd.size}, states {it.t.size}, missing states {it.missing_states}, "
+                  f"ticks {ticks}{'' if it.complete else ' (in progress)'}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rates", type=int, nargs="+", default=[1000, 2000, 3000, 5000], help="states per second")
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    parser.add_argument("--stack", action="store_true", help="also record etilc launch runs")
+    parser.add_argument("--stack-iterations", type=int, default=3)
+    args = parser.parse_args()
+
+    print(f"recorder vs synthetic publisher ({args.storage}, {args.seconds:g} s per run, median of {args.repeats}; "
+          f"load {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs)")
+    print(f"{'states/s':>9} {'msg/s':>7} {'lost':>7} {'lost max':>8} {'gaps':>6} {'us/msg':>7} {'CPU':>6}")
+    for rate in args.rates:
+        runs = [synthetic_run(rate, args.seconds, args.storage) for _ in range(args.repeats)]
+        med = lambda key: statistics.median(r[key] for r in runs)  # noqa: E731
+        print(f"{rate:>9} {med('offered_msg_s'):>7.0f} {med('lost'):>7.0f} {max(r['lost'] for r in runs):>8.0f} "
+              f"{med('gaps'):>6.0f} {med('cpu_us_per_msg'):>7.1f} {med('cpu_share'):>6.1%}", flush=True)
+    if args.stack:
+        print("etilc launch --record")
+        for mode in ("lockstep", "realtime"):
+            stack_run(mode, args.stack_iterations)
+
+
+if __name__ == "__main__":
+    main()
