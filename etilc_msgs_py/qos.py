@@ -1,7 +1,10 @@
 """QoS profiles of the contract.
 
-The 1 kHz loop is reliable with a short queue: a lost state would stall lockstep, and a long
-queue would only deliver stale samples. Reports are transient-local so that a late joiner
+The 1 kHz loop is best effort with a short queue. Reliable publishing cost about 120 us per
+message here (best effort: about 28 us), a large part of the 1 ms budget, and a retransmitted
+sample would be late anyway. In lockstep a lost message is recovered: the simulator republishes
+an unanswered state after 20 ms and the controller answers a repeated state again. A long queue
+would only deliver stale samples. Reports are transient-local so that a late joiner
 (`ros2 topic echo`, the recorder) still gets the iterations already finished.
 """
 
@@ -12,7 +15,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 LOOP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
 CLOCK_QOS = QoSProfile(

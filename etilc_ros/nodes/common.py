@@ -139,8 +139,13 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         try:
             # EventsExecutor.spin() was seen to ignore its timers and signals here;
             # spin_once in a loop serves timers, messages and shutdown alike.
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+            loops = [getattr(node, "spin_with", None) for node in nodes]
+            loop = next((fn for fn in loops if fn is not None), None)
+            if loop is not None:
+                loop(executor)
+            else:
+                while rclpy.ok():
+                    executor.spin_once(timeout_sec=0.1)
         finally:
             executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):

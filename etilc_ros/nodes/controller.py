@@ -9,6 +9,7 @@ checkpointed (`checkpoint_dir`), and the iteration's result published.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -56,6 +57,8 @@ class ControllerNode(Node):
         self.n_ticks = self.shared.grid.n_ticks
         self.rejections = RejectionCounter(log=self.get_logger().warning)
         self.phase = IDLE
+        self.compute_s: list[float] = []  # state received -> command published, per sample (s)
+        self.resent = 0  # repeated states answered again with the same command
         self.t0_ns = 0
         self.last_j = -1
         self.last_stamp_ns = 0
@@ -129,6 +132,7 @@ class ControllerNode(Node):
     def on_joint_state(self, msg: JointState) -> None:
         if self.phase == IDLE:
             return
+        started = time.perf_counter()
         try:
             sample = state_from_joint_state(msg, self.joint_names)
             if self.phase == ARMED:
@@ -136,9 +140,15 @@ class ControllerNode(Node):
                 self.metrics.reset()
                 self.t0_ns = sample.stamp_ns
                 self.last_j = -1
+                self.compute_s = []
+                self.resent = 0
                 self.phase = RUNNING
             offset_ns = sample.stamp_ns - self.t0_ns
             j = int(math.floor(offset_ns / (self.dt * 1e9) + 0.5))
+            if j == self.last_j and sample.stamp_ns == self.last_stamp_ns:
+                self.resent += 1  # the same state again (its command was lost): the same answer
+                self.command_pub.publish(self.command_msg)
+                return
             if j <= self.last_j:
                 raise RejectedMessage(STALE, f"state {sample.stamp_ns} is not after sample {self.last_j}")
             if j > self.n_ticks:
@@ -162,6 +172,7 @@ class ControllerNode(Node):
         self.last_j = j
         self.last_stamp_ns = sample.stamp_ns
         self.publish_command(sample.stamp_ns, tau)
+        self.compute_s.append(time.perf_counter() - started)
         self.metrics.observe(j * self.dt, sample.q, tau)
         if j == self.n_ticks:
             self.end_iteration()
@@ -180,7 +191,10 @@ class ControllerNode(Node):
             "J": self.metrics.j_k,
             "max_abs_tau": self.metrics.max_abs_tau,
             "samples": self.metrics.samples,
+            "compute_p50_s": float(np.percentile(self.compute_s, 50)) if self.compute_s else float("nan"),
+            "compute_p99_s": float(np.percentile(self.compute_s, 99)) if self.compute_s else float("nan"),
             "rejected": self.rejections.total,
+            "resent": self.resent,
             "checkpoint": saved,
         }
         text = f"iteration {k}: J={self.metrics.j_k:.6g} rad, max|tau|={self.metrics.max_abs_tau:.4g} N m"

@@ -20,6 +20,8 @@ from collections import deque
 from typing import Sequence
 
 import numpy as np
+import rclpy
+import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -49,7 +51,7 @@ from etilc_sim.simulation import ArmSimulation
 
 HELD, RUNNING = "held", "running"
 LOCKSTEP_START_NS = 1_000_000_000  # sim time of the first state (s = 1)
-HELD_REPUBLISH_S = 0.02  # lockstep: republish a held state this often (wall time)
+REPUBLISH_S = 0.02  # lockstep: republish a held or unanswered state after this long (wall time)
 
 
 class SimNode(Node):
@@ -93,12 +95,14 @@ class SimNode(Node):
             self.create_subscription(Float64MultiArray, self.shared.command_topic, self.on_forward_command, LOOP_QOS)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
-            self.create_timer(HELD_REPUBLISH_S, self.on_held_timer, clock=steady_clock())
+            self.create_timer(REPUBLISH_S, self.on_republish_timer, clock=steady_clock())
         else:
             self.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
             self.stamp_ns = self.base_ns
             self.tick_index = 0
-            self.create_timer(self.shared.grid.dt_s, self.on_tick)
+            # In its own process the loop is paced by `spin_with`; composed with other nodes
+            # (--in-process) by a timer.
+            self.tick_timer = self.create_timer(self.shared.grid.dt_s, self.on_tick)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
         self.reset_stamp_ns = self.stamp_ns
         self.publish_state()
@@ -216,12 +220,37 @@ class SimNode(Node):
         if self.trial_tick() >= self.n_ticks:
             self.finish_trial()
 
-    def on_held_timer(self) -> None:
-        if self.phase == HELD:
+    def on_republish_timer(self) -> None:
+        """Lockstep over a best-effort loop: a held state, or one whose command was lost, is
+        published again (same stamp); the controller answers a repeated state again."""
+        if self.phase == HELD or time.monotonic() - self.published_at[-1][1] > REPUBLISH_S:
             self.publish_state()
 
     def on_tick(self) -> None:
         self.tick(self.get_clock().now().nanoseconds)
+
+    def spin_with(self, executor: rclpy.executors.Executor) -> None:
+        """Own-process realtime loop: serve messages until each tick is due, then tick.
+
+        Pacing by the deadline itself (rather than by a timer event queued behind messages)
+        keeps each tick within a few microseconds of its slot.
+        """
+        if self.lockstep:
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+            return
+        self.tick_timer.cancel()
+        period = self.shared.grid.dt_s
+        next_tick = time.monotonic()
+        while rclpy.ok():
+            remaining = next_tick - time.monotonic()
+            if remaining > 0.0:
+                executor.spin_once(timeout_sec=remaining)
+                continue
+            self.on_tick()
+            next_tick += period
+            if time.monotonic() - next_tick > period:  # a stall: resynchronise, tick() counts the steps
+                next_tick = time.monotonic() + period
 
     def tick(self, now_ns: int) -> None:
         """One period of the wall-clock loop at ROS time `now_ns`. A callback that runs late but

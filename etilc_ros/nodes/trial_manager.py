@@ -181,7 +181,7 @@ class TrialManagerNode(Node):
         it = self.iteration
         assert it is not None and it.result is not None and it.loop is not None
         values: dict[str, object] = {"k": it.k}
-        for key in ("law", "J", "max_abs_tau", "samples", "rejected"):
+        for key in ("law", "J", "max_abs_tau", "samples", "rejected", "compute_p50_s", "compute_p99_s"):
             values[key] = it.result.get(key, "")
         for key in ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s"):
             values[key] = it.loop.get(key, "")
@@ -288,7 +288,8 @@ class TrialManagerNode(Node):
 
 def parse_report(values: dict[str, str]) -> dict[str, object]:
     """An iteration report as JSON-ready numbers (the summary's per-iteration entry)."""
-    loop_keys = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s")
+    loop_keys = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s",
+                 "compute_p50_s", "compute_p99_s")
     out: dict[str, object] = {"k": int(values["k"]), "J": float(values["J"]), "max_abs_tau": float(values["max_abs_tau"])}
     out["loop"] = {key: parse_number(values[key]) for key in loop_keys if values.get(key, "") != ""}
     out["wall_s"] = float(values.get("wall_s", "nan"))

@@ -121,10 +121,14 @@ def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
     assert probe.spin_until(lambda: len(probe.commands) == 1)
     assert stamp_to_ns(probe.commands[0].header.stamp) == t0
     assert all(math.isfinite(v) for v in probe.commands[0].effort)
-    pub.publish(joint_state(t0, JOINTS, q, dq))  # the same sample again
-    pub.publish(joint_state(t0 + 1_000_000, JOINTS, q, dq))  # sample 1
+    pub.publish(joint_state(t0, JOINTS, q, dq))  # the same sample again: answered again, the same
     assert probe.spin_until(lambda: len(probe.commands) == 2)
-    assert stamp_to_ns(probe.commands[1].header.stamp) == t0 + 1_000_000
+    assert probe.commands[1].effort == probe.commands[0].effort
+    assert stamp_to_ns(probe.commands[1].header.stamp) == t0
+    pub.publish(joint_state(t0 + 1_000_000, JOINTS, q, dq))  # sample 1
+    assert probe.spin_until(lambda: len(probe.commands) == 3)
+    assert stamp_to_ns(probe.commands[2].header.stamp) == t0 + 1_000_000
+    pub.publish(joint_state(t0, JOINTS, q, dq))  # an older sample: stale
     expected = {"rejected.wrong_joint_names": 1, "rejected.wrong_length": 1, "rejected.non_finite": 1,
                 "rejected.stale_stamp": 1}
     assert probe.spin_until(lambda: counts(probe, names.CONTROLLER_NODE) == expected), probe.diagnostics
