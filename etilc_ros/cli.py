@@ -102,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--rt-priority", type=int, default=40, metavar="P",
                         help="SCHED_FIFO priority of the simulator and controller processes (0: normal; default 40)")
     launch.set_defaults(func=cmd_launch)
+    from etilc_ros.report import register as register_report
+
+    register_report(sub)
     return parser
 
 

@@ -173,7 +173,7 @@ def run(options: LaunchOptions) -> int:
             rclpy.init(args=ros_args)
             try:
                 nodes = [SimNode(), ControllerNode(), TrialManagerNode()]
-                monitor = MonitorNode(config, say=say, processes=processes)
+                monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
                 status = spin_monitor(monitor, nodes)
             finally:
                 rclpy.try_shutdown()
@@ -183,7 +183,7 @@ def run(options: LaunchOptions) -> int:
                 processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
             rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"])
             try:
-                monitor = MonitorNode(config, say=say, processes=processes)
+                monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
                 status = spin_monitor(monitor, [])
             finally:
                 rclpy.try_shutdown()

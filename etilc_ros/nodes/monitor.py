@@ -25,8 +25,22 @@ STARTUP_TIMEOUT_S = 30.0
 
 
 class MonitorNode(Node):
-    def __init__(self, config: ExperimentConfig, *, say: Callable[[str], None], processes: Processes | None) -> None:
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        *,
+        say: Callable[[str], None],
+        processes: Processes | None,
+        wait_for_recorder: bool = False,
+    ) -> None:
         super().__init__("etilc_launcher")
+        from etilc_ros.nodes.recorder import READY_SERVICE
+
+        # With --record the trial starts only once the recorder has matched every publisher.
+        self.recorder_client = self.create_client(Trigger, READY_SERVICE) if wait_for_recorder else None
+        self.recorder_ready = not wait_for_recorder
+        self.recorder_future = None
+        self.recorder_said = ""
         self.config = config
         self.say = say
         self.processes = processes
@@ -66,11 +80,17 @@ class MonitorNode(Node):
                 self.stop(EXIT_ERROR, f"{name} exited with status {code}")
                 return
         if self.trial_started is None:
-            if all(c.service_is_ready() for c in self.stack_clients) and self.start_future is None:
+            if not self.recorder_ready:
+                self.poll_recorder()
+            if not self.recorder_ready:
+                pass
+            elif all(c.service_is_ready() for c in self.stack_clients) and self.start_future is None:
                 self.start_future = self.stack_clients[0].call_async(Trigger.Request())
                 self.trial_started = time.monotonic()
             elif time.monotonic() - self.started > STARTUP_TIMEOUT_S:
                 missing = [c.srv_name for c in self.stack_clients if not c.service_is_ready()]
+                if not self.recorder_ready:
+                    missing.append(f"recorder: {self.recorder_said or 'no answer'}")
                 self.say(f"ERROR: the stack did not come up within {STARTUP_TIMEOUT_S:g} s (missing {missing})")
                 self.stop(EXIT_ERROR, f"startup timeout, missing {missing}")
         elif self.start_future is not None and self.start_future.done():
@@ -79,6 +99,17 @@ class MonitorNode(Node):
             if not answer.success:
                 self.say(f"ERROR: {names.TRIAL_START} refused: {answer.message}")
                 self.stop(EXIT_ERROR, answer.message)
+
+    def poll_recorder(self) -> None:
+        assert self.recorder_client is not None
+        if self.recorder_future is None:
+            if self.recorder_client.service_is_ready():
+                self.recorder_future = self.recorder_client.call_async(Trigger.Request())
+        elif self.recorder_future.done():
+            answer = self.recorder_future.result()
+            self.recorder_future = None
+            self.recorder_said = answer.message
+            self.recorder_ready = bool(answer.success)
 
     def on_report(self, msg: DiagnosticStatus) -> None:
         entry = parse_report(status_values(msg))
