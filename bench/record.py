@@ -136,9 +136,10 @@ def stack_run(mode: str, iterations: int) -> None:
         print(f"  {mode}: {iterations} iterations in {wall:.1f} s, bag {size / 1e6:.1f} MB in "
               f"{len(list(bag.glob('bag_*')))} parts, {sum(counts.values())} messages; etilc report {report_s:.1f} s")
         for it in data.iterations:
-            ticks = it.report.get("ticks", "?") if it.report else "?"
-            print(f"    k={it.k}: commands {it.t_cmd.size}, states {it.t.size}, missing states {it.missing_states}, "
-                  f"ticks {ticks}{'' if it.complete else ' (in progress)'}")
+            r = it.report or {}
+            print(f"    k={it.k}: in the bag {it.t_cmd.size} commands, {it.t.size} states "
+                  f"({it.missing_states} commanded states missing); the controller's samples {r.get('samples', '?')}, "
+                  f"the sim's ticks {r.get('ticks', '?')}{'' if it.complete else ' (in progress)'}")
 
 
 def main() -> None:

@@ -27,6 +27,7 @@ from ruamel.yaml import YAML
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import parse_number
+from etilc_msgs_py.qos import LOOP_QOS
 from etilc_ros.recording import BagRecorder, RecorderError, SplitBagWriter, jazzy_typestore
 from etilc_ros.recording.bag import RECORDING_DIR
 from etilc_ros.recording.synthetic import iteration_samples, report_values
@@ -381,7 +382,9 @@ def test_recorder_round_trip(tmp_path: Path, procs: list[Proc], storage: str) ->
     with Reader(bag) as reader:  # offered QoS: the publishers', as ros2 bag play needs
         qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}  # type: ignore[union-attr]
         assert qos[names.ITERATION_REPORT][0].durability == QosDurability.TRANSIENT_LOCAL
-        assert qos[names.JOINT_STATES][0].reliability == QosReliability.RELIABLE
+        assert qos[names.ITERATION_REPORT][0].reliability == QosReliability.RELIABLE
+        # the loop topics as the contract has them (best effort since the loop's QoS change)
+        assert qos[names.JOINT_STATES][0].reliability == QosReliability(int(LOOP_QOS.reliability))
         assert qos[names.JOINT_STATES][0].durability == QosDurability.VOLATILE
 
 

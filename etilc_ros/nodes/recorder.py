@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -109,7 +110,8 @@ class RecorderNode(Node):
         ]
         self._closed = False
         self._drain_lock = threading.Lock()
-        self._poll_timer = self.create_timer(poll_period_s, self.poll)
+        # steady time: with use_sim_time the node clock would stop whenever /clock does
+        self._poll_timer = self.create_timer(poll_period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._ready_srv = self.create_service(Trigger, READY_SERVICE, self._on_ready)
         self.get_logger().info(
             f"recording {len(specs)} topics to {self.out} ({storage}): {', '.join(s.name for s in specs)}"

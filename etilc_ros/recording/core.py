@@ -53,7 +53,6 @@ class RecorderStats:
     written: int = 0
     parts: int = 0
     max_queue: int = 0
-    write_errors: int = 0
 
 
 class BagRecorder:
