@@ -6,6 +6,10 @@
   published and recorded, lost (published - recorded), the recorder's own count of
   publication-sequence gaps, and its CPU time per message (utime+stime from /proc, from "ready"
   to the end of publishing);
+- compare (default, `--compare-iterations N`): the same realtime `etilc launch` run without and
+  with `--record`: late-command fraction and p99 latency of each, and for the recorded one the
+  messages per second in the bag and the loop messages dropped (targets: zero drops, late
+  fraction no worse than without);
 - stack (`--stack`): `etilc launch --mode lockstep|realtime --record DIR`, then per iteration
   the commanded samples against the states in the bag, and the time `etilc report` takes.
 
@@ -142,6 +146,56 @@ def stack_run(mode: str, iterations: int) -> None:
                   f"the sim's ticks {r.get('ticks', '?')}{'' if it.complete else ' (in progress)'}")
 
 
+def realtime_compare(iterations: int) -> None:
+    """The same realtime run without and with recording: late commands, and what the bag got."""
+    import json
+
+    from etilc_ros.config import load_config
+    from etilc_ros.report import read_bag
+
+    config_path = REPO / "config" / "paper.yaml"
+    config = load_config([config_path])
+    rows = {}
+    for record in (False, True):
+        domain = random.randrange(100, 200)
+        with tempfile.TemporaryDirectory() as tmp:
+            bag, summary = Path(tmp) / "bag", Path(tmp) / "summary.json"
+            argv = [sys.executable, "-m", "etilc_ros.cli", "launch", "--config", str(config_path), "--mode",
+                    "realtime", "--iterations", str(iterations), "--domain-id", str(domain), "--json", str(summary)]
+            if record:
+                argv += ["--record", str(bag)]
+            done = subprocess.run(argv, cwd=REPO, env=env_for(domain), capture_output=True, text=True,
+                                  timeout=120 + 40 * iterations)
+            if done.returncode != 0:
+                print(f"  etilc launch failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
+                return
+            loops = [it["loop"] for it in json.loads(summary.read_text())["iterations"]]
+            ticks, late = sum(x["ticks"] for x in loops), sum(x["late"] for x in loops)
+            row = {"late": late, "ticks": ticks, "p99": statistics.median(x["latency_p99_s"] for x in loops)}
+            if record:
+                data = read_bag(bag, config.shared.joint_names)
+                with Reader(bag) as reader:
+                    counts = {c.topic: c.msgcount for c in reader.connections}
+                    span_s = (reader.end_time - reader.start_time) * 1e-9
+                expected = sum(int(it.report.get("samples", 0)) for it in data.iterations if it.report)
+                commands = sum(it.t_cmd.size for it in data.iterations if it.report)
+                missing_states = sum(it.missing_states for it in data.iterations if it.report)
+                row.update(msg_s=sum(counts.values()) / span_s, dropped=(expected - commands) + missing_states,
+                           expected=expected)
+            rows[record] = row
+    print(f"realtime, multi-process, {iterations} iterations, without and with recording "
+          f"(load {os.getloadavg()[0]:.2f})")
+    for record, row in rows.items():
+        text = (f"  {'with recording   ' if record else 'without recording'}  late {row['late']} of {row['ticks']} "
+                f"= {100 * row['late'] / row['ticks']:.3f} %, latency p99 {row['p99'] * 1e3:.3f} ms")
+        if record:
+            text += (f"; recorded {row['msg_s']:.0f} msg/s, dropped {row['dropped']} of {2 * row['expected']} "
+                     "loop messages (commanded states + commands)")
+        print(text)
+    ratio = (rows[True]["late"] / rows[True]["ticks"]) / max(rows[False]["late"] / rows[False]["ticks"], 1e-12)
+    print(f"  late fraction with / without recording: {ratio:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rates", type=int, nargs="+", default=[1000, 2000, 3000, 5000], help="states per second")
@@ -150,7 +204,11 @@ def main() -> None:
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     parser.add_argument("--stack", action="store_true", help="also record etilc launch runs")
     parser.add_argument("--stack-iterations", type=int, default=3)
+    parser.add_argument("--compare-iterations", type=int, default=5,
+                        help="realtime run without and with recording (0: skip)")
     args = parser.parse_args()
+    if args.compare_iterations:
+        realtime_compare(args.compare_iterations)
 
     print(f"recorder vs synthetic publisher ({args.storage}, {args.seconds:g} s per run, median of {args.repeats}; "
           f"load {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs)")
