@@ -31,6 +31,7 @@ CONTROLLER_START = "/etilc_controller/start_iteration"
 CONTROLLER_ABORT = "/etilc_controller/abort_iteration"
 TRIAL_START = "/etilc/start_trial"
 TRIAL_ABORT = "/etilc/abort_trial"
+RECORDER_READY = "/etilc_recorder/ready"  # success once every recorded publisher is matched
 
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 FLOAT64_ARRAY_TYPE = "std_msgs/msg/Float64MultiArray"

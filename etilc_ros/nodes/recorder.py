@@ -32,7 +32,7 @@ from etilc_ros.recording.core import BagRecorder
 from etilc_ros.recording.topics import DEEP_QUEUE, TopicSpec, offered_qos, parse_topics
 
 READY_LINE = "etilc_recorder: recording"
-READY_SERVICE = "/etilc_recorder/ready"  # std_srvs/srv/Trigger: success once matched (see is_ready)
+READY_SERVICE = names.RECORDER_READY  # std_srvs/srv/Trigger: success once matched (see is_ready)
 REQUIRED_TOPICS = (names.JOINT_STATES, names.EFFORT_COMMAND)
 
 
