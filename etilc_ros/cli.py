@@ -26,23 +26,12 @@ def _config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="PATH", help="write the JSON summary here")
 
 
-def _overrides(args: argparse.Namespace) -> dict[str, dict[str, object]]:
-    over: dict[str, dict[str, object]] = {"etilc_trial_manager": {}, "etilc_controller": {}}
-    if args.iterations is not None:
-        over["etilc_trial_manager"]["iterations"] = args.iterations
-    if args.seed is not None:
-        over["etilc_trial_manager"]["seed"] = args.seed
-    if args.law is not None:
-        over["etilc_controller"]["law"] = args.law
-    return over
-
-
 def cmd_offline(args: argparse.Namespace) -> int:
-    from etilc_ros.config import load_config
+    from etilc_ros.config import command_line_overrides, load_config
     from etilc_ros.experiment import DivergenceError, OfflineExperiment
     from etilc_ros.summary import summary, write_summary
 
-    config = load_config(args.config, _overrides(args))
+    config = load_config(args.config, command_line_overrides(law=args.law, iterations=args.iterations, seed=args.seed))
     experiment = OfflineExperiment(config)
     n = config.trial.iterations
     law = config.controller.law

@@ -226,6 +226,18 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
     raise ConfigError(f"{CONTROLLER}: law must be one of etilc, ptype, rectified, robust, got {name!r}")
 
 
+def command_line_overrides(
+    *, law: str | None = None, iterations: int | None = None, seed: int | None = None, mode: str | None = None
+) -> dict[str, dict[str, object]]:
+    """The choices `etilc offline` and `etilc launch` take on the command line, as config sections."""
+    over: dict[str, dict[str, object]] = {SIM: {}, CONTROLLER: {}, TRIAL: {}}
+    for section, key, value in ((SIM, "mode", mode), (TRIAL, "iterations", iterations), (TRIAL, "seed", seed),
+                                (CONTROLLER, "law", law)):
+        if value is not None:
+            over[section][key] = value
+    return over
+
+
 # -- files ------------------------------------------------------------------------------
 def read_parameter_file(path: str | os.PathLike[str]) -> dict[str, dict[str, object]]:
     """Flat values per section of a ROS 2 parameter file, checked for shape (not values)."""

@@ -17,13 +17,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 import yaml
 
-from etilc_ros.config import ExperimentConfig, load_config
+from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config
 
 NODE_MODULES = {
     "etilc_sim": "etilc_ros.nodes.sim",
@@ -53,23 +53,6 @@ class LaunchOptions:
     quiet: bool = False
     checkpoint_dir: str | None = None
     rt_priority: int = DEFAULT_RT_PRIORITY
-    extra_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
-
-
-def overrides(options: LaunchOptions) -> dict[str, dict[str, Any]]:
-    """Command-line choices as parameter-file sections (validated like the files)."""
-    over: dict[str, dict[str, Any]] = {"etilc_sim": {}, "etilc_controller": {}, "etilc_trial_manager": {}}
-    if options.mode is not None:
-        over["etilc_sim"]["mode"] = options.mode
-    if options.iterations is not None:
-        over["etilc_trial_manager"]["iterations"] = options.iterations
-    if options.seed is not None:
-        over["etilc_trial_manager"]["seed"] = options.seed
-    if options.law is not None:
-        over["etilc_controller"]["law"] = options.law
-    for section, values in options.extra_overrides.items():
-        over.setdefault(section, {}).update(values)
-    return over
 
 
 def write_overlay(path: Path, config: ExperimentConfig, over: dict[str, dict[str, Any]]) -> None:
@@ -133,7 +116,9 @@ class Processes:
 
 def run(options: LaunchOptions) -> int:
     """Start the stack, run the trial, write the summary; the exit status of `etilc launch`."""
-    over = overrides(options)
+    over: dict[str, dict[str, Any]] = command_line_overrides(
+        law=options.law, iterations=options.iterations, seed=options.seed, mode=options.mode
+    )
     run_dir = Path(tempfile.mkdtemp(prefix="etilc-launch-"))
     checkpoints = Path(options.checkpoint_dir) if options.checkpoint_dir else run_dir / "checkpoints"
     over["etilc_controller"].setdefault("checkpoint_dir", str(checkpoints.resolve()))

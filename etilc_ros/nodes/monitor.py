@@ -82,9 +82,8 @@ class MonitorNode(Node):
         if self.trial_started is None:
             if not self.recorder_ready:
                 self.poll_recorder()
-            if not self.recorder_ready:
-                pass
-            elif all(c.service_is_ready() for c in self.stack_clients) and self.start_future is None:
+            stack_ready = self.recorder_ready and all(c.service_is_ready() for c in self.stack_clients)
+            if stack_ready and self.start_future is None:
                 self.start_future = self.stack_clients[0].call_async(Trigger.Request())
                 self.trial_started = time.monotonic()
             elif time.monotonic() - self.started > STARTUP_TIMEOUT_S:
