@@ -72,7 +72,7 @@ class TrialManagerNode(Node):
         self.iteration: IterationState | None = None
         self.pending: Pending | None = None
         self.waiting_for_state = False
-        self.last_q: np.ndarray | None = None
+        self.state_deadline = 0.0
 
         self.sim_params = AsyncParameterClient(self, names.SIM_NODE)
         self.reset_client = self.create_client(Trigger, names.SIM_RESET)
@@ -186,7 +186,7 @@ class TrialManagerNode(Node):
         for key in ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s"):
             values[key] = it.loop.get(key, "")
         values["wall_s"] = time.monotonic() - it.started
-        values["q0"] = it.result.get("q0", "")
+        values["q0"] = [float(v) for v in it.q0] if it.q0 is not None else ""
         j_k = float(it.result["J"])
         text = f"iteration {it.k}: J={j_k:.6g} rad, max|tau|={float(it.result['max_abs_tau']):.4g} N m"
         self.report_pub.publish(status(names.TRIAL_MANAGER_NODE, text, values))
