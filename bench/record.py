@@ -215,7 +215,7 @@ def main() -> None:
     print(f"{'states/s':>9} {'msg/s':>7} {'lost':>7} {'lost max':>8} {'gaps':>6} {'us/msg':>7} {'CPU':>6}")
     for rate in args.rates:
         runs = [synthetic_run(rate, args.seconds, args.storage) for _ in range(args.repeats)]
-        med = lambda key: statistics.median(r[key] for r in runs)  # noqa: E731
+        med = lambda key, runs=runs: statistics.median(r[key] for r in runs)  # noqa: E731
         print(f"{rate:>9} {med('offered_msg_s'):>7.0f} {med('lost'):>7.0f} {max(r['lost'] for r in runs):>8.0f} "
               f"{med('gaps'):>6.0f} {med('cpu_us_per_msg'):>7.1f} {med('cpu_share'):>6.1%}", flush=True)
     if args.stack:

@@ -374,7 +374,7 @@ def test_recorder_round_trip(tmp_path: Path, procs: list[Proc], storage: str) ->
         for key, value in want.items():
             assert (parse_number(values[key]) if isinstance(value, (int, float)) else values[key]) == value, key
     # each part is one iteration: its states, its commands, its report
-    for k, name in enumerate(meta["relative_file_paths"]):
+    for name in meta["relative_file_paths"]:
         with Reader(bag / name) as part:
             counts = {c.topic: c.msgcount for c in part.connections}
             assert counts[names.JOINT_STATES] == counts[names.EFFORT_COMMAND] == 500

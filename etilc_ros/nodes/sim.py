@@ -45,7 +45,7 @@ from etilc_msgs_py.convert import (
 from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
 from etilc_ros.metrics import LoopStatistics
-from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock, steady_clock
+from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
 from etilc_sim.simulation import ArmSimulation
 

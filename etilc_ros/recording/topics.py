@@ -13,7 +13,7 @@ import importlib
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from etilc_msgs_py import names
