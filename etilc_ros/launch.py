@@ -140,6 +140,8 @@ def run(options: LaunchOptions) -> int:
         f"{mode}, {'in-process' if options.in_process else 'multi-process'}, "
         f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']}, logs in {run_dir}"
     )
+    # SCHED_FIFO only for the wall-clock loop: lockstep runs flat out and must not starve the host.
+    rt_priority = options.rt_priority if mode == "realtime" else 0
     processes = Processes()
     record_argv = None
     if options.record_dir is not None:
@@ -155,16 +157,21 @@ def run(options: LaunchOptions) -> int:
             from etilc_ros.nodes.sim import SimNode
             from etilc_ros.nodes.trial_manager import TrialManagerNode
 
+            from etilc_ros.nodes.common import prepare_realtime, quiet_garbage_collector
+
+            scheduling = prepare_realtime(rt_priority)  # the whole process holds the loop
             rclpy.init(args=ros_args)
             try:
                 nodes = [SimNode(), ControllerNode(), TrialManagerNode()]
+                nodes[0].get_logger().info(scheduling)
+                quiet_garbage_collector()
                 monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
                 status = spin_monitor(monitor, nodes)
             finally:
                 rclpy.try_shutdown()
         else:
             for name, module in NODE_MODULES.items():
-                own = ["--rt-priority", str(options.rt_priority)] if name in REALTIME_NODES else []
+                own = ["--rt-priority", str(rt_priority)] if name in REALTIME_NODES else []
                 processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
             rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"])
             try:

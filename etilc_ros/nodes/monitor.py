@@ -137,7 +137,10 @@ def spin_monitor(monitor: MonitorNode, nodes: Sequence[Node]) -> int:
     executor = make_executor()
     for node in [monitor, *nodes]:
         executor.add_node(node)
+    paced = next((node for node in nodes if hasattr(node, "spin_with")), None)
     try:
+        if paced is not None:
+            paced.spin_with(executor, lambda: monitor.finished)  # type: ignore[attr-defined]
         while not monitor.finished:
             executor.spin_once(timeout_sec=0.05)
         # Let the last messages (a final report) through before tearing down.

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import rclpy
@@ -100,8 +100,7 @@ class SimNode(Node):
             self.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
             self.stamp_ns = self.base_ns
             self.tick_index = 0
-            # In its own process the loop is paced by `spin_with`; composed with other nodes
-            # (--in-process) by a timer.
+            # The loop is paced by `spin_with`; the timer serves an executor spun by others.
             self.tick_timer = self.create_timer(self.shared.grid.dt_s, self.on_tick)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
         self.reset_stamp_ns = self.stamp_ns
@@ -229,20 +228,21 @@ class SimNode(Node):
     def on_tick(self) -> None:
         self.tick(self.get_clock().now().nanoseconds)
 
-    def spin_with(self, executor: rclpy.executors.Executor) -> None:
-        """Own-process realtime loop: serve messages until each tick is due, then tick.
+    def spin_with(self, executor: rclpy.executors.Executor, done: Callable[[], bool] = lambda: False) -> None:
+        """The realtime loop: serve messages until each tick is due, then tick, until `done()`.
 
         Pacing by the deadline itself (rather than by a timer event queued behind messages)
-        keeps each tick within a few microseconds of its slot.
+        keeps each tick within a few microseconds of its slot. The executor may hold other
+        nodes too (`--in-process`).
         """
         if self.lockstep:
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+            while rclpy.ok() and not done():
+                executor.spin_once(timeout_sec=0.05)
             return
         self.tick_timer.cancel()
         period = self.shared.grid.dt_s
         next_tick = time.monotonic()
-        while rclpy.ok():
+        while rclpy.ok() and not done():
             remaining = next_tick - time.monotonic()
             if remaining > 0.0:
                 executor.spin_once(timeout_sec=remaining)
