@@ -1,8 +1,8 @@
 """The 1 kHz loop through ROS 2, as a user starts it (`etilc launch`), against its targets.
 
-- realtime, multi-process, >= 10 iterations: late-command fraction and the latency from a
-  state's publication to the arrival of the command answering it (p50 / p99 / max);
-  targets: late <= 0.1 %, p99 < 0.8 ms.
+- realtime, multi-process (the target's case) and in-process, >= 10 iterations: late-command
+  fraction and the latency from a state's publication to the arrival of the command answering
+  it (p50 / p99 / max); targets: late <= 0.1 %, p99 < 0.8 ms.
 - lockstep, multi-process and in-process: wall time per simulated second (median over the
   iterations, reset included), beside the offline core's; target: in-process >= 5x real time.
 
@@ -90,12 +90,15 @@ def main() -> int:
     args = parser.parse_args()
     period = load_config([CONFIG]).shared.grid.period_s
 
-    print(f"realtime, multi-process, {args.iterations} iterations (rt-priority {args.rt_priority}) ...", flush=True)
-    rt = realtime_figures(launch("realtime", args.iterations, extra=["--rt-priority", args.rt_priority]))
-    print(f"  late commands    {rt['late']} of {rt['ticks']} ticks = {100 * rt['late_fraction']:.3f} %  "
-          f"(target <= 0.1 %)   stale {rt['stale']}, watchdog {rt['watchdog']}")
-    print(f"  latency          p50 {rt['latency_p50_ms']:.3f} ms, p99 {rt['latency_p99_ms']:.3f} ms "
-          f"(target < 0.8 ms), max {rt['latency_max_ms']:.3f} ms  (medians over iterations)")
+    for in_process in (False, True):
+        where = "in-process" if in_process else "multi-process"
+        print(f"realtime, {where}, {args.iterations} iterations (rt-priority {args.rt_priority}) ...", flush=True)
+        rt = realtime_figures(launch("realtime", args.iterations, in_process=in_process,
+                                     extra=["--rt-priority", args.rt_priority]))
+        print(f"  late commands    {rt['late']} of {rt['ticks']} ticks = {100 * rt['late_fraction']:.3f} %  "
+              f"(target <= 0.1 %)   stale {rt['stale']}, watchdog {rt['watchdog']}")
+        print(f"  latency          p50 {rt['latency_p50_ms']:.3f} ms, p99 {rt['latency_p99_ms']:.3f} ms "
+              f"(target < 0.8 ms), max {rt['latency_max_ms']:.3f} ms  (medians over iterations)")
 
     n = args.lockstep_iterations
     print(f"lockstep, {n} iterations each ...", flush=True)
