@@ -67,6 +67,7 @@ class ControllerNode(Node):
             self.resume_from_checkpoint()
 
         self.command_msg = JointState(name=self.joint_names)  # reused every sample
+        self.last_command: JointState | Float64MultiArray | None = None  # answers a repeated state
         if self.shared.command_stamped:
             self.command_pub = self.create_publisher(JointState, self.shared.command_topic, LOOP_QOS)
         else:
@@ -125,9 +126,10 @@ class ControllerNode(Node):
     # -- the loop --------------------------------------------------------------------------
     def publish_command(self, stamp_ns: int, tau: np.ndarray) -> None:
         if self.shared.command_stamped:
-            self.command_pub.publish(effort_command(stamp_ns, self.joint_names, tau, reuse=self.command_msg))
+            self.last_command = effort_command(stamp_ns, self.joint_names, tau, reuse=self.command_msg)
         else:
-            self.command_pub.publish(forward_command(tau))
+            self.last_command = forward_command(tau)
+        self.command_pub.publish(self.last_command)
 
     def on_joint_state(self, msg: JointState) -> None:
         if self.phase == IDLE:
@@ -147,7 +149,7 @@ class ControllerNode(Node):
             j = int(math.floor(offset_ns / (self.dt * 1e9) + 0.5))
             if j == self.last_j and sample.stamp_ns == self.last_stamp_ns:
                 self.resent += 1  # the same state again (its command was lost): the same answer
-                self.command_pub.publish(self.command_msg)
+                self.command_pub.publish(self.last_command)
                 return
             if j <= self.last_j:
                 raise RejectedMessage(STALE, f"state {sample.stamp_ns} is not after sample {self.last_j}")

@@ -132,3 +132,22 @@ def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
     expected = {"rejected.wrong_joint_names": 1, "rejected.wrong_length": 1, "rejected.non_finite": 1,
                 "rejected.stale_stamp": 1}
     assert probe.spin_until(lambda: counts(probe, names.CONTROLLER_NODE) == expected), probe.diagnostics
+
+
+def test_unstamped_controller_answers_a_repeated_state_again(procs: Procs, probe: Probe) -> None:
+    """ros2_control form (Float64MultiArray): a repeated state gets the same command again."""
+    from std_msgs.msg import Float64MultiArray
+
+    procs.start(*node("controller", "-p", "command.stamped:=false", "-p", f"command.topic:={names.FORWARD_COMMAND}"))
+    received: list[Float64MultiArray] = []
+    probe.node.create_subscription(Float64MultiArray, names.FORWARD_COMMAND, received.append, LOOP_QOS)
+    pub = probe.node.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
+    assert probe.call(names.CONTROLLER_START).success
+    assert probe.spin_until(lambda: pub.get_subscription_count() > 0)
+    state = joint_state(5_000_000_000, JOINTS, [1.05, 0.85], [0.01, 0.02])
+    pub.publish(state)
+    assert probe.spin_until(lambda: len(received) == 1)
+    pub.publish(state)
+    assert probe.spin_until(lambda: len(received) == 2)
+    assert list(received[1].data) == list(received[0].data) and len(received[0].data) == 2
+    assert all(math.isfinite(v) for v in received[0].data)
