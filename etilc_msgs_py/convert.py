@@ -13,7 +13,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -175,6 +175,17 @@ def status(name: str, message: str, values: Mapping[str, object], level: int = 0
     msg.message = message
     msg.hardware_id = ""
     msg.values = [KeyValue(key=str(k), value=_format(v)) for k, v in values.items()]
+    return msg
+
+
+def node_diagnostics(
+    node: str, stamp_ns: int, message: str, values: Mapping[str, object], rejections: RejectionCounter
+) -> DiagnosticArray:
+    """A node's `/diagnostics` message: its state `values` and its rejections per reason."""
+    msg = DiagnosticArray()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    counts = {f"rejected.{reason}": n for reason, n in sorted(rejections.counts.items())}
+    msg.status = [status(node, message, {**values, **counts})]
     return msg
 
 

@@ -12,9 +12,7 @@ from typing import Sequence
 
 from etilc_ros.params import ConfigError
 
-EXIT_ERROR = 1
-EXIT_DIVERGED = 2
-EXIT_ABORTED = 3
+from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED
 
 
 def _config_args(parser: argparse.ArgumentParser) -> None:
@@ -107,7 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import yaml
 
 from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config
+from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
 
 NODE_MODULES = {
     "etilc_sim": "etilc_ros.nodes.sim",
@@ -32,7 +33,6 @@ NODE_MODULES = {
 }
 REALTIME_NODES = ("etilc_sim", "etilc_controller")  # the 1 kHz loop: SCHED_FIFO when allowed
 DEFAULT_RT_PRIORITY = 40
-EXIT_OK, EXIT_ERROR, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 3, 130
 
 
 class LaunchError(RuntimeError):

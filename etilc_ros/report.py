@@ -32,9 +32,9 @@ from typing import Sequence
 import numpy as np
 
 from etilc_msgs_py import names
+from etilc_ros.exit_status import EXIT_ERROR
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"
-EXIT_ERROR = 1
 
 
 class ReportError(RuntimeError):

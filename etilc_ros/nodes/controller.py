@@ -29,7 +29,7 @@ from etilc_msgs_py.convert import (
     RejectionCounter,
     effort_command,
     forward_command,
-    ns_to_stamp,
+    node_diagnostics,
     state_from_joint_state,
     status,
 )
@@ -203,12 +203,9 @@ class ControllerNode(Node):
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))
 
     def publish_diagnostics(self) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = ns_to_stamp(self.last_stamp_ns)
-        counts = {f"rejected.{k}": v for k, v in sorted(self.rejections.counts.items())}
-        values = {"phase": self.phase, "iteration": self.law.iteration, "sample": self.last_j, **counts}
-        msg.status = [status(names.CONTROLLER_NODE, f"{self.phase}, iteration {self.law.iteration}", values)]
-        self.diag_pub.publish(msg)
+        values = {"phase": self.phase, "iteration": self.law.iteration, "sample": self.last_j}
+        text = f"{self.phase}, iteration {self.law.iteration}"
+        self.diag_pub.publish(node_diagnostics(names.CONTROLLER_NODE, self.last_stamp_ns, text, values, self.rejections))
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -16,11 +16,11 @@ from etilc_msgs_py.qos import REPORT_QOS
 from etilc_ros.config import ExperimentConfig
 from etilc_ros.nodes.common import make_executor, steady_clock
 from etilc_ros.nodes.trial_manager import parse_report
+from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_OK
 
 if TYPE_CHECKING:
     from etilc_ros.launch import Processes
 
-EXIT_OK, EXIT_ERROR, EXIT_ABORTED = 0, 1, 3
 STARTUP_TIMEOUT_S = 30.0
 
 

@@ -38,7 +38,7 @@ from etilc_msgs_py.convert import (
     command_from_forward,
     command_from_joint_state,
     joint_state,
-    ns_to_stamp,
+    node_diagnostics,
     set_stamp,
     status,
 )
@@ -120,12 +120,9 @@ class SimNode(Node):
         self.state_pub.publish(msg)
 
     def publish_diagnostics(self) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = ns_to_stamp(self.stamp_ns)
-        counts = {f"rejected.{k}": v for k, v in sorted(self.rejections.counts.items())}
-        values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "trials": self.trials, **counts}
-        msg.status = [status(names.SIM_NODE, f"{self.phase}, {self.rejections.total} rejected", values)]
-        self.diag_pub.publish(msg)
+        values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "trials": self.trials}
+        text = f"{self.phase}, {self.rejections.total} rejected"
+        self.diag_pub.publish(node_diagnostics(names.SIM_NODE, self.stamp_ns, text, values, self.rejections))
 
     def finish_trial(self) -> None:
         """At T: hold the arm and publish the loop statistics of the trial."""

@@ -1,0 +1,9 @@
+"""Exit statuses of the `etilc` commands, in one place."""
+
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_ERROR = 1  # a project error, printed as `ERROR: ...`
+EXIT_DIVERGED = 2  # offline: the closed loop diverged
+EXIT_ABORTED = 3  # launch: the trial manager aborted the trial
+EXIT_INTERRUPTED = 130  # Ctrl-C
