@@ -46,6 +46,7 @@ class Pending:
     send: Callable[[], Future]
     ready: Callable[[], bool]
     deadline: float
+    node: str
     what: str
     on_done: Callable[[object], None]
     future: Future | None = None
@@ -120,10 +121,11 @@ class TrialManagerNode(Node):
 
     # -- the sequence ----------------------------------------------------------------------
     def request(
-        self, send: Callable[[], Future], ready: Callable[[], bool], what: str, on_done: Callable[[object], None]
+        self, send: Callable[[], Future], ready: Callable[[], bool], node: str, what: str,
+        on_done: Callable[[object], None],
     ) -> None:
-        """Send when the server is discovered (a request sent earlier may be lost)."""
-        self.pending = Pending(send, ready, time.monotonic() + self.config.timeout_s, what, on_done)
+        """Send when the server of `node` is discovered (a request sent earlier may be lost)."""
+        self.pending = Pending(send, ready, time.monotonic() + self.config.timeout_s, node, what, on_done)
         self.send_pending()
 
     def send_pending(self) -> None:
@@ -138,7 +140,7 @@ class TrialManagerNode(Node):
         params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
                   Parameter("reset.iteration", value=k)]
         self.request(lambda: self.sim_params.set_parameters(params), self.sim_params.services_are_ready,
-                     f"{names.SIM_NODE} parameter service", self.after_params)
+                     names.SIM_NODE, f"{names.SIM_NODE} parameter service", self.after_params)
 
     def after_params(self, answer: object) -> None:
         failed = [r.reason for r in answer.results if not r.successful]  # type: ignore[attr-defined]
@@ -146,7 +148,7 @@ class TrialManagerNode(Node):
             self.abort(f"{names.SIM_NODE} refused the reset parameters: {failed}")
             return
         self.request(lambda: self.reset_client.call_async(Trigger.Request()), self.reset_client.service_is_ready,
-                     names.SIM_RESET, self.after_reset)
+                     names.SIM_NODE, names.SIM_RESET, self.after_reset)
 
     def after_reset(self, answer: object) -> None:
         assert self.iteration is not None
@@ -168,7 +170,7 @@ class TrialManagerNode(Node):
         self.waiting_for_state = False
         self.drop_state_subscription()
         self.request(lambda: self.start_client.call_async(Trigger.Request()), self.start_client.service_is_ready,
-                     names.CONTROLLER_START, self.after_start)
+                     names.CONTROLLER_NODE, names.CONTROLLER_START, self.after_start)
 
     def after_start(self, answer: object) -> None:
         if not answer.success:  # type: ignore[attr-defined]
@@ -270,7 +272,8 @@ class TrialManagerNode(Node):
                     return
                 pending.on_done(answer)
             elif now > self.pending.deadline:
-                self.abort(f"{self.pending.what} did not answer within {self.config.timeout_s:g} s")
+                self.abort(f"{self.pending.node} stopped answering: {self.pending.what} did not answer within "
+                           f"{self.config.timeout_s:g} s")
             return
         if self.waiting_for_state:
             if now > self.state_deadline:
