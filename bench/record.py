@@ -9,7 +9,8 @@
 - compare (default, `--compare-iterations N`): the same realtime `etilc launch` run without and
   with `--record`: late-command fraction and p99 latency of each, and for the recorded one the
   messages per second in the bag and the loop messages dropped (targets: zero drops, late
-  fraction no worse than without);
+  fraction no worse than without), `--compare-pairs` times in alternating order, with the
+  median of the pairs' ratios;
 - stack (`--stack`): `etilc launch --mode lockstep|realtime --record DIR`, then per iteration
   the commanded samples against the states in the bag, and the time `etilc report` takes.
 
@@ -146,54 +147,71 @@ def stack_run(mode: str, iterations: int) -> None:
                   f"the sim's ticks {r.get('ticks', '?')}{'' if it.complete else ' (in progress)'}")
 
 
-def realtime_compare(iterations: int) -> None:
-    """The same realtime run without and with recording: late commands, and what the bag got."""
+def realtime_run(config_path: Path, joint_names: tuple[str, ...], iterations: int, record: bool) -> dict | None:
+    """One realtime `etilc launch`: its late commands and p99 latency, and with `record` what the bag got."""
     import json
 
-    from etilc_ros.config import load_config
     from etilc_ros.report import read_bag
 
-    config_path = REPO / "config" / "paper.yaml"
-    config = load_config([config_path])
-    rows = {}
-    for record in (False, True):
-        domain = random.randrange(100, 200)
-        with tempfile.TemporaryDirectory() as tmp:
-            bag, summary = Path(tmp) / "bag", Path(tmp) / "summary.json"
-            argv = [sys.executable, "-m", "etilc_ros.cli", "launch", "--config", str(config_path), "--mode",
-                    "realtime", "--iterations", str(iterations), "--domain-id", str(domain), "--json", str(summary)]
-            if record:
-                argv += ["--record", str(bag)]
-            done = subprocess.run(argv, cwd=REPO, env=env_for(domain), capture_output=True, text=True,
-                                  timeout=120 + 40 * iterations)
-            if done.returncode != 0:
-                print(f"  etilc launch failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
-                return
-            loops = [it["loop"] for it in json.loads(summary.read_text())["iterations"]]
-            ticks, late = sum(x["ticks"] for x in loops), sum(x["late"] for x in loops)
-            row = {"late": late, "ticks": ticks, "p99": statistics.median(x["latency_p99_s"] for x in loops)}
-            if record:
-                data = read_bag(bag, config.shared.joint_names)
-                with Reader(bag) as reader:
-                    counts = {c.topic: c.msgcount for c in reader.connections}
-                    span_s = (reader.end_time - reader.start_time) * 1e-9
-                expected = sum(int(it.report.get("samples", 0)) for it in data.iterations if it.report)
-                commands = sum(it.t_cmd.size for it in data.iterations if it.report)
-                missing_states = sum(it.missing_states for it in data.iterations if it.report)
-                row.update(msg_s=sum(counts.values()) / span_s, dropped=(expected - commands) + missing_states,
-                           expected=expected)
-            rows[record] = row
-    print(f"realtime, multi-process, {iterations} iterations, without and with recording "
-          f"(load {os.getloadavg()[0]:.2f})")
-    for record, row in rows.items():
-        text = (f"  {'with recording   ' if record else 'without recording'}  late {row['late']} of {row['ticks']} "
-                f"= {100 * row['late'] / row['ticks']:.3f} %, latency p99 {row['p99'] * 1e3:.3f} ms")
+    domain = random.randrange(100, 200)
+    with tempfile.TemporaryDirectory() as tmp:
+        bag, summary = Path(tmp) / "bag", Path(tmp) / "summary.json"
+        argv = [sys.executable, "-m", "etilc_ros.cli", "launch", "--config", str(config_path), "--mode",
+                "realtime", "--iterations", str(iterations), "--domain-id", str(domain), "--json", str(summary)]
         if record:
-            text += (f"; recorded {row['msg_s']:.0f} msg/s, dropped {row['dropped']} of {2 * row['expected']} "
-                     "loop messages (commanded states + commands)")
-        print(text)
-    ratio = (rows[True]["late"] / rows[True]["ticks"]) / max(rows[False]["late"] / rows[False]["ticks"], 1e-12)
-    print(f"  late fraction with / without recording: {ratio:.2f}")
+            argv += ["--record", str(bag)]
+        done = subprocess.run(argv, cwd=REPO, env=env_for(domain), capture_output=True, text=True,
+                              timeout=120 + 40 * iterations)
+        if done.returncode != 0:
+            print(f"  etilc launch failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
+            return None
+        loops = [it["loop"] for it in json.loads(summary.read_text())["iterations"]]
+        ticks, late = sum(x["ticks"] for x in loops), sum(x["late"] for x in loops)
+        row = {"late": late, "ticks": ticks, "p99": statistics.median(x["latency_p99_s"] for x in loops)}
+        if record:
+            data = read_bag(bag, joint_names)
+            with Reader(bag) as reader:
+                counts = {c.topic: c.msgcount for c in reader.connections}
+                span_s = (reader.end_time - reader.start_time) * 1e-9
+            expected = sum(int(it.report.get("samples", 0)) for it in data.iterations if it.report)
+            commands = sum(it.t_cmd.size for it in data.iterations if it.report)
+            missing_states = sum(it.missing_states for it in data.iterations if it.report)
+            row.update(msg_s=sum(counts.values()) / span_s, dropped=(expected - commands) + missing_states,
+                       expected=expected)
+        return row
+
+
+def realtime_compare(iterations: int, pairs: int) -> None:
+    """The same realtime run without and with recording, `pairs` times in alternating order (so that a
+    drift of the machine's load falls on both sides): late commands, and what the bag got."""
+    from etilc_ros.config import load_config
+
+    config_path = REPO / "config" / "paper.yaml"
+    joint_names = load_config([config_path]).shared.joint_names
+    print(f"realtime, multi-process, {iterations} iterations, without and with recording, {pairs} pairs "
+          f"(load {os.getloadavg()[0]:.2f})")
+    ratios, fractions = [], {False: [], True: []}
+    for pair in range(pairs):
+        order = (False, True) if pair % 2 == 0 else (True, False)
+        rows = {}
+        for record in order:
+            row = realtime_run(config_path, joint_names, iterations, record)
+            if row is None:
+                return
+            rows[record] = row
+            text = (f"  pair {pair}, {'with recording   ' if record else 'without recording'}  late {row['late']} of "
+                    f"{row['ticks']} = {100 * row['late'] / row['ticks']:.3f} %, latency p99 {row['p99'] * 1e3:.3f} ms")
+            if record:
+                text += (f"; recorded {row['msg_s']:.0f} msg/s, dropped {row['dropped']} of {2 * row['expected']} "
+                         "loop messages (commanded states + commands)")
+            print(text, flush=True)
+        for record, row in rows.items():
+            fractions[record].append(row["late"] / row["ticks"])
+        ratios.append(fractions[True][-1] / max(fractions[False][-1], 1e-12))
+    print(f"  median late fraction: without {100 * statistics.median(fractions[False]):.3f} %, "
+          f"with {100 * statistics.median(fractions[True]):.3f} %; "
+          f"median of the pairs' ratios with / without: {statistics.median(ratios):.2f} "
+          f"(pairs: {', '.join(f'{r:.2f}' for r in ratios)})")
 
 
 def main() -> None:
@@ -206,9 +224,11 @@ def main() -> None:
     parser.add_argument("--stack-iterations", type=int, default=3)
     parser.add_argument("--compare-iterations", type=int, default=5,
                         help="realtime run without and with recording (0: skip)")
+    parser.add_argument("--compare-pairs", type=int, default=3,
+                        help="how many without/with pairs the comparison runs (median of their ratios)")
     args = parser.parse_args()
     if args.compare_iterations:
-        realtime_compare(args.compare_iterations)
+        realtime_compare(args.compare_iterations, args.compare_pairs)
 
     print(f"recorder vs synthetic publisher ({args.storage}, {args.seconds:g} s per run, median of {args.repeats}; "
           f"load {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs)")
