@@ -53,6 +53,15 @@ class Pending:
 
 
 @dataclass
+class Health:
+    """What the trial manager last heard from a node on /diagnostics, and when its marker last moved."""
+
+    heard: float
+    moved: float
+    marker: str = ""
+
+
+@dataclass
 class IterationState:
     k: int
     started: float
@@ -85,7 +94,7 @@ class TrialManagerNode(Node):
         self.create_subscription(DiagnosticStatus, names.CONTROLLER_RESULT, self.on_result, REPORT_QOS)
         self.create_subscription(DiagnosticStatus, names.SIM_LOOP_STATS, self.on_loop_stats, REPORT_QOS)
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
-        self.health: dict[str, tuple[float, str]] = {}  # node -> (last heard, progress marker)
+        self.health: dict[str, Health] = {}
         self.create_service(Trigger, names.TRIAL_START, self.on_start_trial)
         self.create_service(Trigger, names.TRIAL_ABORT, self.on_abort_trial)
         self.create_timer(0.01, self.on_timer, clock=steady_clock())
@@ -135,7 +144,7 @@ class TrialManagerNode(Node):
     def begin_iteration(self, k: int) -> None:
         self.iteration = IterationState(k=k, started=time.monotonic())
         now = time.monotonic()
-        self.health = {node: (now, "") for node in (names.SIM_NODE, names.CONTROLLER_NODE)}
+        self.health = {node: Health(heard=now, moved=now) for node in (names.SIM_NODE, names.CONTROLLER_NODE)}
         self.publish_status(OK, f"iteration {k + 1}/{self.config.iterations}: resetting")
         params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
                   Parameter("reset.iteration", value=k)]
@@ -233,9 +242,10 @@ class TrialManagerNode(Node):
             if s.name in (names.SIM_NODE, names.CONTROLLER_NODE):
                 values = status_values(s)
                 marker = values.get("stamp_ns", values.get("sample", ""))
-                last = self.health.get(s.name)
-                if last is None or last[1] != marker:
-                    self.health[s.name] = (now, marker)
+                health = self.health.setdefault(s.name, Health(heard=now, moved=now, marker=marker))
+                health.heard = now
+                if health.marker != marker:
+                    health.moved, health.marker = now, marker
 
     def on_result(self, msg: DiagnosticStatus) -> None:
         if self.state == "running" and self.iteration is not None and self.pending is None:
@@ -281,11 +291,21 @@ class TrialManagerNode(Node):
             return
         if self.iteration is None or self.waiting_for_state:
             return
-        for node in (names.SIM_NODE, names.CONTROLLER_NODE):
-            heard = self.health.get(node)
-            if heard is None or now - heard[0] > self.config.timeout_s:
-                self.abort(f"{node} stopped answering: no progress on {names.DIAGNOSTICS} for "
-                           f"{self.config.timeout_s:g} s")
+        self.check_liveness(now)
+
+    def check_liveness(self, now: float) -> None:
+        """A node that went silent is blamed before one that only stopped moving: in lockstep a
+        frozen controller also stops the simulator's clock, but the simulator still talks."""
+        nodes = (names.SIM_NODE, names.CONTROLLER_NODE)
+        timeout = self.config.timeout_s
+        for node in nodes:
+            health = self.health.get(node)
+            if health is None or now - health.heard > timeout:
+                self.abort(f"{node} stopped answering: nothing on {names.DIAGNOSTICS} for {timeout:g} s")
+                return
+        for node in nodes:
+            if now - self.health[node].moved > timeout:
+                self.abort(f"{node} stopped answering: no progress on {names.DIAGNOSTICS} for {timeout:g} s")
                 return
 
 

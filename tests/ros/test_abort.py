@@ -10,6 +10,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.ros.conftest import REPO, Procs, etilc
 
 
@@ -43,29 +45,34 @@ def test_tracking_error_bound_aborts_after_the_iteration(tmp_path: Path, ros_env
     assert "exceeds abort.max_j_rad = 0.06" in summary["reason"]
 
 
-def test_a_frozen_controller_aborts_the_trial(procs: Procs, tmp_path: Path, domain_id: int) -> None:
+@pytest.mark.parametrize(("module", "node"), [("etilc_ros.nodes.controller", "etilc_controller"),
+                                             ("etilc_ros.nodes.sim", "etilc_sim")])
+def test_a_frozen_node_aborts_the_trial_and_is_named(
+    procs: Procs, tmp_path: Path, domain_id: int, module: str, node: str
+) -> None:
+    """SIGSTOP one node mid-trial: the trial manager names that node, not the one it stalls."""
     summary = tmp_path / "summary.json"
     extra = overlay(tmp_path, "etilc_trial_manager:\n  ros__parameters:\n    timeout_s: 2.0\n")
     stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "lockstep",
                                "--iterations", "20", "--domain-id", str(domain_id), "--json", str(summary)))
     time.sleep(1.0)
     deadline = time.monotonic() + 60
-    controller = None
-    while controller is None and time.monotonic() < deadline:
+    frozen = None
+    while frozen is None and time.monotonic() < deadline:
         for pid in subprocess.run(["pgrep", "-P", str(stack.pid)], capture_output=True, text=True).stdout.split():
-            if "etilc_ros.nodes.controller" in Path(f"/proc/{pid}/cmdline").read_text():
-                controller = int(pid)
+            if module in Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " "):
+                frozen = int(pid)
         time.sleep(0.2)
-    assert controller is not None
+    assert frozen is not None
     time.sleep(3.0)  # the trial is running
-    os.kill(controller, signal.SIGSTOP)
+    os.kill(frozen, signal.SIGSTOP)
     try:
         out, _ = stack.communicate(timeout=60)
     finally:
         try:
-            os.kill(controller, signal.SIGCONT)
+            os.kill(frozen, signal.SIGCONT)
         except ProcessLookupError:
             pass  # the launcher ended it, as it should
     assert stack.returncode == 3, out
-    assert "etilc_controller stopped answering" in out
+    assert f"trial aborted: {node} stopped answering" in out
     assert json.loads(summary.read_text())["aborted"] is True
