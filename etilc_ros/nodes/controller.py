@@ -157,16 +157,17 @@ class ControllerNode(Node):
                 raise RejectedMessage(UNEXPECTED, f"state {sample.stamp_ns} is past the trial end")
             tau = self.law.update(j * self.dt, self.dt, sample.q, sample.dq)
             peak = max(abs(float(v)) for v in tau)
-            if not math.isfinite(peak):
-                raise RejectedMessage(NON_FINITE, f"law gave a non-finite torque at sample {j}")
+            if not math.isfinite(peak):  # counted like a rejected message, and the trial cannot go on
+                detail = f"law gave a non-finite torque at sample {j}"
+                self.rejections.reject("joint state", RejectedMessage(NON_FINITE, detail))
+                self.fail(detail)
+                return
             if peak > self.shared.max_tau_nm:
                 self.last_stamp_ns = sample.stamp_ns
                 self.fail(f"|tau| = {peak:.6g} N m at sample {j} exceeds abort.max_tau_nm = {self.shared.max_tau_nm:g}")
                 return
         except RejectedMessage as err:
             self.rejections.reject("joint state", err)
-            if err.reason == NON_FINITE and self.phase == RUNNING and "law gave" in err.detail:
-                self.fail(err.detail)
             return
         except LawError as err:
             self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, str(err)))

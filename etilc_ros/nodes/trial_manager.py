@@ -289,9 +289,8 @@ class TrialManagerNode(Node):
             if now > self.state_deadline:
                 self.abort(f"the arm did not report its new initial state within {self.config.timeout_s:g} s")
             return
-        if self.iteration is None or self.waiting_for_state:
-            return
-        self.check_liveness(now)
+        if self.iteration is not None:
+            self.check_liveness(now)
 
     def check_liveness(self, now: float) -> None:
         """A node that went silent is blamed before one that only stopped moving: in lockstep a
