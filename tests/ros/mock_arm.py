@@ -1,7 +1,8 @@
 """A stand-in for a ros2_control arm: a foreign driver for the end-to-end tests.
 
 What it models of a ros2_control robot. A `controller_manager` loop at a fixed wall-clock rate
-(1 kHz) with a mock hardware system behind it, a `joint_state_broadcaster` and an effort
+(1 kHz; ticks on a fixed grid, each integrates one period under the held effort, then publishes)
+with a mock hardware system behind it, a `joint_state_broadcaster` and an effort
 `forward_command_controller`:
 - like `joint_state_broadcaster`, every tick it publishes `sensor_msgs/JointState` on
   `/joint_states` with the default (reliable, keep-last 10, volatile) QoS, stamped with the node's
@@ -10,7 +11,8 @@ What it models of a ros2_control robot. A `controller_manager` loop at a fixed w
   `effort` is the effort the actuators apply now (as mock hardware mirrors a command to its state);
 - like `forward_command_controller`, it takes `std_msgs/Float64MultiArray` on
   `/<controller>/commands` (reliable subscription), values in command-joint order; a message of the
-  wrong length is ignored, and the last valid command is held forever (no watchdog);
+  wrong length is ignored, and the last valid command is held forever (no watchdog); unlike it, a
+  command with a non-finite value is dropped too (both kinds counted, and printed as warnings);
 - like a driver's homing action, a `std_srvs/Trigger` service moves the arm *near* its home pose
   (never exactly, never quite at rest) and answers while the arm goes on moving under the held
   command.
@@ -22,7 +24,7 @@ Coulomb term), plant time that follows the wall clock (a stalled loop integrates
 missed), no trial phases (it never holds the arm waiting for a first command, never zeroes the
 effort by itself, knows nothing of iterations or sample indices), other joint names, a reliable
 state topic, and options for faults: random extra jitter, dropped states, no home service, a
-home service that refuses, and a driver that publishes nothing.
+home service that refuses, and a driver that publishes nothing (its publisher still exists).
 
 Run: `python -m tests.ros.mock_arm [options] [--ros-args ...]`; `--help` lists the options.
 stdout: one `mock_arm: start {json}` line with the settings, one `mock_arm: exit {json}` line
@@ -40,6 +42,7 @@ import random
 import signal
 import sys
 import time
+from array import array
 from dataclasses import asdict, dataclass, field
 from typing import Sequence
 
@@ -53,8 +56,8 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 # rclcpp's SystemDefaultsQoS (joint_state_broadcaster's publisher, forward_command_controller's
-# subscription) resolves to reliable, volatile with the DDS default history; written out here
-# with the depth the brief of the tests fixes (10) so that the profile does not depend on the RMW.
+# subscription) resolves to reliable and volatile; written out here, with a keep-last depth of 10,
+# so that the profile does not depend on the RMW's defaults.
 SYSTEM_DEFAULT_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
@@ -81,6 +84,7 @@ class ArmConstants:
     l1_m: float = 1.0
     l2_m: float = 0.6
     payload_rate_kgps: float = 0.3  # m_p(t) = k1 t, t since the last home
+    payload_full_s: float = math.inf  # the vessel stops filling then: m_p = k1 t_full, dm_p = 0
     vessel_radius_m: float = 0.1  # I_p = m_p R^2 / 2
     viscous_nms_per_rad: float = 0.05
     coulomb_nm: float = 0.02
@@ -90,7 +94,8 @@ class TwoLinkPlant:
     """State of the arm (q, dq, payload time) and a semi-implicit Euler integrator.
 
     The dynamics, eq. (48) plus friction the controller does not model:
-        M(q, m_p, I_p) ddq + C(q, dq, m_p) dq + F(q, dm_p, dI_p) dq + b dq + c tanh(dq / eps) = tau.
+        M(q, m_p, I_p) ddq + C(q, dq, m_p) dq + F(q, dm_p, dI_p) dq + b dq + c tanh(dq / eps) = tau,
+    with m_p = k1 t, I_p = m_p R^2 / 2 (t since the last home; constant once t reaches `payload_full_s`).
     Each period is `substeps` steps of `dq += h ddq(q, dq); q += h dq` (symplectic Euler).
     """
 
@@ -113,9 +118,11 @@ class TwoLinkPlant:
         l1, l2 = a.l1_m, a.l2_m
         k1 = a.payload_rate_kgps
         half_r2 = 0.5 * a.vessel_radius_m * a.vessel_radius_m
-        mass = k1 * t
-        inertia = mass * half_r2
-        mass_rate, inertia_rate = k1, k1 * half_r2
+        if t < a.payload_full_s:
+            mass, mass_rate = k1 * t, k1
+        else:
+            mass, mass_rate = k1 * a.payload_full_s, 0.0
+        inertia, inertia_rate = mass * half_r2, mass_rate * half_r2
         cos2, sin2 = math.cos(q2), math.sin(q2)
         v1 = l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * cos2
         v2 = l2 * l2 + l1 * l2 * cos2
@@ -228,6 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--viscous", type=float, default=0.05, help="viscous friction (N m s/rad)")
     p.add_argument("--coulomb", type=float, default=0.02, help="smooth Coulomb friction (N m)")
     p.add_argument("--payload-rate", type=float, default=0.3, help="payload fill rate k1 (kg/s); 0: no payload")
+    p.add_argument("--payload-full-s", type=float, default=math.inf,
+                   help="the payload stops growing this long after a home (s; default: never)")
     p.add_argument("--no-home-service", action="store_true", help="fault: offer no home service")
     p.add_argument("--home-fails", action="store_true", help="fault: the home service answers success=false")
     p.add_argument("--silent", action="store_true", help="fault: publish no state at all (the publisher exists)")
@@ -253,7 +262,9 @@ def settings_from_args(own: argparse.Namespace) -> MockSettings:
     _check(0 <= own.rt_priority <= 99, "--rt-priority", "0..99", own.rt_priority)
     for option, value in (("--viscous", own.viscous), ("--coulomb", own.coulomb), ("--payload-rate", own.payload_rate)):
         _check(math.isfinite(value) and value >= 0.0, option, ">= 0", value)
-    arm = ArmConstants(viscous_nms_per_rad=own.viscous, coulomb_nm=own.coulomb, payload_rate_kgps=own.payload_rate)
+    _check(own.payload_full_s > 0.0, "--payload-full-s", "> 0 (s)", own.payload_full_s)
+    arm = ArmConstants(viscous_nms_per_rad=own.viscous, coulomb_nm=own.coulomb, payload_rate_kgps=own.payload_rate,
+                       payload_full_s=own.payload_full_s)
     return MockSettings(
         joints=joints, extra_joints=extra, controller=own.controller.strip("/"), state_topic=own.state_topic,
         home_service=own.home_service, home_q_rad=(home[0], home[1]), home_spread_rad=own.home_spread,
@@ -370,6 +381,11 @@ class MockArm(Node):
         c.states_published += 1
 
 
+def arm_text(arm: ArmConstants) -> dict[str, float | None]:
+    """The constants for the start line (strict JSON: a vessel that never fills up is null)."""
+    return {k: (None if v == math.inf else v) for k, v in asdict(arm).items()}
+
+
 def say(text: str) -> None:
     print(f"mock_arm: {text}", flush=True)
 
@@ -396,10 +412,10 @@ class Lateness:
     """How late each tick ran after its due time on the grid (natural jitter plus --jitter-us)."""
 
     def __init__(self) -> None:
-        self.samples_us: list[float] = []
+        self.samples_us = array("d")  # 8 bytes a tick; the first hour is kept
 
     def add(self, late_s: float) -> None:
-        if len(self.samples_us) < 2_000_000:
+        if len(self.samples_us) < 3_600_000:
             self.samples_us.append(late_s * 1e6)
 
     def summary(self) -> dict[str, float]:
@@ -444,7 +460,7 @@ def run(settings: MockSettings, ros_args: list[str]) -> int:
             "home_velocity_spread_radps": settings.home_velocity_spread_radps,
             "period_s": settings.period_s, "substeps": settings.substeps, "integrator": "semi-implicit Euler",
             "jitter_us": settings.jitter_us, "drop": settings.drop, "seed": settings.seed,
-            "executor": settings.executor, "scheduling": scheduling, "arm": asdict(settings.arm),
+            "executor": settings.executor, "scheduling": scheduling, "arm": arm_text(settings.arm),
             "start_q_rad": [node.plant.q1, node.plant.q2], "start_dq_radps": [node.plant.dq1, node.plant.dq2],
         }))
         gc.collect()

@@ -155,6 +155,18 @@ def test_plant_without_friction_is_eq_48_as_the_simulator_has_it() -> None:
         np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-12)
 
 
+def test_a_full_vessel_is_a_constant_payload() -> None:
+    """--payload-full-s: past it, the plant is the simulator's arm with m_p = k1 t_full and no F term."""
+    plant = TwoLinkPlant(ArmConstants(viscous_nms_per_rad=0.0, coulomb_nm=0.0, payload_full_s=2.0), 0.001, 4)
+    constant = TwoLinkArm(payload=PayloadProfile(mass0_kg=0.6, rate_kgps=0.0))
+    growing = TwoLinkArm()
+    q, dq, tau = np.array([0.3, 0.9]), np.array([0.4, -0.7]), np.array([1.0, 0.5])
+    np.testing.assert_allclose(plant.acceleration(0.9, 0.4, -0.7, 3.5, 1.0, 0.5), constant.acceleration(3.5, q, dq, tau),
+                               rtol=1e-12)
+    np.testing.assert_allclose(plant.acceleration(0.9, 0.4, -0.7, 1.5, 1.0, 0.5), growing.acceleration(1.5, q, dq, tau),
+                               rtol=1e-12)
+
+
 def test_friction_is_the_viscous_and_smooth_coulomb_torque_the_simulator_lacks() -> None:
     """M (ddq_with - ddq_without) = -(b dq + c tanh(dq / 0.01)), with M the simulator's mass matrix."""
     with_friction = TwoLinkPlant(ArmConstants(viscous_nms_per_rad=0.05, coulomb_nm=0.02), 0.001, 4)
@@ -176,7 +188,7 @@ def kinetic_energy(plant: TwoLinkPlant) -> float:
 
 
 def test_integrator_keeps_the_energy_of_a_free_arm_and_friction_takes_it() -> None:
-    """No payload, no effort: semi-implicit Euler keeps the kinetic energy (to 1e-3 over 2 s);
+    """No payload, no effort: semi-implicit Euler keeps the kinetic energy (to 1e-5 over 2 s);
     friction makes it fall; the payload clock advances one period per `advance`."""
     free = TwoLinkPlant(ArmConstants(viscous_nms_per_rad=0.0, coulomb_nm=0.0, payload_rate_kgps=0.0), 0.001, 4)
     rubbing = TwoLinkPlant(ArmConstants(payload_rate_kgps=0.0), 0.001, 4)
@@ -188,7 +200,7 @@ def test_integrator_keeps_the_energy_of_a_free_arm_and_friction_takes_it() -> No
         free.advance(0.0, 0.0)
         rubbing.advance(0.0, 0.0)
         energies.append(kinetic_energy(rubbing))
-    assert abs(kinetic_energy(free) / e0 - 1.0) < 1e-3
+    assert abs(kinetic_energy(free) / e0 - 1.0) < 1e-5
     assert energies[-1] < 0.9 * e0
     assert all(b <= a + 1e-12 for a, b in zip(energies, energies[1:]))
     assert free.payload_t == pytest.approx(2.0)
