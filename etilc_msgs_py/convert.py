@@ -65,22 +65,45 @@ def ns_to_stamp(ns: int) -> Time:
 
 # -- joint vectors ----------------------------------------------------------------------
 def _order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
-    """Indices taking `names` into the `expected` order; None when already in order."""
+    """Indices taking `names` into the `expected` order; None when already in order. `names`
+    may hold more joints than `expected` (a command must hold exactly those)."""
     if names == expected or list(names) == list(expected):
         return None
-    if len(names) != len(expected) or set(names) != set(expected) or len(set(names)) != len(names):
-        raise RejectedMessage(WRONG_NAMES, f"joints {list(names)}, expected {list(expected)}")
-    return [list(names).index(n) for n in expected]
+    names = list(names)
+    if len(set(names)) != len(names):
+        raise RejectedMessage(WRONG_NAMES, f"joints {names} are not unique")
+    missing = [n for n in expected if n not in names]
+    if missing:
+        raise RejectedMessage(WRONG_NAMES, f"joints {missing} are missing (the message has {names})")
+    return [names.index(n) for n in expected]
 
 
-def _vector(values: Sequence[float], n: int, what: str, order: list[int] | None) -> np.ndarray:
-    if len(values) != n:
-        raise RejectedMessage(WRONG_LENGTH, f"{what} has {len(values)} values for {n} joints")
+def _vector(values: Sequence[float], n: int, what: str, order: list[int] | None, n_values: int | None = None) -> np.ndarray:
+    """`n` values in joint order; `n_values` (default `n`) is how many the message must carry."""
+    if len(values) != (n if n_values is None else n_values):
+        raise RejectedMessage(WRONG_LENGTH, f"{what} has {len(values)} values for {n if n_values is None else n_values} joints")
     v = [float(x) for x in values] if order is None else [float(values[i]) for i in order]
     for x in v:  # a Python loop beats numpy's call overhead for a handful of joints
         if not math.isfinite(x):
             raise RejectedMessage(NON_FINITE, f"{what} is not finite: {v}")
     return np.array(v)
+
+
+class JointSelector:
+    """Picks `joint_names` out of a JointState by name, in any order and among other joints
+    (joint_state_broadcaster publishes every joint of the robot). The name-to-slot map is built
+    once per distinct name list, as the broadcaster builds its own at activation."""
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        self.joint_names = list(joint_names)
+        self._names: list[str] | None = None
+        self._order: list[int] | None = None
+
+    def order(self, names: Sequence[str]) -> list[int] | None:
+        if names != self._names:
+            order = _order(names, self.joint_names)  # raises before the cache changes
+            self._names, self._order = list(names), order
+        return self._order
 
 
 @dataclass(frozen=True)
@@ -90,14 +113,16 @@ class StateSample:
     dq: np.ndarray
 
 
-def state_from_joint_state(msg: JointState, joint_names: Sequence[str]) -> StateSample:
-    """Positions and velocities in `joint_names` order; rejects names, lengths, NaN/inf."""
-    order = _order(msg.name, joint_names)
-    n = len(joint_names)
+def state_from_joint_state(msg: JointState, joints: JointSelector | Sequence[str]) -> StateSample:
+    """Positions and velocities of `joints` in their order; rejects missing names, lengths, NaN/inf."""
+    selector = joints if isinstance(joints, JointSelector) else JointSelector(joints)
+    order = selector.order(msg.name)
+    n = len(selector.joint_names)
+    width = len(msg.name)
     return StateSample(
         stamp_ns=stamp_to_ns(msg.header.stamp),
-        q=_vector(msg.position, n, "position", order),
-        dq=_vector(msg.velocity, n, "velocity", order),
+        q=_vector(msg.position, n, "position", order, width),
+        dq=_vector(msg.velocity, n, "velocity", order, width),
     )
 
 
@@ -144,6 +169,8 @@ def effort_command(
 
 
 def command_from_joint_state(msg: JointState, joint_names: Sequence[str]) -> EffortCommand:
+    if len(msg.name) != len(joint_names):
+        raise RejectedMessage(WRONG_NAMES, f"joints {list(msg.name)}, expected {list(joint_names)}")
     order = _order(msg.name, joint_names)
     return EffortCommand(stamp_to_ns(msg.header.stamp), _vector(msg.effort, len(joint_names), "effort", order))
 

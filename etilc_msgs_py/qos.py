@@ -32,3 +32,13 @@ DIAGNOSTICS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+COMMAND_RELIABLE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)  # rclcpp's SystemDefaultsQoS as forward_command_controller subscribes with it
+
+
+def command_qos(reliable: bool) -> QoSProfile:
+    """The command publisher's QoS: `command.reliable` (a best-effort subscriber matches either)."""
+    return COMMAND_RELIABLE_QOS if reliable else LOOP_QOS

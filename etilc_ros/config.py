@@ -45,15 +45,41 @@ from etilc_sim.simulation import InitialStateDistribution, SinusoidalDisturbance
 
 
 @dataclass(frozen=True)
+class HomingConfig:
+    """arm.reset: homing: a joint-space PD move to `home_q_rad`, effort clipped per joint."""
+
+    home_q_rad: tuple[float, ...]
+    kp: float = 100.0
+    kd: float = 20.0
+    max_effort_nm: float = 20.0
+    tolerance_rad: float = 0.01
+    tolerance_radps: float = 0.02
+    timeout_s: float = 10.0
+
+
+@dataclass(frozen=True)
+class ArmConfig:
+    """What the stack needs from the arm, and how it gets it (docs/architecture.md, "The arm contract")."""
+
+    driver: str = "sim"  # sim | external
+    reset: str = "sim"  # sim | trigger | homing
+    reset_service: str = ""
+    homing: HomingConfig | None = None
+    state_topic: str = "/joint_states"
+    command_topic: str = "/etilc/effort_command"
+    command_stamped: bool = True
+    command_reliable: bool = False
+
+
+@dataclass(frozen=True)
 class SharedConfig:
     joint_names: tuple[str, ...]
     grid: TrialGrid
     t_eps_s: float
     geometry: TwoLinkGeometry
     reference: CosineReference
-    command_stamped: bool = True
-    command_topic: str = "/etilc/effort_command"
     max_tau_nm: float = 1.0e4
+    arm: ArmConfig = field(default_factory=ArmConfig)
 
 
 @dataclass(frozen=True)
@@ -138,8 +164,35 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
     )
     return SharedConfig(
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
-        command_stamped=bool(values["command.stamped"]), command_topic=str(values["command.topic"]),
         max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
+        arm=build_arm(values, n),
+    )
+
+
+def build_arm(values: dict[str, ParamValue], n: int) -> ArmConfig:
+    """The arm contract's settings, checked against each other (each message names the key)."""
+    driver, reset, service = str(values["arm.driver"]), str(values["arm.reset"]), str(values["arm.reset_service"])
+    stamped = bool(values["command.stamped"])
+    reliable = values["command.reliable"]
+    if reset == "sim" and driver != "sim":
+        raise ConfigError(f"{SHARED}: arm.reset: sim resets through the simulator; with arm.driver: {driver} "
+                          f"use arm.reset: trigger (a driver's home service) or homing")
+    if reset == "trigger" and not service:
+        raise ConfigError(f"{SHARED}: arm.reset: trigger needs arm.reset_service, the std_srvs/Trigger that homes the arm")
+    homing = None
+    if reset == "homing":
+        if driver == "sim":
+            raise ConfigError(f"{SHARED}: arm.reset: homing needs an arm that follows commands between iterations; "
+                              f"the simulator holds its arm there (use arm.reset: sim)")
+        home = _n(values, "arm.home_q_rad", n, SHARED)
+        f = lambda key: float(values[key])  # type: ignore[arg-type]  # noqa: E731
+        homing = HomingConfig(home_q_rad=home, kp=f("arm.homing.kp"), kd=f("arm.homing.kd"),
+                              max_effort_nm=f("arm.homing.max_effort_nm"), tolerance_rad=f("arm.homing.tolerance_rad"),
+                              tolerance_radps=f("arm.homing.tolerance_radps"), timeout_s=f("arm.homing.timeout_s"))
+    return ArmConfig(
+        driver=driver, reset=reset, reset_service=service, homing=homing, state_topic=str(values["state.topic"]),
+        command_topic=str(values["command.topic"]), command_stamped=stamped,
+        command_reliable=(not stamped) if reliable is None else bool(reliable),
     )
 
 
@@ -272,9 +325,13 @@ def config_from_sections(
         merged[name].update(values)
     raw = {name: validate_section(name, merged[name]) for name in TABLES}
     shared = build_shared(raw[SHARED])
+    sim = build_sim(raw[SIM], shared)
+    if shared.arm.driver == "external" and sim.mode == "lockstep":
+        raise ConfigError(f"{SIM}: mode lockstep steps the simulator; with arm.driver: external the arm runs on its "
+                          f"own clock (use mode realtime)")
     return ExperimentConfig(
         shared=shared,
-        sim=build_sim(raw[SIM], shared),
+        sim=sim,
         controller=build_controller(raw[CONTROLLER], shared),
         trial=build_trial(raw[TRIAL]),
         launcher=build_launcher(raw[LAUNCHER]),

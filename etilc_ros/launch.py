@@ -135,11 +135,17 @@ def run(options: LaunchOptions) -> int:
 
     say = (lambda _msg: None) if options.quiet else (lambda msg: print(msg, flush=True))
     mode = config.sim.mode
+    arm = config.shared.arm
+    with_sim = arm.driver == "sim"
     say(
         f"etilc launch: law {config.controller.law}, {config.trial.iterations} iterations, seed {config.trial.seed}, "
         f"{mode}, {'in-process' if options.in_process else 'multi-process'}, "
         f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']}, logs in {run_dir}"
     )
+    if not with_sim:
+        reset = f"trigger {arm.reset_service}" if arm.reset == "trigger" else f"homing to {list(arm.homing.home_q_rad)}" \
+            if arm.homing else arm.reset
+        say(f"arm: external driver, state {arm.state_topic}, command {arm.command_topic}, reset {reset}")
     # SCHED_FIFO only for the wall-clock loop: lockstep runs flat out and must not starve the host.
     rt_priority = options.rt_priority if mode == "realtime" else 0
     processes = Processes()
@@ -162,7 +168,7 @@ def run(options: LaunchOptions) -> int:
             scheduling = prepare_realtime(rt_priority)  # the whole process holds the loop
             rclpy.init(args=ros_args)
             try:
-                nodes = [SimNode(), ControllerNode(), TrialManagerNode()]
+                nodes = ([SimNode()] if with_sim else []) + [ControllerNode(), TrialManagerNode()]
                 nodes[0].get_logger().info(scheduling)
                 quiet_garbage_collector()
                 monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
@@ -171,6 +177,8 @@ def run(options: LaunchOptions) -> int:
                 rclpy.try_shutdown()
         else:
             for name, module in NODE_MODULES.items():
+                if name == "etilc_sim" and not with_sim:
+                    continue  # the arm is a driver already on the domain
                 own = ["--rt-priority", str(rt_priority)] if name in REALTIME_NODES else []
                 processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
             rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"])

@@ -47,6 +47,12 @@ class IterationMetrics:
         return math.isfinite(self.j_k) and math.isfinite(self.max_abs_tau)
 
 
+def percentile_or_nan(values: object, q: float) -> float:
+    """The q-th percentile of `values`, NaN when there are none."""
+    data = np.asarray(values, dtype=float)
+    return float(np.percentile(data, q)) if data.size else float("nan")
+
+
 @dataclass
 class LoopStatistics:
     """What the simulator (or a driver) measures of one trial's 1 kHz loop.

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Union
 
-ParamValue = Union[bool, int, float, str, list[float], list[int], list[str]]
+ParamValue = Union[bool, int, float, str, list[float], list[int], list[str], None]
 
 
 class ConfigError(ValueError):
@@ -52,6 +52,8 @@ class ParamSpec:
     def validate(self, value: object, where: str) -> ParamValue:
         """Return the value coerced to the kind, or raise `ConfigError` naming key and range."""
         key = f"{where}: {self.name}"
+        if value is None and self.default is None:  # a parameter that may stay unset
+            return None  # type: ignore[return-value]
         if self.kind.endswith("[]"):
             if not isinstance(value, (list, tuple)):
                 raise ConfigError(f"{key} must be a list of {self.kind[:-2]}, got {value!r}")
@@ -120,6 +122,24 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
               "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
+    ParamSpec("command.reliable", "bool", None, "Publish commands reliable (true) or best effort (false); unset: "
+              "reliable exactly when command.stamped is false, as forward_command_controller subscribes reliable"),
+    ParamSpec("state.topic", "str", "/joint_states", "Topic of the arm's sensor_msgs/JointState; joints are taken "
+              "by name, the message may carry more joints than joint_names"),
+    ParamSpec("arm.driver", "str", "sim", "sim: the launcher starts etilc_sim; external: a driver already on the "
+              "domain publishes state.topic and takes command.topic", choices=("sim", "external")),
+    ParamSpec("arm.reset", "str", "sim", "How the arm returns to a start pose between iterations: sim (the "
+              "simulator's reset service), trigger (the std_srvs/Trigger arm.reset_service), homing (the "
+              "controller drives the arm to arm.home_q_rad)", choices=("sim", "trigger", "homing")),
+    ParamSpec("arm.reset_service", "str", "", "std_srvs/Trigger service that homes the arm (arm.reset: trigger)"),
+    ParamSpec("arm.home_q_rad", "float[]", [], "Home pose of arm.reset: homing (rad), one per joint"),
+    _f("arm.homing.kp", 100.0, "Homing PD stiffness (N m/rad)", 0.0, None, low_open=True),
+    _f("arm.homing.kd", 20.0, "Homing PD damping (N m s/rad)", 0.0, None),
+    _f("arm.homing.max_effort_nm", 20.0, "Largest homing effort per joint (N m)", 0.0, None, low_open=True),
+    _f("arm.homing.tolerance_rad", 0.01, "Homing ends when every |q - home| is below this (rad)", 0.0, None,
+       low_open=True),
+    _f("arm.homing.tolerance_radps", 0.02, "... and every |dq| below this (rad/s)", 0.0, None, low_open=True),
+    _f("arm.homing.timeout_s", 10.0, "Homing that takes longer aborts the trial (s)", 0.0, None, low_open=True),
     _f("abort.max_tau_nm", 1.0e4, "The controller commands zero and the trial aborts when |tau| exceeds "
        "this (N m)", 0.0, None, low_open=True),
 )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import signal
 import sys
 from typing import Callable, Iterable, Sequence
 
@@ -14,6 +15,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from etilc_ros.params import ConfigError, ParamSpec, ParamValue
 
@@ -60,8 +62,13 @@ def declare_table(node: Node, specs: Iterable[ParamSpec], section: str) -> dict[
     specs = tuple(specs)
     values: dict[str, ParamValue] = {}
     for spec in specs:
-        param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
-        values[spec.name] = spec.validate(param.value, section)
+        if spec.default is None or spec.default == []:
+            # No default to infer the type from (an empty list would be declared a byte array)
+            param = node.declare_parameter(spec.name, _TYPES[spec.kind], descriptor(spec))
+            value = spec.default if param.value is None else param.value
+        else:
+            value = node.declare_parameter(spec.name, spec.default, descriptor(spec)).value
+        values[spec.name] = spec.validate(value, section)
     table = {s.name: s for s in specs}
 
     def on_set(params: list[Parameter]) -> SetParametersResult:
@@ -123,10 +130,17 @@ def split_args(args: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> int:
-    """`main` of a node process: init, build nodes, spin one executor, shut down cleanly."""
+    """`main` of a node process: init, build nodes, spin one executor, shut down cleanly.
+
+    SIGINT and SIGTERM end the spin loop, not the ROS context: each node's `on_shutdown` can
+    still publish (the controller commands zero effort) before the nodes are destroyed.
+    """
     own, ros_args = split_args(args)
     scheduling = prepare_realtime(own.rt_priority)
-    rclpy.init(args=ros_args)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    stopping: list[int] = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, _frame: stopping.append(number))
     nodes: list[Node] = []
     try:
         nodes = [factory() for factory in factories]
@@ -142,9 +156,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             loops = [getattr(node, "spin_with", None) for node in nodes]
             loop = next((fn for fn in loops if fn is not None), None)
             if loop is not None:
-                loop(executor)
+                loop(executor, lambda: bool(stopping))
             else:
-                while rclpy.ok():
+                while rclpy.ok() and not stopping:
                     executor.spin_once(timeout_sec=0.1)
         finally:
             executor.shutdown()

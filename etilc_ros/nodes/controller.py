@@ -1,9 +1,14 @@
 """ILC controller node: one of the four laws of the offline core on each joint state.
 
-It knows the arm only through `/joint_states`, its command topic and its own regressor model
-(link lengths, gravity). The per-iteration memory lives here: `start_iteration` arms the law,
-the next state received is sample 0 of iteration k, sample N ends it: the memory is committed,
-checkpointed (`checkpoint_dir`), and the iteration's result published.
+It knows the arm only through the arm contract (docs/architecture.md): `state.topic` (joints
+taken by name), `command.topic` and its own regressor model (link lengths, gravity). The
+per-iteration memory lives here. `start_iteration` arms the law (with `arm.reset: homing` it
+first drives the arm to `arm.home_q_rad`); the next state received is sample 0 of iteration k.
+Sample j is the state whose time since sample 0 is nearest j dt (a later state never takes an
+earlier sample); the first state at or after T ends the iteration: the memory is committed,
+checkpointed (`checkpoint_dir`), zero effort commanded, and the iteration's result published
+with the controller's own loop statistics. Zero effort is also commanded on abort and when
+the node shuts down.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from etilc_msgs_py.convert import (
     NON_FINITE,
     STALE,
     UNEXPECTED,
+    JointSelector,
     RejectedMessage,
     RejectionCounter,
     effort_command,
@@ -33,14 +39,14 @@ from etilc_msgs_py.convert import (
     state_from_joint_state,
     status,
 )
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
-from etilc_ros.metrics import IterationMetrics
+from etilc_ros.metrics import IterationMetrics, percentile_or_nan
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
 
-IDLE, ARMED, RUNNING = "idle", "armed", "running"
+IDLE, ARMED, HOMING, RUNNING = "idle", "armed", "homing", "running"
 
 
 class ControllerNode(Node):
@@ -50,16 +56,24 @@ class ControllerNode(Node):
         super().__init__(names.CONTROLLER_NODE, **kwargs)  # type: ignore[arg-type]
         self.shared = build_shared(declare_table(self, SHARED_PARAMS, SHARED))
         self.config = build_controller(declare_table(self, CONTROLLER_PARAMS, CONTROLLER), self.shared)
+        self.arm = self.shared.arm
         self.law = make_law(self.config, self.shared)
         self.metrics = IterationMetrics(self.shared.reference, self.shared.t_eps_s)
         self.joint_names = list(self.shared.joint_names)
+        self.selector = JointSelector(self.joint_names)
+        self.zero = np.zeros(len(self.joint_names))
         self.dt = self.shared.grid.dt_s
+        self.dt_ns = self.dt * 1e9
         self.n_ticks = self.shared.grid.n_ticks
         self.rejections = RejectionCounter(log=self.get_logger().warning)
         self.phase = IDLE
-        self.compute_s: list[float] = []  # state received -> command published, per sample (s)
-        self.resent = 0  # repeated states answered again with the same command
+        self.loop = ControllerLoopStats()
+        self.states_total = 0  # every valid state received, in any phase: the arm's liveness marker
+        # With wall-clock stamps, the age of a state when its command is published is measured.
+        self.wall_stamps = not bool(self.get_parameter("use_sim_time").value)
+        self.homing_deadline = 0.0
         self.t0_ns = 0
+        self.q0 = self.dq0 = self.zero
         self.last_j = -1
         self.last_stamp_ns = 0
         self.checkpoint_dir = Path(self.config.checkpoint_dir) if self.config.checkpoint_dir else None
@@ -68,17 +82,20 @@ class ControllerNode(Node):
 
         self.command_msg = JointState(name=self.joint_names)  # reused every sample
         self.last_command: JointState | Float64MultiArray | None = None  # answers a repeated state
-        if self.shared.command_stamped:
-            self.command_pub = self.create_publisher(JointState, self.shared.command_topic, LOOP_QOS)
-        else:
-            self.command_pub = self.create_publisher(Float64MultiArray, self.shared.command_topic, LOOP_QOS)
+        qos = command_qos(self.arm.command_reliable)
+        command_type = JointState if self.arm.command_stamped else Float64MultiArray
+        self.command_pub = self.create_publisher(command_type, self.arm.command_topic, qos)
         self.result_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_RESULT, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, names.JOINT_STATES, self.on_joint_state, LOOP_QOS)
+        self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
         self.create_service(Trigger, names.CONTROLLER_START, self.on_start)
         self.create_service(Trigger, names.CONTROLLER_ABORT, self.on_abort)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
-        self.get_logger().info(f"law {self.law.name} ready at iteration {self.law.iteration}")
+        self.get_logger().info(
+            f"law {self.law.name} ready at iteration {self.law.iteration}: state {self.arm.state_topic}, "
+            f"command {self.arm.command_topic} ({'stamped' if self.arm.command_stamped else 'unstamped'}, "
+            f"{'reliable' if self.arm.command_reliable else 'best effort'}), reset {self.arm.reset}"
+        )
 
     # -- memory ----------------------------------------------------------------------------
     def checkpoint_path(self) -> Path:
@@ -97,20 +114,30 @@ class ControllerNode(Node):
             response.success = False
             response.message = f"iteration {self.law.iteration} is {self.phase}"
             return response
-        self.phase = ARMED
         response.success = True
-        response.message = f"iteration {self.law.iteration} starts at the next joint state"
+        if self.arm.homing is not None:
+            self.phase = HOMING
+            self.homing_deadline = time.monotonic() + self.arm.homing.timeout_s
+            response.message = (f"homing to {list(self.arm.homing.home_q_rad)}; iteration {self.law.iteration} "
+                                f"starts at the first state within tolerance")
+        else:
+            self.phase = ARMED
+            response.message = f"iteration {self.law.iteration} starts at the next joint state"
         return response
 
     def on_abort(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         was = self.phase
-        self.abort("abort requested")
+        if was == IDLE:
+            self.abort("abort requested")
+        else:  # a running iteration (or homing) stopped by hand: say so to whoever waits for its result
+            self.fail("abort requested")
         response.success = True
         response.message = f"aborted ({was}); zero effort commanded"
         return response
 
     def fail(self, reason: str) -> None:
-        """Stop the iteration on an unsafe torque: zero effort, and a result saying why."""
+        """Stop the iteration (or the homing) on what makes going on unsafe: zero effort, and a
+        result saying why."""
         k = self.law.iteration
         self.abort(reason)
         values = {"k": k, "law": self.law.name, "status": "aborted", "reason": reason}
@@ -119,13 +146,24 @@ class ControllerNode(Node):
     def abort(self, reason: str) -> None:
         if self.law.active:
             self.law.abort_iteration()
-        self.phase = IDLE
-        self.publish_command(self.last_stamp_ns, np.zeros(len(self.joint_names)))
-        self.get_logger().warning(f"iteration {self.law.iteration} aborted: {reason}")
+        was, self.phase = self.phase, IDLE
+        self.publish_command(self.last_stamp_ns, self.zero)
+        if was != IDLE:
+            self.get_logger().warning(f"iteration {self.law.iteration} aborted: {reason}")
+
+    def on_shutdown(self) -> None:
+        """Leave the arm with zero effort (a forward_command_controller holds the last command)."""
+        try:
+            self.publish_command(self.last_stamp_ns, self.zero)
+        except Exception as err:  # noqa: BLE001 - the context may already be gone
+            self.get_logger().error(f"could not command zero effort at shutdown: {err}")
+            return
+        self.get_logger().info("shutdown: zero effort commanded")
+        time.sleep(0.05)  # let a reliable writer hand the sample over before the node goes
 
     # -- the loop --------------------------------------------------------------------------
     def publish_command(self, stamp_ns: int, tau: np.ndarray) -> None:
-        if self.shared.command_stamped:
+        if self.arm.command_stamped:
             self.last_command = effort_command(stamp_ns, self.joint_names, tau, reuse=self.command_msg)
         else:
             self.last_command = forward_command(tau)
@@ -133,28 +171,35 @@ class ControllerNode(Node):
 
     def on_joint_state(self, msg: JointState) -> None:
         if self.phase == IDLE:
+            self.states_total += 1
             return
         started = time.perf_counter()
         try:
-            sample = state_from_joint_state(msg, self.joint_names)
+            sample = state_from_joint_state(msg, self.selector)
+        except RejectedMessage as err:
+            self.rejections.reject("joint state", err)
+            return
+        self.states_total += 1
+        if self.phase == HOMING:
+            self.home(sample.stamp_ns, sample.q, sample.dq)
+            return
+        try:
             if self.phase == ARMED:
                 self.law.start_iteration(sample.q, sample.dq)
                 self.metrics.reset()
+                self.loop.reset()
                 self.t0_ns = sample.stamp_ns
+                self.q0, self.dq0 = sample.q, sample.dq
                 self.last_j = -1
-                self.compute_s = []
-                self.resent = 0
                 self.phase = RUNNING
-            offset_ns = sample.stamp_ns - self.t0_ns
-            j = int(math.floor(offset_ns / (self.dt * 1e9) + 0.5))
-            if j == self.last_j and sample.stamp_ns == self.last_stamp_ns:
-                self.resent += 1  # the same state again (its command was lost): the same answer
+            elif sample.stamp_ns == self.last_stamp_ns:
+                self.loop.resent += 1  # the same state again (its command was lost): the same answer
                 self.command_pub.publish(self.last_command)
                 return
-            if j <= self.last_j:
-                raise RejectedMessage(STALE, f"state {sample.stamp_ns} is not after sample {self.last_j}")
-            if j > self.n_ticks:
-                raise RejectedMessage(UNEXPECTED, f"state {sample.stamp_ns} is past the trial end")
+            elif sample.stamp_ns < self.last_stamp_ns:
+                raise RejectedMessage(STALE, f"state {sample.stamp_ns} is older than the last one ({self.last_stamp_ns})")
+            # Sample j: the nearest j dt, never one already taken; the first state at or after T ends it.
+            j = min(max(int(math.floor((sample.stamp_ns - self.t0_ns) / self.dt_ns + 0.5)), self.last_j + 1), self.n_ticks)
             tau = self.law.update(j * self.dt, self.dt, sample.q, sample.dq)
             peak = max(abs(float(v)) for v in tau)
             if not math.isfinite(peak):  # counted like a rejected message, and the trial cannot go on
@@ -172,13 +217,34 @@ class ControllerNode(Node):
         except LawError as err:
             self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, str(err)))
             return
+        if self.last_j >= 0:
+            self.loop.observe_gap(j - self.last_j - 1, sample.stamp_ns - self.last_stamp_ns)
         self.last_j = j
         self.last_stamp_ns = sample.stamp_ns
-        self.publish_command(sample.stamp_ns, tau)
-        self.compute_s.append(time.perf_counter() - started)
+        end = j == self.n_ticks
+        self.publish_command(sample.stamp_ns, self.zero if end else tau)  # zero effort once the iteration is over
+        self.loop.observe_sample(time.perf_counter() - started, time.time_ns() - sample.stamp_ns if self.wall_stamps else None)
         self.metrics.observe(j * self.dt, sample.q, tau)
-        if j == self.n_ticks:
+        if end:
             self.end_iteration()
+
+    def home(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray) -> None:
+        """arm.reset: homing: a joint-space PD move to the home pose, effort clipped per joint; once
+        within tolerance, zero effort, and the next state is sample 0 of the iteration."""
+        homing = self.arm.homing
+        assert homing is not None
+        error = q - np.asarray(homing.home_q_rad)
+        self.last_stamp_ns = stamp_ns
+        if np.all(np.abs(error) < homing.tolerance_rad) and np.all(np.abs(dq) < homing.tolerance_radps):
+            self.publish_command(stamp_ns, self.zero)
+            self.phase = ARMED
+            return
+        if time.monotonic() > self.homing_deadline:
+            self.fail(f"homing did not reach arm.home_q_rad within arm.homing.timeout_s = {homing.timeout_s:g} s "
+                      f"(|q - home| = {float(np.max(np.abs(error))):.3g} rad, |dq| = {float(np.max(np.abs(dq))):.3g} rad/s)")
+            return
+        effort = np.clip(-homing.kp * error - homing.kd * dq, -homing.max_effort_nm, homing.max_effort_nm)
+        self.publish_command(stamp_ns, effort)
 
     def end_iteration(self) -> None:
         k = self.law.iteration
@@ -194,19 +260,59 @@ class ControllerNode(Node):
             "J": self.metrics.j_k,
             "max_abs_tau": self.metrics.max_abs_tau,
             "samples": self.metrics.samples,
-            "compute_p50_s": float(np.percentile(self.compute_s, 50)) if self.compute_s else float("nan"),
-            "compute_p99_s": float(np.percentile(self.compute_s, 99)) if self.compute_s else float("nan"),
+            "q0": [float(v) for v in self.q0],
+            "dq0": [float(v) for v in self.dq0],
+            **self.loop.as_dict(),
             "rejected": self.rejections.total,
-            "resent": self.resent,
             "checkpoint": saved,
         }
         text = f"iteration {k}: J={self.metrics.j_k:.6g} rad, max|tau|={self.metrics.max_abs_tau:.4g} N m"
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))
 
     def publish_diagnostics(self) -> None:
-        values = {"phase": self.phase, "iteration": self.law.iteration, "sample": self.last_j}
+        values = {"phase": self.phase, "iteration": self.law.iteration, "sample": self.last_j, "states": self.states_total}
         text = f"{self.phase}, iteration {self.law.iteration}"
         self.diag_pub.publish(node_diagnostics(names.CONTROLLER_NODE, self.last_stamp_ns, text, values, self.rejections))
+
+
+class ControllerLoopStats:
+    """What the controller measures of one iteration's loop, whatever the arm: samples that got
+    no state (`missing`), the largest gap between state stamps, states answered again (`resent`),
+    its own compute time (state received -> command published) and, with wall-clock stamps, the
+    age of each state when its command left (`age`: the driver's stamp to our publish)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.missing = 0
+        self.resent = 0
+        self.gap_max_ns = 0
+        self.compute_s: list[float] = []
+        self.age_ns: list[int] = []
+
+    def observe_gap(self, skipped: int, gap_ns: int) -> None:
+        self.missing += skipped
+        if gap_ns > self.gap_max_ns:
+            self.gap_max_ns = gap_ns
+
+    def observe_sample(self, compute_s: float, age_ns: int | None) -> None:
+        self.compute_s.append(compute_s)
+        if age_ns is not None:
+            self.age_ns.append(age_ns)
+
+    def as_dict(self) -> dict[str, float | int]:
+        ages = np.asarray(self.age_ns, dtype=float) * 1e-9
+        return {
+            "states": len(self.compute_s),
+            "missing": self.missing,
+            "resent": self.resent,
+            "gap_max_s": self.gap_max_ns * 1e-9,
+            "compute_p50_s": percentile_or_nan(self.compute_s, 50),
+            "compute_p99_s": percentile_or_nan(self.compute_s, 99),
+            "age_p50_s": percentile_or_nan(ages, 50),
+            "age_p99_s": percentile_or_nan(ages, 99),
+        }
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -52,12 +52,10 @@ class MonitorNode(Node):
         self.trial_started: float | None = None
         self.start_future = None
         self.done_seen: float | None = None  # the final report may arrive after "done"
-        self.stack_clients = [
-            self.create_client(Trigger, names.TRIAL_START),
-            self.create_client(Trigger, names.SIM_RESET),
-            self.create_client(Trigger, names.CONTROLLER_START),
-            self.create_client(Trigger, names.CONTROLLER_ABORT),
-        ]
+        services = [names.TRIAL_START, names.CONTROLLER_START, names.CONTROLLER_ABORT]
+        if config.shared.arm.reset == "sim":
+            services.append(names.SIM_RESET)
+        self.stack_clients = [self.create_client(Trigger, name) for name in services]
         self.create_subscription(DiagnosticStatus, names.ITERATION_REPORT, self.on_report, REPORT_QOS)
         self.create_subscription(DiagnosticStatus, names.TRIAL_STATUS, self.on_status, REPORT_QOS)
         self.create_timer(0.05, self.on_timer, clock=steady_clock())
@@ -148,6 +146,10 @@ def spin_monitor(monitor: MonitorNode, nodes: Sequence[Node]) -> int:
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
     finally:
+        for node in nodes:
+            shutdown = getattr(node, "on_shutdown", None)
+            if shutdown is not None:
+                shutdown()  # the controller commands zero effort
         executor.shutdown()
         for node in [*nodes, monitor]:
             node.destroy_node()

@@ -85,14 +85,15 @@ class SimNode(Node):
 
         self.state_msg = JointState(name=self.joint_names)  # reused: one message object per topic
         self.clock_msg = Clock()
-        self.state_pub = self.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
+        arm = self.shared.arm
+        self.state_pub = self.create_publisher(JointState, arm.state_topic, LOOP_QOS)
         self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS) if self.lockstep else None
-        if self.shared.command_stamped:
-            self.create_subscription(JointState, self.shared.command_topic, self.on_command, LOOP_QOS)
+        if arm.command_stamped:
+            self.create_subscription(JointState, arm.command_topic, self.on_command, LOOP_QOS)
         else:
-            self.create_subscription(Float64MultiArray, self.shared.command_topic, self.on_forward_command, LOOP_QOS)
+            self.create_subscription(Float64MultiArray, arm.command_topic, self.on_forward_command, LOOP_QOS)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
             self.create_timer(REPUBLISH_S, self.on_republish_timer, clock=steady_clock())
@@ -107,7 +108,7 @@ class SimNode(Node):
         self.publish_state()
         self.get_logger().info(
             f"simulated arm ready: {self.config.mode}, dt {self.shared.grid.dt_s:g} s, "
-            f"command on {self.shared.command_topic} ({'stamped' if self.shared.command_stamped else 'unstamped'})"
+            f"command on {arm.command_topic} ({'stamped' if arm.command_stamped else 'unstamped'})"
         )
 
     # -- publishing ------------------------------------------------------------------------

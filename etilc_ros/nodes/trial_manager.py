@@ -1,15 +1,20 @@
 """Trial-manager node: runs N iterations and stops the arm when something goes wrong.
 
-Per iteration k: set the simulator's `reset.seed` / `reset.iteration` (its parameter service),
-call `/etilc_sim/reset`, wait until `/joint_states` shows the new initial state, call
-`/etilc_controller/start_iteration`, then wait for the controller's result and the
-simulator's loop statistics, merge them into `/etilc/iteration_report`, and go on.
+It talks to the arm only through the arm contract (docs/architecture.md). At the trial start it
+waits for a state carrying `joint_names` on `state.topic`. Per iteration k it resets the arm
+(`arm.reset`):
+- `sim`: set the simulator's `reset.seed` / `reset.iteration` (its parameter service), call
+  `/etilc_sim/reset`, wait until the state shows the new initial state;
+- `trigger`: call the std_srvs/Trigger `arm.reset_service` (a driver's home service);
+- `homing`: nothing here; the controller drives the arm home before sample 0.
+Then it calls `/etilc_controller/start_iteration`, waits for the controller's result (and, with
+the simulator, its loop statistics), publishes `/etilc/iteration_report`, and goes on.
 
-It aborts (controller abort: zero effort; the arm's watchdog does the rest) when J_k passes
-`abort.max_j_rad`, when the controller stopped an iteration for |tau| past `abort.max_tau_nm`
-(checked where the torque is computed, every sample), or when a node shows no progress on
-`/diagnostics` or does not answer a request within `timeout_s`; it says why on
-`/etilc/trial_status`. Nothing here blocks: a 100 Hz timer advances the state machine.
+It aborts (controller abort: zero effort) when J_k passes `abort.max_j_rad`, when the controller
+stopped an iteration (|tau| past `abort.max_tau_nm`, a failed homing, an abort by hand), when
+the arm's reset fails, or when a node or the arm shows no progress on `/diagnostics` or does
+not answer within `timeout_s`; it says why on `/etilc/trial_status`. Nothing here blocks: a
+100 Hz timer advances the state machine.
 """
 
 from __future__ import annotations
@@ -29,7 +34,14 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
-from etilc_msgs_py.convert import RejectedMessage, parse_number, state_from_joint_state, status, status_values
+from etilc_msgs_py.convert import (
+    JointSelector,
+    RejectedMessage,
+    parse_number,
+    state_from_joint_state,
+    status,
+    status_values,
+)
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_trial
 from etilc_ros.nodes.common import declare_table, run_nodes, steady_clock
@@ -37,6 +49,9 @@ from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 
 OK, WARN, ERROR = 0, 1, 2
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
+REPORT_KEYS = ("law", "J", "max_abs_tau", "samples", "rejected", "q0", "dq0", "states", "missing", "resent",
+               "gap_max_s", "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s")  # the controller's
+SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s")
 
 
 @dataclass
@@ -50,6 +65,7 @@ class Pending:
     what: str
     on_done: Callable[[object], None]
     future: Future | None = None
+    timeout_reason: str = ""  # what a timeout means, when "<node> stopped answering" would mislead
 
 
 @dataclass
@@ -65,9 +81,10 @@ class Health:
 class IterationState:
     k: int
     started: float
-    q0: np.ndarray | None = None
+    q0: np.ndarray | None = None  # arm.reset: sim: the state the simulator reported
     result: dict[str, str] | None = None
-    loop: dict[str, str] | None = None
+    loop: dict[str, str] | None = None  # the simulator's loop statistics (arm.driver: sim)
+    running_since: float | None = None  # start_iteration answered
 
 
 class TrialManagerNode(Node):
@@ -77,22 +94,29 @@ class TrialManagerNode(Node):
         super().__init__(names.TRIAL_MANAGER_NODE, **kwargs)  # type: ignore[arg-type]
         self.shared = build_shared(declare_table(self, SHARED_PARAMS, SHARED))
         self.config = build_trial(declare_table(self, TRIAL_PARAMS, TRIAL))
-        self.joint_names = list(self.shared.joint_names)
+        self.arm = self.shared.arm
+        self.with_sim = self.arm.driver == "sim"
+        self.selector = JointSelector(self.shared.joint_names)
         self.state = "idle"
         self.iteration: IterationState | None = None
         self.pending: Pending | None = None
-        self.waiting_for_state = False
+        self.waiting_for: str = ""  # "", "arm" (a first state with our joints) or "reset state" (arm.reset: sim)
         self.state_deadline = 0.0
+        self.names_seen: list[str] | None = None  # of the last state that lacked our joints
 
-        self.sim_params = AsyncParameterClient(self, names.SIM_NODE)
-        self.reset_client = self.create_client(Trigger, names.SIM_RESET)
         self.start_client = self.create_client(Trigger, names.CONTROLLER_START)
         self.abort_client = self.create_client(Trigger, names.CONTROLLER_ABORT)
+        if self.arm.reset == "sim":
+            self.sim_params = AsyncParameterClient(self, names.SIM_NODE)
+            self.reset_client = self.create_client(Trigger, names.SIM_RESET)
+        elif self.arm.reset == "trigger":
+            self.reset_client = self.create_client(Trigger, self.arm.reset_service)
         self.report_pub = self.create_publisher(DiagnosticStatus, names.ITERATION_REPORT, REPORT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TRIAL_STATUS, REPORT_QOS)
-        self.state_sub = None  # /joint_states, only while waiting for a reset state
+        self.state_sub = None  # state.topic, only while waiting for the arm or a reset state
         self.create_subscription(DiagnosticStatus, names.CONTROLLER_RESULT, self.on_result, REPORT_QOS)
-        self.create_subscription(DiagnosticStatus, names.SIM_LOOP_STATS, self.on_loop_stats, REPORT_QOS)
+        if self.with_sim:
+            self.create_subscription(DiagnosticStatus, names.SIM_LOOP_STATS, self.on_loop_stats, REPORT_QOS)
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
         self.health: dict[str, Health] = {}
         self.create_service(Trigger, names.TRIAL_START, self.on_start_trial)
@@ -115,7 +139,8 @@ class TrialManagerNode(Node):
             response.message = "a trial is running"
             return response
         self.state = "running"
-        self.begin_iteration(0)
+        self.publish_status(OK, f"waiting for the arm on {self.arm.state_topic}")
+        self.wait_for_state("arm")
         response.success = True
         response.message = f"trial of {self.config.iterations} iterations, seed {self.config.seed}"
         return response
@@ -131,25 +156,43 @@ class TrialManagerNode(Node):
     # -- the sequence ----------------------------------------------------------------------
     def request(
         self, send: Callable[[], Future], ready: Callable[[], bool], node: str, what: str,
-        on_done: Callable[[object], None],
+        on_done: Callable[[object], None], timeout_reason: str = "",
     ) -> None:
         """Send when the server of `node` is discovered (a request sent earlier may be lost)."""
-        self.pending = Pending(send, ready, time.monotonic() + self.config.timeout_s, node, what, on_done)
+        self.pending = Pending(send, ready, time.monotonic() + self.config.timeout_s, node, what, on_done,
+                               timeout_reason=timeout_reason)
         self.send_pending()
 
     def send_pending(self) -> None:
         if self.pending is not None and self.pending.future is None and self.pending.ready():
             self.pending.future = self.pending.send()
 
+    def wait_for_state(self, what: str) -> None:
+        self.waiting_for = what
+        self.names_seen = None
+        self.state_deadline = time.monotonic() + self.config.timeout_s
+        if self.state_sub is None:
+            self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
+
     def begin_iteration(self, k: int) -> None:
         self.iteration = IterationState(k=k, started=time.monotonic())
         now = time.monotonic()
-        self.health = {node: Health(heard=now, moved=now) for node in (names.SIM_NODE, names.CONTROLLER_NODE)}
-        self.publish_status(OK, f"iteration {k + 1}/{self.config.iterations}: resetting")
-        params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
-                  Parameter("reset.iteration", value=k)]
-        self.request(lambda: self.sim_params.set_parameters(params), self.sim_params.services_are_ready,
-                     names.SIM_NODE, f"{names.SIM_NODE} parameter service", self.after_params)
+        watched = (names.SIM_NODE, names.CONTROLLER_NODE) if self.with_sim else (names.CONTROLLER_NODE,)
+        self.health = {node: Health(heard=now, moved=now) for node in watched}
+        self.publish_status(OK, f"iteration {k + 1}/{self.config.iterations}: resetting ({self.arm.reset})")
+        if self.arm.reset == "sim":
+            params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
+                      Parameter("reset.iteration", value=k)]
+            self.request(lambda: self.sim_params.set_parameters(params), self.sim_params.services_are_ready,
+                         names.SIM_NODE, f"{names.SIM_NODE} parameter service", self.after_params)
+        elif self.arm.reset == "trigger":
+            service = self.arm.reset_service
+            self.request(lambda: self.reset_client.call_async(Trigger.Request()), self.reset_client.service_is_ready,
+                         "the arm", service, self.after_trigger,
+                         timeout_reason=f"arm.reset_service {service} did not answer within {self.config.timeout_s:g} s"
+                                        f" (is it offered?)")
+        else:
+            self.start_controller()
 
     def after_params(self, answer: object) -> None:
         failed = [r.reason for r in answer.results if not r.successful]  # type: ignore[attr-defined]
@@ -169,15 +212,15 @@ class TrialManagerNode(Node):
             self.abort(f"{names.SIM_RESET} did not report q0: {answer.message!r}")  # type: ignore[attr-defined]
             return
         self.iteration.q0 = np.array([float(v) for v in match.group(1).split(",")])
-        self.waiting_for_state = True
-        self.state_deadline = time.monotonic() + self.config.timeout_s
-        if self.state_sub is None:
-            self.state_sub = self.create_subscription(JointState, names.JOINT_STATES, self.on_joint_state, LOOP_QOS)
+        self.wait_for_state("reset state")  # the simulator holds the arm there: wait to see it
 
-    def arm_reports_initial_state(self) -> None:
-        assert self.iteration is not None
-        self.waiting_for_state = False
-        self.drop_state_subscription()
+    def after_trigger(self, answer: object) -> None:
+        if not answer.success:  # type: ignore[attr-defined]
+            self.abort(f"arm.reset_service {self.arm.reset_service} failed: {answer.message}")  # type: ignore[attr-defined]
+            return
+        self.start_controller()
+
+    def start_controller(self) -> None:
         self.request(lambda: self.start_client.call_async(Trigger.Request()), self.start_client.service_is_ready,
                      names.CONTROLLER_NODE, names.CONTROLLER_START, self.after_start)
 
@@ -186,18 +229,18 @@ class TrialManagerNode(Node):
             self.abort(f"{names.CONTROLLER_START} failed: {answer.message}")  # type: ignore[attr-defined]
             return
         assert self.iteration is not None
+        self.iteration.running_since = time.monotonic()
         self.publish_status(OK, f"iteration {self.iteration.k + 1}/{self.config.iterations}: running")
 
     def finish_iteration(self) -> None:
         it = self.iteration
-        assert it is not None and it.result is not None and it.loop is not None
+        assert it is not None and it.result is not None
         values: dict[str, object] = {"k": it.k}
-        for key in ("law", "J", "max_abs_tau", "samples", "rejected", "compute_p50_s", "compute_p99_s"):
+        for key in REPORT_KEYS:
             values[key] = it.result.get(key, "")
-        for key in ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s"):
-            values[key] = it.loop.get(key, "")
+        for key in SIM_LOOP_KEYS:
+            values[key] = it.loop.get(key, "") if it.loop is not None else ""
         values["wall_s"] = time.monotonic() - it.started
-        values["q0"] = [float(v) for v in it.q0] if it.q0 is not None else ""
         j_k = float(it.result["J"])
         text = f"iteration {it.k}: J={j_k:.6g} rad, max|tau|={float(it.result['max_abs_tau']):.4g} N m"
         self.report_pub.publish(status(names.TRIAL_MANAGER_NODE, text, values))
@@ -213,9 +256,9 @@ class TrialManagerNode(Node):
     def abort(self, reason: str) -> None:
         self.state = "aborted"
         self.pending = None
-        self.waiting_for_state = False
+        self.waiting_for = ""
         self.drop_state_subscription()
-        self.abort_client.call_async(Trigger.Request())
+        self.abort_client.call_async(Trigger.Request())  # the controller commands zero effort
         self.get_logger().error(f"trial aborted: {reason}")
         self.publish_status(ERROR, f"aborted: {reason}", reason=reason)
 
@@ -226,22 +269,33 @@ class TrialManagerNode(Node):
             self.state_sub = None
 
     def on_joint_state(self, msg: JointState) -> None:
-        if not (self.waiting_for_state and self.iteration is not None and self.iteration.q0 is not None):
+        if not self.waiting_for or self.state != "running":
             return
         try:
-            sample = state_from_joint_state(msg, self.joint_names)
+            sample = state_from_joint_state(msg, self.selector)
         except RejectedMessage:
+            self.names_seen = list(msg.name)
             return
+        if self.waiting_for == "arm":
+            self.waiting_for = ""
+            self.drop_state_subscription()
+            self.begin_iteration(0)
+            return
+        assert self.iteration is not None and self.iteration.q0 is not None
         if np.allclose(sample.q, self.iteration.q0, rtol=0.0, atol=1e-12):
-            self.arm_reports_initial_state()
+            self.waiting_for = ""
+            self.drop_state_subscription()
+            self.start_controller()
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
-        """Liveness: each node's /diagnostics, with a marker that moves while it works."""
+        """Liveness: each node's /diagnostics, with a marker that moves while it works (the
+        simulator's stamp; the controller's count of states received, which moves while the arm
+        publishes)."""
         now = time.monotonic()
         for s in msg.status:
             if s.name in (names.SIM_NODE, names.CONTROLLER_NODE):
                 values = status_values(s)
-                marker = values.get("stamp_ns", values.get("sample", ""))
+                marker = values.get("stamp_ns", values.get("states", ""))
                 health = self.health.setdefault(s.name, Health(heard=now, moved=now, marker=marker))
                 health.heard = now
                 if health.marker != marker:
@@ -263,7 +317,7 @@ class TrialManagerNode(Node):
 
     def maybe_finish(self) -> None:
         it = self.iteration
-        if it is not None and it.result is not None and it.loop is not None:
+        if it is not None and it.result is not None and (it.loop is not None or not self.with_sim):
             self.finish_iteration()
 
     # -- the clock -------------------------------------------------------------------------
@@ -282,37 +336,56 @@ class TrialManagerNode(Node):
                     return
                 pending.on_done(answer)
             elif now > self.pending.deadline:
-                self.abort(f"{self.pending.node} stopped answering: {self.pending.what} did not answer within "
-                           f"{self.config.timeout_s:g} s")
+                self.abort(self.pending.timeout_reason or f"{self.pending.node} stopped answering: {self.pending.what} "
+                           f"did not answer within {self.config.timeout_s:g} s")
             return
-        if self.waiting_for_state:
+        if self.waiting_for:
             if now > self.state_deadline:
-                self.abort(f"the arm did not report its new initial state within {self.config.timeout_s:g} s")
+                self.abort(self.no_state_reason())
             return
         if self.iteration is not None:
             self.check_liveness(now)
 
+    def no_state_reason(self) -> str:
+        topic, timeout = self.arm.state_topic, self.config.timeout_s
+        if self.waiting_for == "reset state":
+            return f"the arm did not report its new initial state on {topic} within {timeout:g} s"
+        if self.names_seen is not None:
+            return (f"no state on {topic} carries joint_names {list(self.shared.joint_names)} (it has "
+                    f"{self.names_seen}): check joint_names")
+        return f"no state on {topic} within {timeout:g} s: is the arm's driver running (arm.driver: {self.arm.driver})?"
+
     def check_liveness(self, now: float) -> None:
         """A node that went silent is blamed before one that only stopped moving: in lockstep a
-        frozen controller also stops the simulator's clock, but the simulator still talks."""
-        nodes = (names.SIM_NODE, names.CONTROLLER_NODE)
+        frozen controller also stops the simulator's clock, but the simulator still talks. The
+        controller's marker is the arm's states: it stops when the arm stops publishing."""
         timeout = self.config.timeout_s
-        for node in nodes:
-            health = self.health.get(node)
-            if health is None or now - health.heard > timeout:
+        for node, health in self.health.items():
+            if now - health.heard > timeout:
                 self.abort(f"{node} stopped answering: nothing on {names.DIAGNOSTICS} for {timeout:g} s")
                 return
-        for node in nodes:
-            if now - self.health[node].moved > timeout:
-                self.abort(f"{node} stopped answering: no progress on {names.DIAGNOSTICS} for {timeout:g} s")
+        for node, health in self.health.items():
+            if now - health.moved > timeout:
+                if node == names.CONTROLLER_NODE:
+                    self.abort(f"the arm stopped publishing {self.arm.state_topic}: no state for {timeout:g} s")
+                else:
+                    self.abort(f"{node} stopped answering: no progress on {names.DIAGNOSTICS} for {timeout:g} s")
                 return
+        it = self.iteration
+        if it is not None and it.running_since is not None and it.result is None:
+            limit = self.shared.grid.period_s + (self.arm.homing.timeout_s if self.arm.homing else 0.0) + timeout
+            if now - it.running_since > limit:
+                self.abort(f"iteration {it.k} did not end within {limit:g} s (T + timeout_s)")
 
 
 def parse_report(values: dict[str, str]) -> dict[str, object]:
     """An iteration report as JSON-ready numbers (the summary's per-iteration entry)."""
-    loop_keys = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s",
-                 "compute_p50_s", "compute_p99_s")
+    loop_keys = (*SIM_LOOP_KEYS, "states", "missing", "resent", "gap_max_s", "compute_p50_s", "compute_p99_s",
+                 "age_p50_s", "age_p99_s")
     out: dict[str, object] = {"k": int(values["k"]), "J": float(values["J"]), "max_abs_tau": float(values["max_abs_tau"])}
+    for key in ("q0", "dq0"):
+        if values.get(key, "").startswith("["):
+            out[key] = [float(v) for v in values[key].strip("[]").split(",") if v.strip()]
     out["loop"] = {key: parse_number(values[key]) for key in loop_keys if values.get(key, "") != ""}
     out["wall_s"] = float(values.get("wall_s", "nan"))
     return out
