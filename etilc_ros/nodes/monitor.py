@@ -114,10 +114,12 @@ class MonitorNode(Node):
         n = self.config.trial.iterations
         wall = time.monotonic() - (self.trial_started or self.started)
         loop = entry.get("loop", {})
-        late = loop.get("late", "?") if isinstance(loop, dict) else "?"
+        assert isinstance(loop, dict)
+        # the simulator counts late steps; with any arm the controller counts samples that got no state
+        timing = f"late {loop['late']}" if "late" in loop else f"missing {loop.get('missing', '?')}"
         self.say(
             f"{int(entry['k']) + 1:>4}/{n}  J_{entry['k']} = {float(entry['J']):.6f} rad  "  # type: ignore[arg-type]
-            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  late {late}  wall {wall:7.2f} s"  # type: ignore[arg-type]
+            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  {timing}  wall {wall:7.2f} s"  # type: ignore[arg-type]
         )
 
     def on_status(self, msg: DiagnosticStatus) -> None:

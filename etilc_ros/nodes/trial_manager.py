@@ -113,7 +113,9 @@ class TrialManagerNode(Node):
             self.reset_client = self.create_client(Trigger, self.arm.reset_service)
         self.report_pub = self.create_publisher(DiagnosticStatus, names.ITERATION_REPORT, REPORT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TRIAL_STATUS, REPORT_QOS)
-        self.state_sub = None  # state.topic, only while waiting for the arm or a reset state
+        # state.topic, only while waiting for the arm or a reset state; made now so that it is matched
+        # with the arm's publisher before the trial starts
+        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
         self.create_subscription(DiagnosticStatus, names.CONTROLLER_RESULT, self.on_result, REPORT_QOS)
         if self.with_sim:
             self.create_subscription(DiagnosticStatus, names.SIM_LOOP_STATS, self.on_loop_stats, REPORT_QOS)

@@ -1,0 +1,122 @@
+"""The stack drives an arm that is not etilc_sim, through the arm contract alone.
+
+The arm is tests/ros/mock_arm.py, a ros2_control-style driver: reliable QoS, Float64MultiArray on
+`/effort_controller/commands`, joints `shoulder`/`elbow` among others, a Trigger home service
+that lands near the start pose, a wall-clock 1 kHz loop with jitter and lost states, its own
+integrator and friction. `etilc launch` runs with `config/ros2_control.yaml`, as the README's
+real-arm section says, in realtime.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.ros.conftest import REPO, Procs, etilc
+from tests.ros.test_mock_arm import MockProcess
+
+OVERLAY = str(REPO / "config" / "ros2_control.yaml")
+
+
+def launch(tmp_path: Path, env: dict[str, str], domain_id: int, iterations: int, extra: str = "",
+           timeout_s: float = 240.0) -> tuple[subprocess.CompletedProcess[str], dict | None]:
+    summary = tmp_path / "summary.json"
+    argv = etilc("launch", "--config", "config/paper.yaml", "--config", OVERLAY, "--iterations", str(iterations),
+                 "--domain-id", str(domain_id), "--json", str(summary))
+    if extra:
+        path = tmp_path / "extra.yaml"
+        path.write_text(extra)
+        argv += ["--config", str(path)]
+    done = subprocess.run(argv, env=env, cwd=REPO, capture_output=True, text=True, timeout=timeout_s)
+    return done, (json.loads(summary.read_text()) if summary.exists() else None)
+
+
+def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    arm = MockProcess(procs, "--drop", "0.01", "--jitter-us", "200")
+    arm.wait_started()
+    done, summary = launch(tmp_path, ros_env, domain_id, iterations=6)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "arm: external driver" in done.stdout and "6/6" in done.stdout
+    assert summary is not None
+    j = [it["J"] for it in summary["iterations"]]
+    assert [it["k"] for it in summary["iterations"]] == list(range(6))
+    assert j[5] < 0.75 * j[0], j
+    for it in summary["iterations"]:
+        loop = it["loop"]
+        assert "late" not in loop  # nothing came from a simulator
+        assert loop["missing"] > 0  # the arm drops 1 % of its states: counted, and the iteration still ends
+        assert loop["states"] + loop["missing"] == 5001
+        assert 0.0 < loop["age_p50_s"] <= loop["age_p99_s"]
+    # q0 is what the arm reported after each home: near (not at) the home pose, never twice the same
+    q0 = [tuple(it["q0"]) for it in summary["iterations"]]
+    assert len(set(q0)) == 6
+    assert all(abs(q - h) <= 0.06 for pose in q0 for q, h in zip(pose, (1.05, 0.85)))
+    status, counts = arm.stop()
+    assert status == 0
+    assert counts["homes"] == 6
+    assert counts["final_effort"] == [0.0, 0.0]  # what the arm applies after the trial
+
+
+def test_homing_reset_drives_the_arm_home_before_each_iteration(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    # Nothing homes the mock in this mode, so its vessel must stop filling to stay the same each iteration.
+    arm = MockProcess(procs, "--payload-rate", "0", "--no-home-service")
+    arm.wait_started()
+    extra = ("/**:\n  ros__parameters:\n    arm:\n      reset: homing\n      home_q_rad: [1.0, 0.8]\n"
+             "      homing: {tolerance_rad: 0.01, tolerance_radps: 0.02}\n")
+    done, summary = launch(tmp_path, ros_env, domain_id, iterations=5, extra=extra)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "homing to [1.0, 0.8]" in done.stdout
+    assert summary is not None
+    j = [it["J"] for it in summary["iterations"]]
+    assert len(j) == 5 and j[4] < j[0], j
+    for it in summary["iterations"]:
+        assert all(abs(q - h) < 0.011 for q, h in zip(it["q0"], (1.0, 0.8))), it["q0"]  # started once home
+        assert all(abs(v) < 0.021 for v in it["dq0"]), it["dq0"]
+    status, counts = arm.stop()
+    assert status == 0 and counts["final_effort"] == [0.0, 0.0]
+
+
+FAST_TIMEOUT = "etilc_trial_manager:\n  ros__parameters:\n    timeout_s: 2.0\n"
+
+
+@pytest.mark.parametrize(
+    ("mock_args", "extra", "expected"),
+    [
+        (("--no-home-service",), "", "arm.reset_service /mock_arm/home did not answer within 2 s"),
+        (("--home-fails",), "", "arm.reset_service /mock_arm/home failed: home refused"),
+        (("--silent",), "", "no state on /joint_states within 2 s"),
+        ((), "/**:\n  ros__parameters:\n    joint_names: [base, wrist]\n",
+         "no state on /joint_states carries joint_names ['base', 'wrist']"),
+    ],
+    ids=["no-service", "service-fails", "silent-driver", "wrong-joints"],
+)
+def test_a_broken_arm_is_refused_before_anything_moves(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int, mock_args: tuple[str, ...], extra: str,
+    expected: str,
+) -> None:
+    arm = MockProcess(procs, *mock_args)
+    arm.wait_started()
+    done, summary = launch(tmp_path, ros_env, domain_id, iterations=2, extra=FAST_TIMEOUT + extra, timeout_s=90)
+    assert done.returncode == 3, done.stdout + done.stderr
+    assert expected in done.stdout, done.stdout
+    assert summary is not None and summary["iterations"] == [] and expected in summary["reason"]
+    status, counts = arm.stop()
+    assert status == 0
+    assert counts["final_effort"] == [0.0, 0.0]
+    if not mock_args or mock_args == ("--silent",):
+        assert counts["homes"] == 0  # nothing was reset: the trial never got past its first check
+
+
+def test_trigger_without_a_service_is_a_config_error(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+    done, _ = launch(tmp_path, ros_env, domain_id, iterations=1,
+                     extra="/**:\n  ros__parameters:\n    arm:\n      reset_service: ''\n", timeout_s=60)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines()[-1] == (
+        "ERROR: /**: arm.reset: trigger needs arm.reset_service, the std_srvs/Trigger that homes the arm")
