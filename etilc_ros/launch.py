@@ -151,7 +151,11 @@ def run(options: LaunchOptions) -> int:
     processes = Processes()
     record_argv = None
     if options.record_dir is not None:
+        from etilc_ros.recording.topics import arm_topics
+
         record_argv = [sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", options.record_dir]
+        for topic in arm_topics(arm.state_topic, arm.command_topic, arm.command_stamped):
+            record_argv += ["--topic", topic]
     status = EXIT_ERROR
     import rclpy
 

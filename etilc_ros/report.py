@@ -63,11 +63,21 @@ class Iteration:
         have = set(np.round(self.t * 1e9).astype(np.int64).tolist())
         return sum(1 for t in np.round(self.t_cmd * 1e9).astype(np.int64).tolist() if t not in have)
 
-    def j_from_states(self, reference: object, t_eps_s: float) -> float:
-        mask = self.t >= t_eps_s - 1e-12
+    def sample_times(self, grid: object) -> np.ndarray:
+        """The trial time the controller gave each state: j dt with j from the stamps by
+        `TrialGrid.sample_after` (the stamps themselves when they sit on the grid)."""
+        j, last = np.empty(self.t.size), -1
+        for i, offset_ns in enumerate(np.round(self.t * 1e9).astype(np.int64).tolist()):
+            last = grid.sample_after(offset_ns, last)  # type: ignore[attr-defined]
+            j[i] = last
+        return j * grid.dt_s  # type: ignore[attr-defined]
+
+    def j_from_states(self, reference: object, t_eps_s: float, grid: object | None = None) -> float:
+        t = self.t if grid is None else self.sample_times(grid)
+        mask = t >= t_eps_s - 1e-12
         if not np.any(mask):
             return float("nan")
-        qd, _, _ = reference.sample(self.t[mask])  # type: ignore[attr-defined]
+        qd, _, _ = reference.sample(t[mask])  # type: ignore[attr-defined]
         return float(np.max(np.sum(np.abs(self.q[mask] - qd), axis=1)))
 
 
@@ -89,15 +99,28 @@ def _stamp_ns(stamp: object) -> int:
 
 
 def _ordered(msg_names: Sequence[str], values: np.ndarray, joint_names: Sequence[str]) -> np.ndarray | None:
+    """`joint_names`' values by name (the message may list more joints); unnamed: in order."""
     values = np.asarray(values, dtype=float)
-    if len(values) != len(joint_names):
+    if not len(msg_names):
+        return values if len(values) == len(joint_names) else None
+    if len(values) != len(msg_names):
         return None
-    if list(msg_names) == list(joint_names) or not len(msg_names):
+    if list(msg_names) == list(joint_names):
         return values
     try:
         return values[[list(msg_names).index(n) for n in joint_names]]
     except ValueError:
         return None
+
+
+def _answered_stamps(command_log_ns: Sequence[int], state_log_ns: Sequence[int], state_stamps: Sequence[int]) -> list[int]:
+    """For commands without a stamp (Float64MultiArray): the stamp of the state each answered,
+    taken as the newest state received before the command (receive times of one recorder)."""
+    order = np.argsort(np.asarray(state_log_ns, dtype=np.int64), kind="stable")
+    log_sorted = np.asarray(state_log_ns, dtype=np.int64)[order]
+    stamps = np.asarray(state_stamps, dtype=np.int64)[order]
+    index = np.searchsorted(log_sorted, np.asarray(command_log_ns, dtype=np.int64), side="right") - 1
+    return [int(stamps[i]) if i >= 0 else -1 for i in index.tolist()]
 
 
 def _law_from(reports: list[dict[str, str]], messages: list[str]) -> str | None:
@@ -111,8 +134,10 @@ def _law_from(reports: list[dict[str, str]], messages: list[str]) -> str | None:
     return None
 
 
-def read_bag(path: Path, joint_names: Sequence[str]) -> BagData:
-    """States, commands and reports of one bag, cut into iterations."""
+def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JOINT_STATES,
+             command_topic: str = names.EFFORT_COMMAND) -> BagData:
+    """States, commands and reports of one bag, cut into iterations. The command topic may hold
+    stamped JointStates or unstamped Float64MultiArrays (a ros2_control arm's)."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.rosbag2 import ReaderError
 
@@ -124,20 +149,28 @@ def read_bag(path: Path, joint_names: Sequence[str]) -> BagData:
     n = len(joint_names)
     states: list[tuple[int, np.ndarray, np.ndarray]] = []
     commands: list[tuple[int, int, np.ndarray]] = []  # (log time, stamp, effort)
+    unstamped: list[tuple[int, np.ndarray]] = []  # (log time, effort)
+    state_log: list[int] = []
     reports: list[tuple[int, dict[str, str], str]] = []
     statuses: list[str] = []
     try:
         with AnyReader([path]) as reader:
             wanted = [c for c in reader.connections
-                      if c.topic in (names.JOINT_STATES, names.EFFORT_COMMAND, names.ITERATION_REPORT, names.TRIAL_STATUS)]
+                      if c.topic in (state_topic, command_topic, names.ITERATION_REPORT, names.TRIAL_STATUS)]
             for conn, log_ns, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, conn.msgtype)
-                if conn.topic == names.JOINT_STATES:
+                if conn.topic == state_topic:
                     q = _ordered(msg.name, msg.position, joint_names)
                     dq = _ordered(msg.name, msg.velocity, joint_names)
                     if q is not None and dq is not None:
                         states.append((_stamp_ns(msg.header.stamp), q, dq))
-                elif conn.topic == names.EFFORT_COMMAND:
+                        state_log.append(log_ns)
+                elif conn.topic == command_topic:
+                    if conn.msgtype == names.FLOAT64_ARRAY_TYPE:
+                        tau = _ordered([], msg.data, joint_names)
+                        if tau is not None:
+                            unstamped.append((log_ns, tau))
+                        continue
                     tau = _ordered(msg.name, msg.effort, joint_names)
                     if tau is not None:
                         commands.append((log_ns, _stamp_ns(msg.header.stamp), tau))
@@ -148,7 +181,10 @@ def read_bag(path: Path, joint_names: Sequence[str]) -> BagData:
     except (AnyReaderError, ReaderError, OSError, KeyError, ValueError) as err:
         raise ReportError(f"{path} is not a readable rosbag2 bag: {err}") from err
     if not states:
-        raise ReportError(f"{path} holds no {names.JOINT_STATES} messages")
+        raise ReportError(f"{path} holds no {state_topic} messages")
+    if unstamped:
+        answered = _answered_stamps([c[0] for c in unstamped], state_log, [st[0] for st in states])
+        commands += [(log_ns, stamp, tau) for (log_ns, tau), stamp in zip(unstamped, answered) if stamp >= 0]
 
     reports.sort(key=lambda r: r[0])
     report_values = [r[1] for r in reports]
@@ -205,10 +241,14 @@ def _cut(commands: list[tuple[int, int, np.ndarray]], reports: list[tuple[int, d
 
 def _iteration(k: int, cmds: list[tuple[int, int, np.ndarray]], states: list[tuple[int, np.ndarray, np.ndarray]],
                report: dict[str, str] | None, complete: bool, n: int) -> Iteration | None:
+    start = None
+    if report is not None and report.get("stamp0_ns", "").isdigit():
+        start = int(report["stamp0_ns"])  # sample 0: what came before it was homing, or idle
+        cmds = [c for c in cmds if c[1] >= start]
     if not cmds:
         return None
     stamps = sorted(c[1] for c in cmds)
-    first, last = stamps[0], stamps[-1]
+    first, last = (stamps[0] if start is None else start), stamps[-1]
     by_stamp: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
     for s in states:
         if first <= s[0] <= last:
@@ -384,7 +424,7 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
         notes: list[str] = []
         for it in done:
             r = it.report
-            j_bag = it.j_from_states(shared.reference, shared.t_eps_s)
+            j_bag = it.j_from_states(shared.reference, shared.t_eps_s, shared.grid)
             lines.append(f"| {it.k} | {_cell(r, 'J')} | {j_bag:.6g} | {_cell(r, 'max_abs_tau')} | {_cell(r, 'ticks')} "
                          f"| {_cell(r, 'late')} | {_ms(r, 'latency_p50_s')} | {_ms(r, 'latency_p99_s')} "
                          f"| {_ms(r, 'latency_max_s')} | {it.t.size} / {it.t_cmd.size} |")
@@ -431,7 +471,8 @@ def write_report(bags: Sequence[Path], out_dir: Path, config: object | None = No
 
         config = load_config([str(p) for p in (config_paths or [DEFAULT_CONFIG])])
     joints = list(config.shared.joint_names)  # type: ignore[attr-defined]
-    datas = [read_bag(Path(b), joints) for b in bags]
+    arm = config.shared.arm  # type: ignore[attr-defined]
+    datas = [read_bag(Path(b), joints, arm.state_topic, arm.command_topic) for b in bags]
     seen: dict[str, int] = {}
     for d in datas:
         seen[d.law] = seen.get(d.law, 0) + 1

@@ -57,6 +57,14 @@ class TrialGrid:
         return j
 
 
+    def sample_after(self, offset_ns: int, last_j: int) -> int:
+        """The sample a state `offset_ns` after sample 0 takes, when the last one taken was
+        `last_j`: the nearest j dt, never one already taken, and the first state at or after T
+        takes sample N (so jitter never shifts the grid and a missing state leaves a gap)."""
+        nearest = int(math.floor(offset_ns / (self.dt_s * 1e9) + 0.5))
+        return min(max(nearest, last_j + 1), self.n_ticks)
+
+
 def saturate(x: Vector, bound: float) -> Vector:
     """sat of eq. (16): `sign(x) min(|x|, bound)`, elementwise (NaN stays NaN)."""
     return np.minimum(np.maximum(x, -bound), bound)

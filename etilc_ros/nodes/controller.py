@@ -62,8 +62,8 @@ class ControllerNode(Node):
         self.joint_names = list(self.shared.joint_names)
         self.selector = JointSelector(self.joint_names)
         self.zero = np.zeros(len(self.joint_names))
-        self.dt = self.shared.grid.dt_s
-        self.dt_ns = self.dt * 1e9
+        self.grid = self.shared.grid
+        self.dt = self.grid.dt_s
         self.n_ticks = self.shared.grid.n_ticks
         self.rejections = RejectionCounter(log=self.get_logger().warning)
         self.phase = IDLE
@@ -198,8 +198,7 @@ class ControllerNode(Node):
                 return
             elif sample.stamp_ns < self.last_stamp_ns:
                 raise RejectedMessage(STALE, f"state {sample.stamp_ns} is older than the last one ({self.last_stamp_ns})")
-            # Sample j: the nearest j dt, never one already taken; the first state at or after T ends it.
-            j = min(max(int(math.floor((sample.stamp_ns - self.t0_ns) / self.dt_ns + 0.5)), self.last_j + 1), self.n_ticks)
+            j = self.grid.sample_after(sample.stamp_ns - self.t0_ns, self.last_j)
             tau = self.law.update(j * self.dt, self.dt, sample.q, sample.dq)
             peak = max(abs(float(v)) for v in tau)
             if not math.isfinite(peak):  # counted like a rejected message, and the trial cannot go on
@@ -260,6 +259,7 @@ class ControllerNode(Node):
             "J": self.metrics.j_k,
             "max_abs_tau": self.metrics.max_abs_tau,
             "samples": self.metrics.samples,
+            "stamp0_ns": self.t0_ns,
             "q0": [float(v) for v in self.q0],
             "dq0": [float(v) for v in self.dq0],
             **self.loop.as_dict(),

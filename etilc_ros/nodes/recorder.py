@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 from etilc_msgs_py import names
 from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter
 from etilc_ros.recording.core import BagRecorder
-from etilc_ros.recording.topics import DEEP_QUEUE, TopicSpec, offered_qos, parse_topics
+from etilc_ros.recording.topics import DEEP_QUEUE, LOOP_TYPES, TopicSpec, offered_qos, parse_topics
 
 READY_LINE = "etilc_recorder: recording"
 READY_SERVICE = names.RECORDER_READY  # std_srvs/srv/Trigger: success once matched (see is_ready)
@@ -92,7 +92,8 @@ class RecorderNode(Node):
         self.specs = specs
         self.recorder = BagRecorder(
             writer, split_topic=split_topic, split_grace_s=split_grace_s, max_part_s=max_part_s,
-            log=self.get_logger().error, threaded=threaded,
+            loop_topics={s.name for s in specs if s.type_name in LOOP_TYPES}, log=self.get_logger().error,
+            threaded=threaded,
         )
         try:
             self.recorder.start()

@@ -49,7 +49,7 @@ from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 
 OK, WARN, ERROR = 0, 1, 2
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
-REPORT_KEYS = ("law", "J", "max_abs_tau", "samples", "rejected", "q0", "dq0", "states", "missing", "resent",
+REPORT_KEYS = ("law", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0", "states", "missing", "resent",
                "gap_max_s", "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s")  # the controller's
 SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s")
 

@@ -35,6 +35,19 @@ _CONTRACT_QOS: dict[str, QoSProfile] = {
 }
 
 
+#: Types of the 1 kHz loop: subscribed best effort (which matches a reliable publisher too).
+LOOP_TYPES = frozenset({names.JOINT_STATE_TYPE, names.FLOAT64_ARRAY_TYPE, names.CLOCK_TYPE})
+
+
+def arm_topics(state_topic: str, command_topic: str, command_stamped: bool) -> list[str]:
+    """The default topics with the arm contract's state and command topics (`state.topic`,
+    `command.topic`, `command.stamped`) in place of the simulator's."""
+    command_type = names.JOINT_STATE_TYPE if command_stamped else names.FLOAT64_ARRAY_TYPE
+    swap = {names.JOINT_STATES: f"{state_topic}:{names.JOINT_STATE_TYPE}",
+            names.EFFORT_COMMAND: f"{command_topic}:{command_type}"}
+    return [swap.get(t, t) for t in DEFAULT_TOPICS]
+
+
 @dataclass(frozen=True)
 class TopicSpec:
     name: str
@@ -43,7 +56,7 @@ class TopicSpec:
     @property
     def contract_qos(self) -> QoSProfile:
         """The QoS the contract's publishers offer (reliable/volatile for the status topics)."""
-        return _CONTRACT_QOS.get(self.name, DIAGNOSTICS_QOS)
+        return _CONTRACT_QOS.get(self.name, LOOP_QOS if self.type_name in LOOP_TYPES else DIAGNOSTICS_QOS)
 
     def subscription_qos(self, depth: int = DEEP_QUEUE) -> QoSProfile:
         base = self.contract_qos

@@ -22,10 +22,10 @@ OVERLAY = str(REPO / "config" / "ros2_control.yaml")
 
 
 def launch(tmp_path: Path, env: dict[str, str], domain_id: int, iterations: int, extra: str = "",
-           timeout_s: float = 240.0) -> tuple[subprocess.CompletedProcess[str], dict | None]:
+           timeout_s: float = 240.0, *more: str) -> tuple[subprocess.CompletedProcess[str], dict | None]:
     summary = tmp_path / "summary.json"
     argv = etilc("launch", "--config", "config/paper.yaml", "--config", OVERLAY, "--iterations", str(iterations),
-                 "--domain-id", str(domain_id), "--json", str(summary))
+                 "--domain-id", str(domain_id), "--json", str(summary), *more)
     if extra:
         path = tmp_path / "extra.yaml"
         path.write_text(extra)
@@ -39,7 +39,8 @@ def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
 ) -> None:
     arm = MockProcess(procs, "--drop", "0.01", "--jitter-us", "200")
     arm.wait_started()
-    done, summary = launch(tmp_path, ros_env, domain_id, iterations=6)
+    bag = tmp_path / "bag"
+    done, summary = launch(tmp_path, ros_env, domain_id, 6, "", 240.0, "--record", str(bag))
     assert done.returncode == 0, done.stdout + done.stderr
     assert "arm: external driver" in done.stdout and "6/6" in done.stdout
     assert summary is not None
@@ -60,6 +61,19 @@ def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
     assert status == 0
     assert counts["homes"] == 6
     assert counts["final_effort"] == [0.0, 0.0]  # what the arm applies after the trial
+
+    # The bag holds the arm's own topics; the report pairs each unstamped command with its state.
+    from etilc_ros.config import load_config
+    from etilc_ros.report import read_bag
+
+    config = load_config([REPO / "config" / "paper.yaml", OVERLAY])
+    data = read_bag(bag, config.shared.joint_names, "/joint_states", "/effort_controller/commands")
+    assert [it.k for it in data.complete] == list(range(6))
+    for it, want in zip(data.complete, summary["iterations"]):
+        assert float(it.report["J"]) == want["J"]
+        assert it.t_cmd.size >= want["loop"]["states"] - 5  # the commands, with the states they answered
+        assert it.j_from_states(config.shared.reference, config.shared.t_eps_s, config.shared.grid) == pytest.approx(
+            want["J"], rel=1e-6)
 
 
 def test_homing_reset_drives_the_arm_home_before_each_iteration(
