@@ -161,3 +161,15 @@ def test_saturate_is_eq16() -> None:
     x = np.array([-40.0, -30.0, -1.5, 0.0, 2.0, 30.0, 31.0])
     np.testing.assert_array_equal(saturate(x, 30.0), [-30.0, -30.0, -1.5, 0.0, 2.0, 30.0, 30.0])
     np.testing.assert_array_equal(saturate(x, 30.0), np.sign(x) * np.minimum(np.abs(x), 30.0))
+
+
+def test_sample_after_takes_the_nearest_sample_once() -> None:
+    grid = TrialGrid(period_s=0.01, dt_s=1e-3)  # samples 0..10
+    ms = 1_000_000
+    assert grid.sample_after(0, -1) == 0
+    assert grid.sample_after(int(1.4 * ms), 0) == 1  # jitter: still the nearest
+    assert grid.sample_after(int(1.6 * ms), 1) == 2
+    assert grid.sample_after(int(2.4 * ms), 2) == 3  # early, but 2 is taken: the next one
+    assert grid.sample_after(int(5.2 * ms), 3) == 5  # sample 4 got no state: a gap
+    assert grid.sample_after(int(9.6 * ms), 5) == 10  # nearest T: the end
+    assert grid.sample_after(int(25 * ms), 5) == 10  # long past T: the first state after T ends it
