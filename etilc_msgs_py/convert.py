@@ -22,7 +22,8 @@ WRONG_LENGTH = "wrong_length"
 NON_FINITE = "non_finite"
 STALE = "stale_stamp"
 UNEXPECTED = "unexpected"
-REASONS = (WRONG_NAMES, WRONG_LENGTH, NON_FINITE, STALE, UNEXPECTED)
+BEYOND_LIMITS = "beyond_limits"
+REASONS = (WRONG_NAMES, WRONG_LENGTH, NON_FINITE, STALE, UNEXPECTED, BEYOND_LIMITS)
 
 
 class RejectedMessage(ValueError):

@@ -72,6 +72,14 @@ class ArmConfig:
 
 
 @dataclass(frozen=True)
+class EffortLimits:
+    """`limits.*`: |tau_i| <= effort_nm[i], and |tau_i - tau_i,prev| <= rate_nm_per_s dt."""
+
+    effort_nm: tuple[float, ...]
+    rate_nm_per_s: float = 1.0e5
+
+
+@dataclass(frozen=True)
 class SharedConfig:
     joint_names: tuple[str, ...]
     grid: TrialGrid
@@ -80,6 +88,9 @@ class SharedConfig:
     reference: CosineReference
     max_tau_nm: float = 1.0e4
     arm: ArmConfig = field(default_factory=ArmConfig)
+    limits: EffortLimits = field(default_factory=lambda: EffortLimits((80.0, 12.0)))
+    max_bad_samples: int = 20
+    max_retries: int = 3
 
 
 @dataclass(frozen=True)
@@ -166,6 +177,10 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
         max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
         arm=build_arm(values, n),
+        limits=EffortLimits(_n(values, "limits.effort_nm", n, SHARED),
+                            float(values["limits.effort_rate_nm_per_s"])),  # type: ignore[arg-type]
+        max_bad_samples=int(values["trial.max_bad_samples"]),  # type: ignore[arg-type]
+        max_retries=int(values["trial.max_retries"]),  # type: ignore[arg-type]
     )
 
 

@@ -51,7 +51,7 @@ class IterationResult:
     trace: Trace | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict[str, object]:
-        return {"k": self.k, "J": self.j, "max_abs_tau": self.max_abs_tau,
+        return {"k": self.k, "valid": True, "J": self.j, "max_abs_tau": self.max_abs_tau,
                 "q0": [float(v) for v in self.q0], "dq0": [float(v) for v in self.dq0]}
 
 

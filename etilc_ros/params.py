@@ -140,6 +140,15 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
        low_open=True),
     _f("arm.homing.tolerance_radps", 0.02, "... and every |dq| below this (rad/s)", 0.0, None, low_open=True),
     _f("arm.homing.timeout_s", 10.0, "Homing that takes longer aborts the trial (s)", 0.0, None, low_open=True),
+    _fa("limits.effort_nm", [80.0, 12.0], "Effort limit per joint (N m): every command is clipped to it, a clip "
+        "makes the iteration invalid, and the simulator refuses efforts beyond it (about 2.6x and 3x the peaks of "
+        "the paper's run)", 0.0, None, low_open=True),
+    _f("limits.effort_rate_nm_per_s", 1.0e5, "Largest change of a joint's effort between two commands, per second "
+       "of sample period (N m/s); a command beyond it is clipped too", 0.0, None, low_open=True),
+    ParamSpec("trial.max_bad_samples", "int", 20, "An iteration with a run of more than this many consecutive "
+              "samples without a state, or whose command left more than one sample after its state, is invalid: "
+              "its memory is not committed and it is run again", 0, 1000000),
+    ParamSpec("trial.max_retries", "int", 3, "Runs of an invalid iteration again before the trial aborts", 0, 1000),
     _f("abort.max_tau_nm", 1.0e4, "The controller commands zero and the trial aborts when |tau| exceeds "
        "this (N m)", 0.0, None, low_open=True),
 )

@@ -62,6 +62,9 @@ class ControllerNode(Node):
         self.joint_names = list(self.shared.joint_names)
         self.selector = JointSelector(self.joint_names)
         self.zero = np.zeros(len(self.joint_names))
+        self.effort_limit = np.asarray(self.shared.limits.effort_nm)
+        self.rate_step = self.shared.limits.rate_nm_per_s * self.shared.grid.dt_s
+        self.last_effort = self.zero  # what the arm was last commanded (the rate limit's start)
         self.grid = self.shared.grid
         self.dt = self.grid.dt_s
         self.n_ticks = self.shared.grid.n_ticks
@@ -163,6 +166,7 @@ class ControllerNode(Node):
 
     # -- the loop --------------------------------------------------------------------------
     def publish_command(self, stamp_ns: int, tau: np.ndarray) -> None:
+        self.last_effort = tau
         if self.arm.command_stamped:
             self.last_command = effort_command(stamp_ns, self.joint_names, tau, reuse=self.command_msg)
         else:
@@ -221,11 +225,22 @@ class ControllerNode(Node):
         self.last_j = j
         self.last_stamp_ns = sample.stamp_ns
         end = j == self.n_ticks
-        self.publish_command(sample.stamp_ns, self.zero if end else tau)  # zero effort once the iteration is over
-        self.loop.observe_sample(time.perf_counter() - started, time.time_ns() - sample.stamp_ns if self.wall_stamps else None)
+        command = self.zero if end else self.limited(tau)  # zero effort once the iteration is over
+        self.publish_command(sample.stamp_ns, command)
+        age_ns = time.time_ns() - sample.stamp_ns if self.wall_stamps else None
+        self.loop.observe_sample(time.perf_counter() - started, age_ns, age_ns is not None and age_ns > self.dt * 1e9)
         self.metrics.observe(j * self.dt, sample.q, tau)
         if end:
             self.end_iteration()
+
+    def limited(self, tau: np.ndarray) -> np.ndarray:
+        """`tau` within `limits.effort_nm` and the rate limit from the last command; a clip is
+        counted (and makes the iteration invalid)."""
+        out = np.clip(tau, -self.effort_limit, self.effort_limit)
+        out = np.clip(out, self.last_effort - self.rate_step, self.last_effort + self.rate_step)
+        if not np.array_equal(out, tau):
+            self.loop.clamped += 1
+        return out
 
     def home(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray) -> None:
         """arm.reset: homing: a joint-space PD move to the home pose, effort clipped per joint; once
@@ -242,20 +257,30 @@ class ControllerNode(Node):
             self.fail(f"homing did not reach arm.home_q_rad within arm.homing.timeout_s = {homing.timeout_s:g} s "
                       f"(|q - home| = {float(np.max(np.abs(error))):.3g} rad, |dq| = {float(np.max(np.abs(dq))):.3g} rad/s)")
             return
-        effort = np.clip(-homing.kp * error - homing.kd * dq, -homing.max_effort_nm, homing.max_effort_nm)
+        bound = np.minimum(self.effort_limit, homing.max_effort_nm)
+        effort = np.clip(-homing.kp * error - homing.kd * dq, -bound, bound)
         self.publish_command(stamp_ns, effort)
 
     def end_iteration(self) -> None:
+        """Commit what iteration k learned, unless the iteration is invalid (a clipped command, or
+        a run of bad samples: a stall teaches nothing); then it is dropped and run again."""
         k = self.law.iteration
-        self.law.end_iteration()
+        reason = self.loop.invalid_reason(self.shared.max_bad_samples)
+        if reason:
+            self.law.abort_iteration()
+            self.get_logger().warning(f"iteration {k} invalid, not committed: {reason}")
+        else:
+            self.law.end_iteration()
         self.phase = IDLE
         saved = ""
-        if self.checkpoint_dir is not None:
+        if self.checkpoint_dir is not None and not reason:
             saved = str(self.law.memory.save(self.checkpoint_path()))
         values = {
             "k": k,
             "law": self.law.name,
             "status": "done",
+            "valid": not reason,
+            "reason": reason,
             "J": self.metrics.j_k,
             "max_abs_tau": self.metrics.max_abs_tau,
             "samples": self.metrics.samples,
@@ -286,26 +311,50 @@ class ControllerLoopStats:
 
     def reset(self) -> None:
         self.missing = 0
+        self.late = 0  # commands that left more than one sample after their state
+        self.clamped = 0
         self.resent = 0
         self.gap_max_ns = 0
+        self.bad_run = 0  # consecutive samples without a state or answered late, now ...
+        self.bad_run_max = 0  # ... and the longest
         self.compute_s: list[float] = []
         self.age_ns: list[int] = []
 
     def observe_gap(self, skipped: int, gap_ns: int) -> None:
         self.missing += skipped
+        self.bad_run += skipped
         if gap_ns > self.gap_max_ns:
             self.gap_max_ns = gap_ns
 
-    def observe_sample(self, compute_s: float, age_ns: int | None) -> None:
+    def observe_sample(self, compute_s: float, age_ns: int | None, late: bool) -> None:
         self.compute_s.append(compute_s)
         if age_ns is not None:
             self.age_ns.append(age_ns)
+        self.bad_run_max = max(self.bad_run_max, self.bad_run)
+        if late:
+            self.late += 1
+            self.bad_run += 1
+            self.bad_run_max = max(self.bad_run_max, self.bad_run)
+        else:
+            self.bad_run = 0
+
+    def invalid_reason(self, max_bad_samples: int) -> str:
+        """Why the iteration must not be learned from, or ''."""
+        if self.bad_run_max > max_bad_samples:
+            return (f"{self.bad_run_max} consecutive samples without a state or answered late "
+                    f"(trial.max_bad_samples = {max_bad_samples})")
+        if self.clamped:
+            return f"{self.clamped} commands clipped to the effort limits"
+        return ""
 
     def as_dict(self) -> dict[str, float | int]:
         ages = np.asarray(self.age_ns, dtype=float) * 1e-9
         return {
             "states": len(self.compute_s),
             "missing": self.missing,
+            "late_commands": self.late,
+            "clamped": self.clamped,
+            "bad_run_max": self.bad_run_max,
             "resent": self.resent,
             "gap_max_s": self.gap_max_ns * 1e-9,
             "compute_p50_s": percentile_or_nan(self.compute_s, 50),

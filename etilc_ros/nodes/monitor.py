@@ -67,8 +67,9 @@ class MonitorNode(Node):
             self.reason = reason
 
     def on_timer(self) -> None:
+        valid = sum(1 for it in self.iterations if it.get("valid", True))
         if self.done_seen is not None and (
-            len(self.iterations) >= self.config.trial.iterations or time.monotonic() - self.done_seen > 2.0
+            valid >= self.config.trial.iterations or time.monotonic() - self.done_seen > 2.0
         ):
             self.stop(EXIT_OK)
             return
@@ -117,9 +118,10 @@ class MonitorNode(Node):
         assert isinstance(loop, dict)
         # the simulator counts late steps; with any arm the controller counts samples that got no state
         timing = f"late {loop['late']}" if "late" in loop else f"missing {loop.get('missing', '?')}"
+        verdict = "" if entry.get("valid", True) else f"  INVALID, run again: {entry.get('reason', '')}"
         self.say(
             f"{int(entry['k']) + 1:>4}/{n}  J_{entry['k']} = {float(entry['J']):.6f} rad  "  # type: ignore[arg-type]
-            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  {timing}  wall {wall:7.2f} s"  # type: ignore[arg-type]
+            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  {timing}  wall {wall:7.2f} s{verdict}"  # type: ignore[arg-type]
         )
 
     def on_status(self, msg: DiagnosticStatus) -> None:

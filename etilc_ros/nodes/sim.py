@@ -31,6 +31,7 @@ from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import (
+    BEYOND_LIMITS,
     STALE,
     UNEXPECTED,
     RejectedMessage,
@@ -67,6 +68,7 @@ class SimNode(Node):
         self.dt_ns = int(round(self.shared.grid.dt_s * 1e9))
         self.sim = ArmSimulation(self.config.arm, self.config.integrator, self.config.disturbance)
         self.rejections = RejectionCounter(log=self.get_logger().warning)
+        self.effort_limit = self.shared.limits.effort_nm  # the arm refuses (and counts) efforts beyond
         self.stats = LoopStatistics()
         self.trials = 0
 
@@ -160,6 +162,11 @@ class SimNode(Node):
         accepted fixes the trial's time origin, so the plant's time is the controller's.
         """
         now = time.monotonic()
+        for value, limit in zip(effort.tolist(), self.effort_limit):
+            if not abs(value) <= limit:
+                self.rejections.reject("command", RejectedMessage(
+                    BEYOND_LIMITS, f"effort {effort.tolist()} beyond limits.effort_nm {list(self.effort_limit)}"))
+                return
         if stamp_ns is not None:
             oldest = self.reset_stamp_ns if self.phase == HELD else self.stamp_ns
             if stamp_ns > self.stamp_ns:

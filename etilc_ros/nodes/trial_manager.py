@@ -44,13 +44,15 @@ from etilc_msgs_py.convert import (
 )
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_trial
-from etilc_ros.nodes.common import declare_table, run_nodes, steady_clock
+from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 
 OK, WARN, ERROR = 0, 1, 2
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
-REPORT_KEYS = ("law", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0", "states", "missing", "resent",
-               "gap_max_s", "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s")  # the controller's
+CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "gap_max_s",
+                        "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s")
+REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
+               *CONTROLLER_LOOP_KEYS)  # from the controller's result
 SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s")
 
 
@@ -103,6 +105,7 @@ class TrialManagerNode(Node):
         self.waiting_for: str = ""  # "", "arm" (a first state with our joints) or "reset state" (arm.reset: sim)
         self.state_deadline = 0.0
         self.names_seen: list[str] | None = None  # of the last state that lacked our joints
+        self.retries = 0  # invalid runs of the current iteration
 
         self.start_client = self.create_client(Trigger, names.CONTROLLER_START)
         self.abort_client = self.create_client(Trigger, names.CONTROLLER_ABORT)
@@ -244,8 +247,20 @@ class TrialManagerNode(Node):
             values[key] = it.loop.get(key, "") if it.loop is not None else ""
         values["wall_s"] = time.monotonic() - it.started
         j_k = float(it.result["J"])
+        valid = it.result.get("valid", "True") == "True"
         text = f"iteration {it.k}: J={j_k:.6g} rad, max|tau|={float(it.result['max_abs_tau']):.4g} N m"
-        self.report_pub.publish(status(names.TRIAL_MANAGER_NODE, text, values))
+        if not valid:
+            text += f", invalid: {it.result.get('reason', '')}"
+        self.report_pub.publish(status(names.TRIAL_MANAGER_NODE, text, values, OK if valid else WARN))
+        if not valid:
+            self.retries += 1
+            if self.retries > self.shared.max_retries:
+                self.abort(f"iteration {it.k} was invalid {self.retries} times (trial.max_retries = "
+                           f"{self.shared.max_retries}): {it.result.get('reason', '')}")
+            else:
+                self.begin_iteration(it.k)  # its memory was not committed: the same k again
+            return
+        self.retries = 0
         if not j_k <= self.config.max_j_rad:
             self.abort(f"J_{it.k} = {j_k:.6g} rad exceeds abort.max_j_rad = {self.config.max_j_rad:g}")
             return
@@ -350,6 +365,9 @@ class TrialManagerNode(Node):
 
     def no_state_reason(self) -> str:
         topic, timeout = self.arm.state_topic, self.config.timeout_s
+        sim = self.health.get(names.SIM_NODE)
+        if self.with_sim and (sim is None or time.monotonic() - sim.heard > 2 * DIAGNOSTICS_PERIOD_S):
+            return f"{names.SIM_NODE} stopped answering: nothing on {names.DIAGNOSTICS} while waiting for {topic}"
         if self.waiting_for == "reset state":
             return f"the arm did not report its new initial state on {topic} within {timeout:g} s"
         if self.names_seen is not None:
@@ -382,9 +400,10 @@ class TrialManagerNode(Node):
 
 def parse_report(values: dict[str, str]) -> dict[str, object]:
     """An iteration report as JSON-ready numbers (the summary's per-iteration entry)."""
-    loop_keys = (*SIM_LOOP_KEYS, "states", "missing", "resent", "gap_max_s", "compute_p50_s", "compute_p99_s",
-                 "age_p50_s", "age_p99_s")
-    out: dict[str, object] = {"k": int(values["k"]), "J": float(values["J"]), "max_abs_tau": float(values["max_abs_tau"])}
+    loop_keys = (*SIM_LOOP_KEYS, *CONTROLLER_LOOP_KEYS)
+    out: dict[str, object] = {"k": int(values["k"]), "valid": values.get("valid", "True") == "True",
+                              "reason": values.get("reason", ""), "J": float(values["J"]),
+                              "max_abs_tau": float(values["max_abs_tau"])}
     for key in ("q0", "dq0"):
         if values.get(key, "").startswith("["):
             out[key] = [float(v) for v in values[key].strip("[]").split(",") if v.strip()]

@@ -4,8 +4,6 @@ node stops answering; the launcher exits 3 and keeps what was done."""
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import time
 from pathlib import Path
@@ -13,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from tests.ros.conftest import REPO, Procs, etilc
+from tests.ros.faults import child_pid, freeze, resume
 
 
 def overlay(tmp_path: Path, text: str) -> str:
@@ -55,24 +54,13 @@ def test_a_frozen_node_aborts_the_trial_and_is_named(
     extra = overlay(tmp_path, "etilc_trial_manager:\n  ros__parameters:\n    timeout_s: 2.0\n")
     stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "lockstep",
                                "--iterations", "20", "--domain-id", str(domain_id), "--json", str(summary)))
-    time.sleep(1.0)
-    deadline = time.monotonic() + 60
-    frozen = None
-    while frozen is None and time.monotonic() < deadline:
-        for pid in subprocess.run(["pgrep", "-P", str(stack.pid)], capture_output=True, text=True).stdout.split():
-            if module in Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " "):
-                frozen = int(pid)
-        time.sleep(0.2)
-    assert frozen is not None
+    frozen = child_pid(stack, module)
     time.sleep(3.0)  # the trial is running
-    os.kill(frozen, signal.SIGSTOP)
+    freeze(frozen)
     try:
         out, _ = stack.communicate(timeout=60)
     finally:
-        try:
-            os.kill(frozen, signal.SIGCONT)
-        except ProcessLookupError:
-            pass  # the launcher ended it, as it should
+        resume(frozen)
     assert stack.returncode == 3, out
     assert f"trial aborted: {node} stopped answering" in out
     assert json.loads(summary.read_text())["aborted"] is True

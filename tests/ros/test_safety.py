@@ -1,0 +1,81 @@
+"""Bounded torque and stalls that teach nothing: an iteration whose commands were clipped, or
+that ran through a stall, is reported invalid, not committed, and run again."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from etilc_ros.config import load_config
+from etilc_ros.experiment import OfflineExperiment
+from tests.ros.conftest import REPO, Procs, etilc
+from tests.ros.faults import child_pid, freeze
+
+
+def overlay(tmp_path: Path, text: str) -> str:
+    path = tmp_path / "overlay.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_clipped_iterations_are_invalid_rerun_then_abort(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+    extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [5.0, 5.0]\n"
+                              "    trial:\n      max_retries: 1\n")
+    summary = tmp_path / "summary.json"
+    done = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "lockstep",
+                                "--iterations", "3", "--domain-id", str(domain_id), "--json", str(summary),
+                                "--checkpoint-dir", str(tmp_path / "ck")),
+                          env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert done.returncode == 3, done.stdout + done.stderr
+    assert done.stdout.count("INVALID, run again") == 2
+    data = json.loads(summary.read_text())
+    assert [(it["k"], it["valid"]) for it in data["iterations"]] == [(0, False), (0, False)]
+    for it in data["iterations"]:
+        assert it["loop"]["clamped"] > 0 and "clipped to the effort limits" in it["reason"]
+        assert it["max_abs_tau"] > 5.0  # what the law asked for; the arm got at most 5 (the simulator checks)
+    assert "iteration 0 was invalid 2 times (trial.max_retries = 1)" in data["reason"]
+    assert not (tmp_path / "ck" / "etilc_memory.npz").exists()  # nothing invalid was committed
+
+
+@pytest.mark.parametrize("iterations", [3])
+def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int, iterations: int
+) -> None:
+    """A 1.5 s SIGSTOP of the controller in iteration 1: never beyond the limits, that iteration
+    invalid and run again, and the valid J_k within 5 % of the offline (= lockstep) run."""
+    extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n")
+    summary = tmp_path / "summary.json"
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "realtime",
+                               "--iterations", str(iterations), "--seed", "3", "--domain-id", str(domain_id),
+                               "--json", str(summary)))
+    controller = child_pid(stack, "etilc_ros.nodes.controller")
+    # wait for iteration 0's line, then stall the controller in the middle of iteration 1
+    assert stack.stdout is not None
+    lines = []
+    for line in stack.stdout:
+        lines.append(line)
+        if line.strip().startswith(f"1/{iterations}"):
+            break
+    time.sleep(2.0)
+    freeze(controller, 1.5)
+    out, _ = stack.communicate(timeout=120)
+    out = "".join(lines) + out
+    assert stack.returncode == 0, out
+    assert "INVALID, run again" in out
+    data = json.loads(summary.read_text())
+    entries = data["iterations"]
+    valid = [it for it in entries if it["valid"]]
+    assert [it["k"] for it in valid] == list(range(iterations))
+    invalid = [it for it in entries if not it["valid"]]
+    stalled = [it for it in invalid if it["k"] == 1]
+    assert stalled and "consecutive samples" in stalled[0]["reason"], invalid
+    for it in entries:
+        assert it["max_abs_tau"] <= 60.0 or not it["valid"]
+    offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=3)
+    reference = [offline.run_iteration().j for _ in range(iterations)]
+    for it, want in zip(valid, reference):
+        assert it["J"] == pytest.approx(want, rel=0.05), (it["J"], want)
