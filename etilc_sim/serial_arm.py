@@ -1,0 +1,155 @@
+"""Any serial arm as the paper's plant (eq. 1) and its regressors (Property 3, eq. 2).
+
+`ChainRegressorModel` is what a controller may know: the chain's kinematics and gravity; it
+gives `Phi` (the `10 n` constant link parameters `theta`) and `W` (the payload's parameters
+`eta(t) = [pi_p(t), dpi_p(t)/dt]`, 20 of them) with
+
+    Phi theta + W eta = M ddb + C(q, dq) db + F (db/2 + dq/2) + G,
+
+C the Christoffel-consistent Coriolis matrix (Property 2: `dM/dt - 2C - F` is skew, F = dM/dt
+through the payload). `SerialChainArm` is the simulated arm: the same chain with its true
+inertias, the payload `pi_p(t) = m_p(t) pi_unit` of a disc of radius R at the tip, gravity, and
+effort limits. Derivation: docs/n_joint_dynamics.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from etilc_sim import chain_dynamics as dyn
+from etilc_sim.chain import N_PARAMETERS, ChainData, ChainKinematics, SerialChain, frozen, parameters_from_com
+from etilc_sim.chain_regressor import payload_rate_regressor, slotine_li_regressor
+from etilc_sim.errors import ModelError
+from etilc_sim.model import Matrix, Vector
+from etilc_sim.payload import PayloadProfile
+
+STANDARD_GRAVITY = (0.0, 0.0, -9.81)  # m/s^2, along -z of the base (REP 103: z up)
+
+
+def gravity_vector(gravity_mps2: float) -> Vector:
+    """Gravity of magnitude `gravity_mps2` along -z of the base link."""
+    if not gravity_mps2 >= 0.0:
+        raise ModelError(f"gravity_mps2 must be >= 0, got {gravity_mps2}")
+    return np.array([0.0, 0.0, -gravity_mps2])
+
+
+@dataclass(frozen=True)
+class ChainPayload:
+    """The paper's vessel at the tip: mass `m_p(t)` of `profile`, a uniform disc of radius R
+    (`profile.radius_m`) about the tip's z axis, centred at `com_m` in the tip frame:
+    `I_c = m_p diag(R^2/4, R^2/4, R^2/2)`, so `I_zz = m_p R^2 / 2` as in section VI."""
+
+    profile: PayloadProfile = field(default_factory=PayloadProfile)
+    com_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if len(self.com_m) != 3 or not all(np.isfinite(self.com_m)):
+            raise ModelError(f"payload com_m must be 3 finite numbers, got {self.com_m}")
+
+    @property
+    def unit_parameters(self) -> Vector:
+        """`pi` of the payload per kilogram, in the tip frame."""
+        r2 = self.profile.radius_m ** 2
+        return parameters_from_com(1.0, np.asarray(self.com_m, dtype=float), np.diag([r2 / 4.0, r2 / 4.0, r2 / 2.0]))
+
+    def eta(self, t: float) -> Vector:
+        """`eta(t) = [pi_p(t), dpi_p/dt]` (20 values)."""
+        unit = self.unit_parameters
+        return np.concatenate((self.profile.mass(t) * unit, self.profile.rate_kgps * unit))
+
+
+class ChainRegressorModel:
+    """The regressors of Property 3 from the chain's kinematics and gravity alone.
+
+    Holds its own `ChainData` workspace: one instance per user (one law, one thread).
+    """
+
+    def __init__(self, kinematics: ChainKinematics, gravity: Vector = STANDARD_GRAVITY) -> None:
+        self.kinematics = kinematics
+        self.gravity = frozen(gravity)
+        if self.gravity.shape != (3,):
+            raise ModelError(f"gravity must be a 3-vector (m/s^2), got {self.gravity.shape}")
+        self.n_joints = kinematics.n_joints
+        self.n_theta = N_PARAMETERS * kinematics.n_joints
+        self.n_eta = 2 * N_PARAMETERS
+        self._data: ChainData = kinematics.create_data()
+
+    def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
+        """`(Phi, W)`, `(n, 10 n)` and `(n, 20)`, at `(q, dq, db = dq_z, ddb = ddq_z)`."""
+        y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
+        xi = 0.5 * (np.asarray(db, dtype=float) + np.asarray(dq, dtype=float))
+        w = np.empty((self.n_joints, self.n_eta))
+        w[:, :N_PARAMETERS] = y[:, self.n_theta :]
+        w[:, N_PARAMETERS:] = payload_rate_regressor(self.kinematics, self._data, xi)
+        return y[:, : self.n_theta], w
+
+
+class SerialChainArm:
+    """The simulated arm: a `SerialChain` with its payload, gravity and effort limits (eq. 1).
+
+    The torque applied is the command clipped to each joint's URDF effort limit (an actuator
+    cannot give more). Holds its own `ChainData`: one instance per simulator.
+    """
+
+    def __init__(
+        self, chain: SerialChain, payload: ChainPayload | None = None, gravity: Vector = STANDARD_GRAVITY,
+        *, limit_effort: bool = True,
+    ) -> None:
+        self.chain = chain
+        self.payload = payload or ChainPayload()
+        self.geometry = ChainRegressorModel(chain.kinematics, gravity)
+        self.gravity_vector_mps2 = self.geometry.gravity  # in the base frame
+        self.n_joints = chain.n_joints
+        self.n_theta = self.geometry.n_theta
+        self.n_eta = self.geometry.n_eta
+        self.theta = frozen(chain.link_parameters().ravel())
+        self._links = chain.link_parameters()
+        self._unit = self.payload.unit_parameters
+        self.effort_limit_nm = frozen([lim.effort_nm for lim in chain.limits]) if limit_effort else None
+        self._data = chain.create_data()
+
+    # -- what the paper's symbols need ------------------------------------------------------
+    def eta(self, t: float) -> Vector:
+        return self.payload.eta(t)
+
+    def parameters(self, t: float) -> np.ndarray:
+        """`(n + 1, 10)`: the links' `pi` and the payload's `pi_p(t)` (tip frame)."""
+        return np.vstack((self._links, self.payload.profile.mass(t) * self._unit))
+
+    def payload_rate(self) -> Vector:
+        return self.payload.profile.rate_kgps * self._unit
+
+    def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
+        return self.geometry.regressors(q, dq, db, ddb)
+
+    def mass_matrix(self, q: Vector, t: float) -> Matrix:
+        return dyn.crba(self.chain.kinematics, self._data, q, self.parameters(t))
+
+    def coriolis_matrix(self, q: Vector, dq: Vector, t: float) -> Matrix:
+        return dyn.coriolis_matrix(self.chain.kinematics, self._data, q, dq, self.parameters(t))
+
+    def payload_rate_matrix(self, q: Vector, t: float) -> Matrix:
+        return dyn.payload_rate_matrix(self.chain.kinematics, self._data, q, self.payload_rate())
+
+    def mass_matrix_rate(self, q: Vector, dq: Vector, t: float) -> Matrix:
+        """`dM/dt = C + C^T + F` (Property 2 with the Christoffel C)."""
+        c = self.coriolis_matrix(q, dq, t)
+        return c + c.T + self.payload_rate_matrix(q, t)
+
+    def gravity(self, q: Vector, t: float) -> Vector:
+        """G(q, phi(t))."""
+        return dyn.gravity_torques(self.chain.kinematics, self._data, q, self.parameters(t), self.gravity_vector_mps2)
+
+    def applied_torque(self, tau: Vector) -> Vector:
+        """The command clipped to the effort limits (N m)."""
+        tau = np.asarray(tau, dtype=float)
+        if self.effort_limit_nm is None:
+            return tau
+        return np.clip(tau, -self.effort_limit_nm, self.effort_limit_nm)
+
+    def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
+        return dyn.forward_dynamics(self.chain.kinematics, self._data, q, dq, self.applied_torque(tau),
+                                    self.parameters(t), self.payload_rate(), self.gravity_vector_mps2)
+
