@@ -41,7 +41,30 @@ from etilc_ros.params import (
     validate_section,
 )
 from etilc_sim import IntegratorConfig, PayloadProfile, TwoLinkArm, TwoLinkGeometry
+from etilc_sim.chain import JointLimits, SerialChain
+from etilc_sim.errors import ModelError
+from etilc_sim.serial_arm import ChainPayload, ChainRegressorModel, SerialChainArm, gravity_vector
 from etilc_sim.simulation import InitialStateDistribution, SinusoidalDisturbance
+from etilc_sim.urdf import chain_from_urdf_file, chain_from_urdf_text, resolve_urdf_path
+
+
+@dataclass(frozen=True)
+class UrdfSource:
+    """`robot.model: urdf`: where the chain comes from (a file, or robot_description text) and its ends."""
+
+    path: str
+    description: str
+    base_link: str
+    tip_link: str
+
+    def load(self, joint_names: Sequence[str]) -> SerialChain:
+        """The chain, its moving joints checked against `joint_names`; a bad URDF is a `ConfigError`."""
+        try:
+            if self.description:
+                return chain_from_urdf_text(self.description, self.base_link, self.tip_link, joint_names)
+            return chain_from_urdf_file(resolve_urdf_path(self.path), self.base_link, self.tip_link, joint_names)
+        except ModelError as err:
+            raise ConfigError(f"{SHARED}: {err}") from err
 
 
 @dataclass(frozen=True)
@@ -54,11 +77,14 @@ class SharedConfig:
     command_stamped: bool = True
     command_topic: str = "/etilc/effort_command"
     max_tau_nm: float = 1.0e4
+    robot_model: str = "two_link"
+    urdf: UrdfSource | None = None  # robot_model urdf: the plant's source; the controller uses `geometry` only
+    joint_limits: tuple[JointLimits, ...] = ()  # robot_model urdf: from the URDF
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    arm: TwoLinkArm
+    arm: TwoLinkArm | SerialChainArm
     integrator: IntegratorConfig
     initial_state: InitialStateDistribution
     disturbance: SinusoidalDisturbance
@@ -118,7 +144,8 @@ def _n(values: dict[str, ParamValue], key: str, n: int, section: str) -> tuple[f
 def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
     names = tuple(str(x) for x in values["joint_names"])  # type: ignore[union-attr]
     n = len(names)
-    if n != 2:
+    robot_model = str(values["robot.model"])
+    if robot_model == "two_link" and n != 2:
         raise ConfigError(f"{SHARED}: joint_names must name 2 joints for the two-link arm, got {n}")
     if len(set(names)) != n:
         raise ConfigError(f"{SHARED}: joint_names must be unique, got {list(names)}")
@@ -130,34 +157,82 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
         grid = TrialGrid(period_s=period, dt_s=float(values["trial.dt_s"]))  # type: ignore[arg-type]
     except ValueError as err:
         raise ConfigError(f"{SHARED}: {err}") from err
-    lengths = _n(values, "robot.link_lengths_m", n, SHARED)
-    geometry = TwoLinkGeometry(l1_m=lengths[0], l2_m=lengths[1], gravity_mps2=float(values["robot.gravity_mps2"]))  # type: ignore[arg-type]
+    gravity = float(values["robot.gravity_mps2"])  # type: ignore[arg-type]
+    geometry: TwoLinkGeometry | ChainRegressorModel
+    urdf, limits = None, ()
+    if robot_model == "two_link":
+        lengths = _n(values, "robot.link_lengths_m", n, SHARED)
+        geometry = TwoLinkGeometry(l1_m=lengths[0], l2_m=lengths[1], gravity_mps2=gravity)
+    else:
+        urdf = _urdf_source(values)
+        chain = urdf.load(names)
+        geometry = ChainRegressorModel(chain.kinematics, gravity_vector(gravity))  # kinematics only
+        limits = chain.limits
+    offset = _n(values, "reference.offset_rad", n, SHARED)
     reference = CosineReference(
         amplitude_rad=_n(values, "reference.amplitude_rad", n, SHARED),
         angular_rate_radps=_n(values, "reference.angular_rate_radps", n, SHARED),
+        offset_rad=offset if any(offset) else (),
     )
+    _check_reference_within_limits(reference, names, limits)
     return SharedConfig(
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
         command_stamped=bool(values["command.stamped"]), command_topic=str(values["command.topic"]),
         max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
+        robot_model=robot_model, urdf=urdf, joint_limits=limits,
     )
+
+
+def _urdf_source(values: dict[str, ParamValue]) -> UrdfSource:
+    source = UrdfSource(path=str(values["robot.urdf_path"]), description=str(values["robot.description"]),
+                        base_link=str(values["robot.base_link"]), tip_link=str(values["robot.tip_link"]))
+    if not (source.path or source.description):
+        raise ConfigError(f"{SHARED}: robot.model urdf needs robot.urdf_path or robot.description")
+    for key, value in (("robot.base_link", source.base_link), ("robot.tip_link", source.tip_link)):
+        if not value:
+            raise ConfigError(f"{SHARED}: robot.model urdf needs {key}")
+    return source
+
+
+def _check_reference_within_limits(
+    reference: CosineReference, names: Sequence[str], limits: Sequence[JointLimits]
+) -> None:
+    """q_d must stay inside each joint's URDF position limits and its speed below the velocity limit."""
+    for name, lim, a, w, offset in zip(names, limits, reference.amplitude_rad, reference.angular_rate_radps,
+                                       reference.offset_rad or (0.0,) * len(names)):
+        low, high = offset - abs(a), offset + abs(a)
+        if low < lim.lower_rad or high > lim.upper_rad:
+            raise ConfigError(f"{SHARED}: the reference of joint {name} spans [{low:g}, {high:g}] rad, outside its limits "
+                              f"[{lim.lower_rad:g}, {lim.upper_rad:g}] (reference.offset_rad, reference.amplitude_rad)")
+        if abs(a * w) > lim.velocity_radps:
+            raise ConfigError(f"{SHARED}: the reference of joint {name} reaches {abs(a * w):g} rad/s, above its velocity "
+                              f"limit {lim.velocity_radps:g} (reference.amplitude_rad, reference.angular_rate_radps)")
 
 
 def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
     n = len(shared.joint_names)
-    arm = TwoLinkArm(
-        geometry=shared.geometry,
-        p1=float(values["plant.p1"]),  # type: ignore[arg-type]
-        p2=float(values["plant.p2"]),  # type: ignore[arg-type]
-        p3=float(values["plant.p3"]),  # type: ignore[arg-type]
-        payload=PayloadProfile(
-            mass0_kg=float(values["payload.mass0_kg"]),  # type: ignore[arg-type]
-            rate_kgps=float(values["payload.rate_kgps"]),  # type: ignore[arg-type]
-            radius_m=float(values["payload.radius_m"]),  # type: ignore[arg-type]
-        ),
+    profile = PayloadProfile(
+        mass0_kg=float(values["payload.mass0_kg"]),  # type: ignore[arg-type]
+        rate_kgps=float(values["payload.rate_kgps"]),  # type: ignore[arg-type]
+        radius_m=float(values["payload.radius_m"]),  # type: ignore[arg-type]
     )
-    if arm.payload.mass(shared.grid.period_s) < 0.0:
+    if profile.mass(shared.grid.period_s) < 0.0:
         raise ConfigError(f"{SIM}: payload.rate_kgps makes the payload mass negative before T")
+    arm: TwoLinkArm | SerialChainArm
+    if isinstance(shared.geometry, TwoLinkGeometry):
+        arm = TwoLinkArm(
+            geometry=shared.geometry,
+            p1=float(values["plant.p1"]),  # type: ignore[arg-type]
+            p2=float(values["plant.p2"]),  # type: ignore[arg-type]
+            p3=float(values["plant.p3"]),  # type: ignore[arg-type]
+            payload=profile,
+        )
+    else:
+        assert shared.urdf is not None
+        com = _n(values, "payload.com_m", 3, SIM)
+        arm = SerialChainArm(shared.urdf.load(shared.joint_names), ChainPayload(profile, (com[0], com[1], com[2])),
+                             shared.geometry.gravity, armature_kgm2=_n(values, "plant.armature_kgm2", n, SIM))
+        _check_initial_state_within_limits(values, shared)
     return SimConfig(
         arm=arm,
         integrator=IntegratorConfig(dt_s=shared.grid.dt_s, substeps=int(values["integrator.substeps"])),  # type: ignore[arg-type]
@@ -174,6 +249,15 @@ def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
         mode=str(values["mode"]),
         watchdog_timeout_s=float(values["watchdog_timeout_s"]),  # type: ignore[arg-type]
     )
+
+
+def _check_initial_state_within_limits(values: dict[str, ParamValue], shared: SharedConfig) -> None:
+    n = len(shared.joint_names)
+    base, spread = _n(values, "initial_state.q_base_rad", n, SIM), _n(values, "initial_state.q_spread_rad", n, SIM)
+    for name, lim, b, r in zip(shared.joint_names, shared.joint_limits, base, spread):
+        if b < lim.lower_rad or b + r > lim.upper_rad:
+            raise ConfigError(f"{SIM}: initial positions of joint {name} span [{b:g}, {b + r:g}] rad, outside its limits "
+                              f"[{lim.lower_rad:g}, {lim.upper_rad:g}] (initial_state.q_base_rad, initial_state.q_spread_rad)")
 
 
 def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> ControllerConfig:
@@ -220,6 +304,8 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
     if name == "ptype":
         return PTypeLaw(n_joints=len(shared.joint_names), gains=controller.ptype, **common)
     if name == "rectified":
+        if not isinstance(shared.geometry, TwoLinkGeometry):
+            raise ConfigError(f"{CONTROLLER}: law rectified needs the lumped regressor (55) of robot.model two_link")
         return RectifiedLaw(model=shared.geometry, gains=controller.rectified, **common)
     if name == "robust":
         return RobustLaw(model=shared.geometry, gains=controller.gains, robust=controller.robust, **common)

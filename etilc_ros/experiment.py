@@ -92,7 +92,8 @@ class OfflineExperiment:
         n = grid.n_ticks
         trace = None
         if keep_trace:
-            trace = Trace(grid.times(), np.empty((n + 1, 2)), np.empty((n + 1, 2)), np.empty((n + 1, 2)))
+            joints = self.sim.model.n_joints
+            trace = Trace(grid.times(), np.empty((n + 1, joints)), np.empty((n + 1, joints)), np.empty((n + 1, joints)))
         for j in range(n + 1):
             t = j * dt
             q, dq = self.sim.q.copy(), self.sim.dq.copy()

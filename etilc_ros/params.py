@@ -112,11 +112,22 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     _f("trial.dt_s", 0.001, "Sample period of the control loop (s)", 0.0, 0.1, low_open=True),
     # Its range (0, T) depends on trial.period_s: checked in etilc_ros.config.build_shared.
     _f("trial.t_eps_s", 0.6, "t_eps: end of the desired error trajectory, start of J_k (s); in (0, T)"),
+    ParamSpec("robot.model", "str", "two_link", "two_link: the paper's arm (robot.link_lengths_m, etilc_sim plant.*); "
+              "urdf: any serial arm of revolute joints from robot.urdf_path or robot.description",
+              choices=("two_link", "urdf")),
+    ParamSpec("robot.urdf_path", "str", "", "robot.model urdf: the URDF file; package://etilc_sim/data/... names one "
+              "shipped with etilc, a relative path is taken from the working directory"),
+    ParamSpec("robot.description", "str", "", "robot.model urdf: URDF text (a robot_description), used instead of "
+              "robot.urdf_path when not empty"),
+    ParamSpec("robot.base_link", "str", "", "robot.model urdf: the chain's first link, fixed to the ground"),
+    ParamSpec("robot.tip_link", "str", "", "robot.model urdf: the chain's last link; the payload sits in its frame"),
     _fa("robot.link_lengths_m", [1.0, 0.6], "Link lengths l1, l2 (m): kinematics known to every node",
         0.0, None, low_open=True),
-    _f("robot.gravity_mps2", 0.0, "Gravity along -y (m/s^2); the paper's example has none", 0.0, 100.0),
-    _fa("reference.amplitude_rad", [0.8, 0.5], "q_d,i = amplitude_i cos(rate_i t): amplitudes (rad)"),
+    _f("robot.gravity_mps2", 0.0, "Gravity (m/s^2): along -y for two_link (the paper's example has none), "
+       "along -z of robot.base_link for urdf", 0.0, 100.0),
+    _fa("reference.amplitude_rad", [0.8, 0.5], "q_d,i = offset_i + amplitude_i cos(rate_i t): amplitudes (rad)"),
     _fa("reference.angular_rate_radps", [1.0, 1.5707963267948966], "q_d,i angular rates (rad/s)"),
+    _fa("reference.offset_rad", [0.0, 0.0], "q_d,i offsets (rad)"),
     ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
               "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
@@ -128,9 +139,13 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     _f("plant.p1", 3.4, "Constant parameter p1 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
     _f("plant.p2", 0.2, "Constant parameter p2 of eq. (48) (kg m^2)", 0.0, None),
     _f("plant.p3", 0.15, "Constant parameter p3 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
+    _fa("plant.armature_kgm2", [0.0, 0.0], "robot.model urdf: each drive's reflected rotor inertia, added to the "
+        "diagonal of M (kg m^2); a URDF has none", 0.0, None),
     _f("payload.mass0_kg", 0.0, "Payload mass at t = 0 (kg)", 0.0, None),
     _f("payload.rate_kgps", 0.3, "k1: payload mass rate (kg/s); 0 makes the payload constant", None, None),
     _f("payload.radius_m", 0.1, "R: vessel radius, I_p = m_p R^2 / 2 (m)", 0.0, None),
+    ParamSpec("payload.com_m", "float[]", [0.0, 0.0, 0.0], "robot.model urdf: the payload's centre in the tip link's "
+              "frame (m); a disc of radius R about the tip's z axis", length=3),
     _fa("initial_state.q_base_rad", [1.0, 0.8], "q_k(0) = q_base + q_spread r, r ~ U(0, 1) (rad)"),
     _fa("initial_state.q_spread_rad", [0.1, 0.1], "Spread of q_k(0) (rad)", 0.0, None),
     _fa("initial_state.dq_base_radps", [0.0, 0.0], "dq_k(0) = dq_base + dq_spread r (rad/s)"),

@@ -181,9 +181,11 @@ def forward_dynamics(
     parameters: np.ndarray,
     payload_rate: Vector | None,
     gravity: Vector,
+    armature: Vector | None = None,
 ) -> Vector:
     """`ddq` solving eq. (1), `M ddq + C dq + F dq + G = tau`, by CRBA, RNEA and a Cholesky solve.
 
+    `armature` (kg m^2 per joint, the drives' reflected rotor inertia) adds to the diagonal of M.
     Raises `ModelError` when M is not positive definite (inertial parameters that are not physical).
     """
     forward_kinematics(kinematics, data, q)
@@ -192,7 +194,10 @@ def forward_dynamics(
     if payload_rate is not None:
         s = data.subspaces
         rhs -= s @ (_tip_inertia(data, payload_rate) @ (s.T @ np.asarray(dq, dtype=float)))  # F dq
-    _, ddq, info = dposv(_crba_at(data, inertias), rhs)
+    mass = _crba_at(data, inertias)
+    if armature is not None:
+        mass.flat[:: kinematics.n_joints + 1] += armature
+    _, ddq, info = dposv(mass, rhs)
     if info != 0:
         raise ModelError(f"the mass matrix is not positive definite at q = {np.round(data.q, 6).tolist()} (LAPACK info {info})")
     return ddq

@@ -1,15 +1,16 @@
 """Any serial arm as the paper's plant (eq. 1) and its regressors (Property 3, eq. 2).
 
 `ChainRegressorModel` is what a controller may know: the chain's kinematics and gravity; it
-gives `Phi` (the `10 n` constant link parameters `theta`) and `W` (the payload's parameters
-`eta(t) = [pi_p(t), dpi_p(t)/dt]`, 20 of them) with
+gives `Phi` (the constant `theta`: 10 inertial parameters per link, then one armature per joint)
+and `W` (the payload's parameters `eta(t) = [pi_p(t), dpi_p(t)/dt]`, 20 of them) with
 
     Phi theta + W eta = M ddb + C(q, dq) db + F (db/2 + dq/2) + G,
 
 C the Christoffel-consistent Coriolis matrix (Property 2: `dM/dt - 2C - F` is skew, F = dM/dt
 through the payload). `SerialChainArm` is the simulated arm: the same chain with its true
-inertias, the payload `pi_p(t) = m_p(t) pi_unit` of a disc of radius R at the tip, gravity, and
-effort limits. Derivation: docs/n_joint_dynamics.md.
+inertias, the drives' armature (reflected rotor inertia `I_a`, adding `diag(I_a)` to M; a URDF
+has none), the payload `pi_p(t) = m_p(t) pi_unit` of a disc of radius R at the tip, gravity,
+and effort limits. Derivation: docs/n_joint_dynamics.md.
 """
 
 from __future__ import annotations
@@ -71,19 +72,26 @@ class ChainRegressorModel:
         self.gravity = frozen(gravity)
         if self.gravity.shape != (3,):
             raise ModelError(f"gravity must be a 3-vector (m/s^2), got {self.gravity.shape}")
-        self.n_joints = kinematics.n_joints
-        self.n_theta = N_PARAMETERS * kinematics.n_joints
+        n = kinematics.n_joints
+        self.n_joints = n
+        self.n_links = N_PARAMETERS * n  # columns of the links' pi in Phi, then n armature columns
+        self.n_theta = self.n_links + n
         self.n_eta = 2 * N_PARAMETERS
         self._data: ChainData = kinematics.create_data()
+        self._diagonal = np.arange(n) * (self.n_theta + 1) + self.n_links  # flat indices of Phi[j, n_links + j]
 
     def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
-        """`(Phi, W)`, `(n, 10 n)` and `(n, 20)`, at `(q, dq, db = dq_z, ddb = ddq_z)`."""
+        """`(Phi, W)`, `(n, 11 n)` and `(n, 20)`, at `(q, dq, db = dq_z, ddb = ddq_z)`."""
         y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
+        n, links = self.n_joints, self.n_links
+        phi = np.zeros((n, self.n_theta))
+        phi[:, :links] = y[:, :links]
+        phi.flat[self._diagonal] = ddb  # armature: I_a,j ddb_j
         xi = 0.5 * (np.asarray(db, dtype=float) + np.asarray(dq, dtype=float))
-        w = np.empty((self.n_joints, self.n_eta))
-        w[:, :N_PARAMETERS] = y[:, self.n_theta :]
+        w = np.empty((n, self.n_eta))
+        w[:, :N_PARAMETERS] = y[:, links:]
         w[:, N_PARAMETERS:] = payload_rate_regressor(self.kinematics, self._data, xi)
-        return y[:, : self.n_theta], w
+        return phi, w
 
 
 class SerialChainArm:
@@ -95,7 +103,7 @@ class SerialChainArm:
 
     def __init__(
         self, chain: SerialChain, payload: ChainPayload | None = None, gravity: Vector = STANDARD_GRAVITY,
-        *, limit_effort: bool = True,
+        *, armature_kgm2: Vector | None = None, limit_effort: bool = True,
     ) -> None:
         self.chain = chain
         self.payload = payload or ChainPayload()
@@ -104,7 +112,10 @@ class SerialChainArm:
         self.n_joints = chain.n_joints
         self.n_theta = self.geometry.n_theta
         self.n_eta = self.geometry.n_eta
-        self.theta = frozen(chain.link_parameters().ravel())
+        self.armature_kgm2 = frozen(np.zeros(chain.n_joints) if armature_kgm2 is None else armature_kgm2)
+        if self.armature_kgm2.shape != (chain.n_joints,) or not np.all(self.armature_kgm2 >= 0.0):
+            raise ModelError(f"armature_kgm2 must be {chain.n_joints} values >= 0, got {armature_kgm2}")
+        self.theta = frozen(np.concatenate((chain.link_parameters().ravel(), self.armature_kgm2)))
         self._links = chain.link_parameters()
         self._unit = self.payload.unit_parameters
         self.effort_limit_nm = frozen([lim.effort_nm for lim in chain.limits]) if limit_effort else None
@@ -125,7 +136,7 @@ class SerialChainArm:
         return self.geometry.regressors(q, dq, db, ddb)
 
     def mass_matrix(self, q: Vector, t: float) -> Matrix:
-        return dyn.crba(self.chain.kinematics, self._data, q, self.parameters(t))
+        return dyn.crba(self.chain.kinematics, self._data, q, self.parameters(t)) + np.diag(self.armature_kgm2)
 
     def coriolis_matrix(self, q: Vector, dq: Vector, t: float) -> Matrix:
         return dyn.coriolis_matrix(self.chain.kinematics, self._data, q, dq, self.parameters(t))
@@ -151,5 +162,6 @@ class SerialChainArm:
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
         return dyn.forward_dynamics(self.chain.kinematics, self._data, q, dq, self.applied_torque(tau),
-                                    self.parameters(t), self.payload_rate(), self.gravity_vector_mps2)
+                                    self.parameters(t), self.payload_rate(), self.gravity_vector_mps2,
+                                    self.armature_kgm2)
 

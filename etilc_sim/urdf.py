@@ -53,6 +53,18 @@ class _Joint:
     limits: JointLimits
 
 
+PACKAGE_PREFIX = "package://etilc_sim/"
+
+
+def resolve_urdf_path(path: str) -> Path:
+    """A file path, or `package://etilc_sim/...` for a file shipped in this package (e.g. data/panda.urdf)."""
+    if path.startswith(PACKAGE_PREFIX):
+        return Path(__file__).resolve().parent / path[len(PACKAGE_PREFIX):]
+    if path.startswith("package://"):
+        raise UrdfError(f"cannot resolve {path}: offline, only {PACKAGE_PREFIX}... names a package (give a file path)")
+    return Path(path)
+
+
 def chain_from_urdf_file(
     path: str | Path, base_link: str, tip_link: str, joint_names: Sequence[str] | None = None
 ) -> SerialChain:

@@ -39,6 +39,7 @@ def pinocchio_model(text: str, arm: SerialChainArm | None = None, t: float = 0.0
     """
     model = pin.buildModelFromXML(text.replace('type="continuous"', 'type="revolute"'))
     if arm is not None:
+        model.armature = np.array(arm.armature_kgm2)
         chain = arm.chain
         tip = model.frames[model.getFrameId(chain.kinematics.tip_link)]
         model.appendBodyToJoint(tip.parentJoint, pin.Inertia.FromDynamicParameters(arm.parameters(t)[-1]), tip.placement)
@@ -78,7 +79,8 @@ def test_m_c_g_rnea_match_pinocchio_without_payload(name: str) -> None:
 @pytest.mark.parametrize("name", sorted(CHAINS))
 def test_the_arm_with_its_payload_matches_pinocchio(name: str) -> None:
     chain, text = CHAINS[name]
-    arm = SerialChainArm(chain, ChainPayload(RAMP, com_m=(0.01, -0.02, 0.03)), limit_effort=False)
+    arm = SerialChainArm(chain, ChainPayload(RAMP, com_m=(0.01, -0.02, 0.03)), limit_effort=False,
+                         armature_kgm2=np.linspace(0.05, 0.2, chain.n_joints))
     for q, dq, _, _, t in random_states(chain.n_joints, 2):
         model = pinocchio_model(text, arm, t)
         data = model.createData()
@@ -110,7 +112,7 @@ def test_regressor_at_db_equal_dq_matches_pinocchio_joint_torque_regressor(name:
 def test_property2_dm_dt_minus_2c_minus_f_is_skew(name: str) -> None:
     """dM/dt by central differences of M along (q + h dq, t + h), independent of C."""
     chain, _ = CHAINS[name]
-    arm = SerialChainArm(chain, ChainPayload(RAMP, com_m=(0.0, 0.0, 0.05)))
+    arm = SerialChainArm(chain, ChainPayload(RAMP, com_m=(0.0, 0.0, 0.05)), armature_kgm2=np.full(chain.n_joints, 0.1))
     h = 1e-6
     for q, dq, _, _, t in random_states(chain.n_joints, 4):
         m_dot = (arm.mass_matrix(q + h * dq, t + h) - arm.mass_matrix(q - h * dq, t - h)) / (2.0 * h)
@@ -135,10 +137,11 @@ def test_coriolis_is_christoffel_symmetric_and_linear_in_dq(name: str) -> None:
 def test_property3_phi_theta_plus_w_eta(name: str, profile: PayloadProfile) -> None:
     """Phi theta + W eta = M ddb + C db + F (db/2 + dq/2) + G, db and dq separate (eq. 2)."""
     chain, _ = CHAINS[name]
-    arm = SerialChainArm(chain, ChainPayload(profile, com_m=(0.02, 0.0, 0.04)))
+    arm = SerialChainArm(chain, ChainPayload(profile, com_m=(0.02, 0.0, 0.04)),
+                         armature_kgm2=np.linspace(0.2, 0.05, chain.n_joints))
     for q, dq, db, ddb, t in random_states(chain.n_joints, 6):
         phi, w = arm.regressors(q, dq, db, ddb)
-        assert phi.shape == (chain.n_joints, 10 * chain.n_joints) and w.shape == (chain.n_joints, 20)
+        assert phi.shape == (chain.n_joints, 11 * chain.n_joints) and w.shape == (chain.n_joints, 20)
         lhs = (arm.mass_matrix(q, t) @ ddb + arm.coriolis_matrix(q, dq, t) @ db
                + arm.payload_rate_matrix(q, t) @ (0.5 * db + 0.5 * dq) + arm.gravity(q, t))
         np.testing.assert_allclose(phi @ arm.theta + w @ arm.eta(t), lhs, rtol=0, atol=TOL)
@@ -153,7 +156,7 @@ def test_property1_mass_matrix_symmetric_positive_definite() -> None:
 
 
 def test_forward_dynamics_inverts_eq1() -> None:
-    arm = SerialChainArm(three_joint_chain(), ChainPayload(RAMP), limit_effort=False)
+    arm = SerialChainArm(three_joint_chain(), ChainPayload(RAMP), limit_effort=False, armature_kgm2=np.full(3, 0.1))
     rng = np.random.default_rng(8)
     for q, dq, _, _, t in random_states(3, 8):
         tau = rng.normal(0.0, 5.0, 3)
@@ -176,7 +179,7 @@ def test_the_models_satisfy_the_protocols_and_the_controller_knows_kinematics_on
     arm = SerialChainArm(panda_chain(), ChainPayload(RAMP))
     assert isinstance(arm, RobotModel)
     assert isinstance(arm.geometry, RegressorModel)
-    assert (arm.n_joints, arm.n_theta, arm.n_eta) == (7, 70, 20)
+    assert (arm.n_joints, arm.n_theta, arm.n_eta) == (7, 77, 20)  # 10 per link, 1 armature per joint; payload
     controller_side = ChainRegressorModel(arm.chain.kinematics)
     assert not hasattr(controller_side, "theta") and not hasattr(controller_side.kinematics, "bodies")
     q = np.linspace(-1.0, 1.0, 7)
