@@ -9,7 +9,13 @@ other load on the machine), split three ways:
   plant  `ArmSimulation.step` alone, replaying the torques of a recorded trial
   law    `LearningLaw.update` alone, replaying the states of a recorded trial
 
-Run: `.venv/bin/python bench/offline.py` (or `make bench`).
+Then the same etilc figures for the paper's 2-joint arm (config/paper.yaml) beside the 7-joint
+Panda (config/panda.yaml), with their ratio (issue 10's target: the 7-joint law within 5x the
+2-joint one), and, when Pinocchio (`pin`, a test dependency) is installed, what its C++ takes
+for the same work on the Panda: ABA four times (one RK4 tick) and the Slotine-Li regressor by
+polarization, five `computeJointTorqueRegressor` calls (see docs/n_joint_dynamics.md).
+
+Run: `.venv/bin/python bench/offline.py` (or `make bench`); `--joints-only` for the second table.
 """
 
 from __future__ import annotations
@@ -88,13 +94,75 @@ def bench_law(config_paths: list[str], law: str, repeat: int) -> dict[str, float
     }
 
 
+def bench_pinocchio(repeat: int) -> dict[str, float] | None:
+    """Pinocchio's per-tick cost for the Panda's plant (4 ABA) and regressor (5 joint torque regressors)."""
+    try:
+        import numpy as np
+        import pinocchio as pin
+    except ImportError:
+        return None
+    model = pin.buildModelFromUrdf(str(REPO / "etilc_sim" / "data" / "panda.urdf"))
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    q, dq, db, ddb, tau = (rng.normal(size=7) for _ in range(5))
+    zero = np.zeros(7)
+    ticks = 2000
+
+    def plant() -> None:
+        for _ in range(4):
+            pin.aba(model, data, q, dq, tau)
+
+    def regressor() -> None:
+        pin.computeJointTorqueRegressor(model, data, q, zero, ddb)
+        pin.computeJointTorqueRegressor(model, data, q, dq + db, zero)
+        pin.computeJointTorqueRegressor(model, data, q, dq, zero)
+        pin.computeJointTorqueRegressor(model, data, q, db, zero)
+        pin.computeJointTorqueRegressor(model, data, q, zero, zero)
+
+    figures = {}
+    for name, f in (("plant_us", plant), ("regressor_us", regressor)):
+        samples = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            for _ in range(ticks):
+                f()
+            samples.append(time.perf_counter() - start)
+        figures[name] = median_us_per_tick(samples, ticks)
+    return figures
+
+
+def bench_joints(repeat: int) -> dict[str, object]:
+    rows = {}
+    for name, path in (("2 joints (paper.yaml)", REPO / "config" / "paper.yaml"),
+                       ("7 joints (panda.yaml)", REPO / "config" / "panda.yaml")):
+        rows[name] = bench_law([str(path)], "etilc", repeat)
+    two, seven = rows.values()
+    print(f"\netilc, per tick (median of {repeat} trials)")
+    print(f"{'arm':<22} {'loop us':>9} {'plant us':>9} {'law us':>8}")
+    for name, f in rows.items():
+        print(f"{name:<22} {f['loop_us']:>9.1f} {f['plant_us']:>9.1f} {f['law_us']:>8.1f}")
+    print(f"{'ratio 7 / 2':<22} {seven['loop_us'] / two['loop_us']:>9.2f} {seven['plant_us'] / two['plant_us']:>9.2f} "
+          f"{seven['law_us'] / two['law_us']:>8.2f}   (target: law ratio <= 5)")
+    pin_figures = bench_pinocchio(repeat)
+    if pin_figures is not None:
+        print(f"Pinocchio, 7 joints: plant (4 ABA) {pin_figures['plant_us']:.1f} us/tick, "
+              f"Slotine-Li regressor (5 joint torque regressors) {pin_figures['regressor_us']:.1f} us/tick")
+    return {"arms": rows, "pinocchio": pin_figures}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", action="append", metavar="YAML", help="parameter files (default: config/paper.yaml)")
     parser.add_argument("--law", action="append", choices=LAW_NAMES, help="laws to time (default: all four)")
     parser.add_argument("--repeat", type=int, default=5, help="trials per measurement; the median is reported")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    parser.add_argument("--joints-only", action="store_true", help="only the 2- and 7-joint comparison")
     args = parser.parse_args(argv)
+    if args.joints_only:
+        joints = bench_joints(args.repeat)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"joints": joints}, indent=2) + "\n")
+        return 0
     paths = args.config or [str(REPO / "config" / "paper.yaml")]
     laws = args.law or list(LAW_NAMES)
 
@@ -107,8 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{law:<10} {f['loop_us']:>12.1f} {f['loop_us'] / TARGET_US:>9.2f} {f['loop_best_us']:>6.1f} "
               f"{f['plant_us']:>9.1f} "
               f"{f['law_us']:>8.1f}", flush=True)
+    joints = bench_joints(args.repeat)
     if args.json:
-        Path(args.json).write_text(json.dumps({"target_us": TARGET_US, "laws": figures}, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps({"target_us": TARGET_US, "laws": figures, "joints": joints}, indent=2) + "\n")
     return 0
 
 

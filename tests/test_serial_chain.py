@@ -109,6 +109,25 @@ def test_regressor_at_db_equal_dq_matches_pinocchio_joint_torque_regressor(name:
 
 
 @pytest.mark.parametrize("name", sorted(CHAINS))
+def test_slotine_li_regressor_is_the_polarization_of_pinocchios(name: str) -> None:
+    """With the Christoffel C, C(q, v) w = C(q, w) v, so Y_SL(q, dq, db, ddb) = Y(q, 0, ddb)
+    + [Y(q, dq + db, 0) - Y(q, dq, 0) - Y(q, db, 0) + Y(q, 0, 0)] / 2 (docs/n_joint_dynamics.md, 10)."""
+    chain, text = CHAINS[name]
+    model = pinocchio_model(text)
+    data = model.createData()
+    n = chain.n_joints
+    zero = np.zeros(n)
+
+    def y(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        return pin.computeJointTorqueRegressor(model, data, q, v, a).copy()
+
+    for q, dq, db, ddb, _ in random_states(n, 12):
+        want = y(q, zero, ddb) + 0.5 * (y(q, dq + db, zero) - y(q, dq, zero) - y(q, db, zero) + y(q, zero, zero))
+        got = slotine_li_regressor(chain.kinematics, chain.create_data(), q, dq, db, ddb, model.gravity.linear)
+        np.testing.assert_allclose(got[:, : 10 * n], want, rtol=0, atol=TOL)
+
+
+@pytest.mark.parametrize("name", sorted(CHAINS))
 def test_property2_dm_dt_minus_2c_minus_f_is_skew(name: str) -> None:
     """dM/dt by central differences of M along (q + h dq, t + h), independent of C."""
     chain, _ = CHAINS[name]
