@@ -118,12 +118,3 @@ def cross_force(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """`v x* f` for stacks of motion and force vectors `(k, 6)`."""
     return (v[:, :, None] * f[:, None, :]).reshape(v.shape[0], 36) @ _CRF_BILINEAR
 
-
-def force_transforms(rotations: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """`X* = [R 0; [p]x R  R]` (body to base, forces) for stacks of poses: `(k, 6, 6)`."""
-    k = rotations.shape[0]
-    out = np.zeros((k, 6, 6))
-    out[:, :3, :3] = rotations
-    out[:, 3:, 3:] = rotations
-    out[:, 3:, :3] = skew(positions) @ rotations
-    return out
