@@ -12,6 +12,8 @@
       stamped: false                     # std_msgs/Float64MultiArray in joint_names order
       topic: /effort_controller/commands # forward_command_controller with interface_name: effort
       # reliable: true                   # the default for unstamped commands (SystemDefaultsQoS)
+    limits:
+      effort_nm: [100.0, 40.0]           # your arm's effort limits (N m): commands are clipped to them
     arm:
       driver: external                   # no simulator: the driver is already on the ROS domain
       reset: trigger                     # call arm.reset_service between iterations ...

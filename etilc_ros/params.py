@@ -137,6 +137,8 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
               "reliable exactly when command.stamped is false, as forward_command_controller subscribes reliable"),
     ParamSpec("state.topic", "str", "/joint_states", "Topic of the arm's sensor_msgs/JointState; joints are taken "
               "by name, the message may carry more joints than joint_names"),
+    _f("state.max_stamp_skew_s", 1.0, "A state stamped further than this from the controller's clock is rejected "
+       "(it can never define sample 0) (s)", 0.0, None, low_open=True),
     ParamSpec("arm.driver", "str", "sim", "sim: the launcher starts etilc_sim; external: a driver already on the "
               "domain publishes state.topic and takes command.topic", choices=("sim", "external")),
     ParamSpec("arm.reset", "str", "sim", "How the arm returns to a start pose between iterations: sim (the "

@@ -74,6 +74,8 @@ class ControllerNode(Node):
         self.states_total = 0  # every valid state received, in any phase: the arm's liveness marker
         # With wall-clock stamps, the age of a state when its command is published is measured.
         self.wall_stamps = not bool(self.get_parameter("use_sim_time").value)
+        self.max_skew_ns = self.arm.max_stamp_skew_s * 1e9
+        self.stranger_since = math.inf  # when a second publisher was first seen in the loop
         self.homing_deadline = 0.0
         self.t0_ns = 0
         self.q0 = self.dq0 = self.zero
@@ -184,6 +186,19 @@ class ControllerNode(Node):
             self.rejections.reject("joint state", err)
             return
         self.states_total += 1
+        now_ns = time.time_ns() if self.wall_stamps else self.get_clock().now().nanoseconds
+        if abs(sample.stamp_ns - now_ns) > self.max_skew_ns:
+            self.rejections.reject("joint state", RejectedMessage(
+                STALE, f"stamp {sample.stamp_ns} is {(sample.stamp_ns - now_ns) * 1e-9:+.3f} s from the controller's "
+                       f"clock (state.max_stamp_skew_s = {self.arm.max_stamp_skew_s:g})"))
+            return
+        stranger = self.strangers()
+        if stranger:  # nothing of a stranger reaches the law; the iteration ends once it is named
+            self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, stranger))
+            if "UNKNOWN" not in stranger or time.monotonic() - self.stranger_since > 0.5:
+                self.fail(stranger)
+            return
+        self.stranger_since = math.inf
         if self.phase == HOMING:
             self.home(sample.stamp_ns, sample.q, sample.dq)
             return
@@ -232,6 +247,18 @@ class ControllerNode(Node):
         self.metrics.observe(j * self.dt, sample.q, tau)
         if end:
             self.end_iteration()
+
+    def strangers(self) -> str:
+        """'' while the loop has one arm (one publisher on `state.topic`) and one controller (us,
+        on `command.topic`); else why not, naming the topic and its publishers' nodes. The graph
+        is asked every sample (a few µs), so a stranger's states cannot steer an iteration for long."""
+        for topic in (self.arm.state_topic, self.arm.command_topic):
+            if self.count_publishers(topic) > 1:
+                self.stranger_since = min(self.stranger_since, time.monotonic())
+                nodes = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                               for i in self.get_publishers_info_by_topic(topic))
+                return f"{topic} has {len(nodes)} publishers ({', '.join(nodes)}): the loop takes one arm and one controller"
+        return ""
 
     def limited(self, tau: np.ndarray) -> np.ndarray:
         """`tau` within `limits.effort_nm` and the rate limit from the last command; a clip is

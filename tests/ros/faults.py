@@ -37,3 +37,39 @@ def resume(pid: int) -> None:
         os.kill(pid, signal.SIGCONT)
     except ProcessLookupError:
         pass  # the launcher ended it already
+
+
+def impostor_main(argv: list[str] | None = None) -> int:
+    """`python -m tests.ros.faults --topic /joint_states [--rate HZ]`: a stranger publishing
+    plausible joint states (the paper's joints, stamped now) until SIGINT/SIGTERM."""
+    import argparse
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--topic", default="/joint_states")
+    parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--joints", default="joint1,joint2")
+    args = parser.parse_args(argv)
+    stopping: list[int] = []
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, _frame: stopping.append(number))
+    node = rclpy.create_node("impostor")
+    pub = node.create_publisher(JointState, args.topic, 10)
+    names = args.joints.split(",")
+    print("impostor: publishing", args.topic, flush=True)
+    while not stopping:
+        msg = JointState(name=names, position=[1.0] * len(names), velocity=[0.0] * len(names))
+        msg.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(msg)
+        time.sleep(1.0 / args.rate)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(impostor_main())

@@ -109,7 +109,7 @@ def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
     pub = probe.node.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
     assert probe.call(names.CONTROLLER_START).success
     assert probe.spin_until(lambda: pub.get_subscription_count() > 0)
-    t0 = 5_000_000_000
+    t0 = time.time_ns() // 1_000_000 * 1_000_000  # near the controller's clock (state.max_stamp_skew_s)
     q, dq = [1.05, 0.85], [0.01, 0.02]
     wrong_names = joint_state(t0, ["joint2", "joint3"], q, dq)
     wrong_length = joint_state(t0, JOINTS, q, dq)
@@ -144,7 +144,7 @@ def test_unstamped_controller_answers_a_repeated_state_again(procs: Procs, probe
     pub = probe.node.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
     assert probe.call(names.CONTROLLER_START).success
     assert probe.spin_until(lambda: pub.get_subscription_count() > 0)
-    state = joint_state(5_000_000_000, JOINTS, [1.05, 0.85], [0.01, 0.02])
+    state = joint_state(time.time_ns(), JOINTS, [1.05, 0.85], [0.01, 0.02])
     pub.publish(state)
     assert probe.spin_until(lambda: len(received) == 1)
     pub.publish(state)

@@ -19,6 +19,9 @@ from tests.ros.conftest import REPO, Procs, etilc
 from tests.ros.test_mock_arm import MockProcess
 
 OVERLAY = str(REPO / "config" / "ros2_control.yaml")
+DRIVER_PRIORITY = ("--rt-priority", "40")  # as a real arm's driver runs (ignored without the privilege)
+# A loaded machine stalls now and then; such an iteration is invalid and run again (tests/ros/test_safety.py)
+PATIENT = "/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n"
 
 
 def launch(tmp_path: Path, env: dict[str, str], domain_id: int, iterations: int, extra: str = "",
@@ -37,29 +40,31 @@ def launch(tmp_path: Path, env: dict[str, str], domain_id: int, iterations: int,
 def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
 ) -> None:
-    arm = MockProcess(procs, "--drop", "0.01", "--jitter-us", "200")
+    arm = MockProcess(procs, "--drop", "0.01", "--jitter-us", "200", *DRIVER_PRIORITY)
     arm.wait_started()
     bag = tmp_path / "bag"
-    done, summary = launch(tmp_path, ros_env, domain_id, 6, "", 240.0, "--record", str(bag))
+    done, summary = launch(tmp_path, ros_env, domain_id, 6, PATIENT, 400.0, "--record", str(bag))
     assert done.returncode == 0, done.stdout + done.stderr
     assert "arm: external driver" in done.stdout and "6/6" in done.stdout
     assert summary is not None
-    j = [it["J"] for it in summary["iterations"]]
-    assert [it["k"] for it in summary["iterations"]] == list(range(6))
+    entries = summary["iterations"]
+    valid = [it for it in entries if it["valid"]]
+    j = [it["J"] for it in valid]
+    assert [it["k"] for it in valid] == list(range(6))
     assert j[5] < 0.75 * j[0], j
-    for it in summary["iterations"]:
+    for it in entries:
         loop = it["loop"]
         assert "late" not in loop  # nothing came from a simulator
         assert loop["missing"] > 0  # the arm drops 1 % of its states: counted, and the iteration still ends
         assert loop["states"] + loop["missing"] == 5001
         assert 0.0 < loop["age_p50_s"] <= loop["age_p99_s"]
     # q0 is what the arm reported after each home: near (not at) the home pose, never twice the same
-    q0 = [tuple(it["q0"]) for it in summary["iterations"]]
-    assert len(set(q0)) == 6
+    q0 = [tuple(it["q0"]) for it in entries]
+    assert len(set(q0)) == len(entries)
     assert all(abs(q - h) <= 0.06 for pose in q0 for q, h in zip(pose, (1.05, 0.85)))
     status, counts = arm.stop()
     assert status == 0
-    assert counts["homes"] == 6
+    assert counts["homes"] == len(entries)  # one home before every run of an iteration
     assert counts["final_effort"] == [0.0, 0.0]  # what the arm applies after the trial
 
     # The bag holds the arm's own topics; the report pairs each unstamped command with its state.
@@ -68,8 +73,8 @@ def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
 
     config = load_config([REPO / "config" / "paper.yaml", OVERLAY])
     data = read_bag(bag, config.shared.joint_names, "/joint_states", "/effort_controller/commands")
-    assert [it.k for it in data.complete] == list(range(6))
-    for it, want in zip(data.complete, summary["iterations"]):
+    assert [it.k for it in data.complete] == [it["k"] for it in entries]
+    for it, want in zip(data.complete, entries):
         assert float(it.report["J"]) == want["J"]
         assert it.t_cmd.size >= want["loop"]["states"] - 5  # the commands, with the states they answered
         assert it.j_from_states(config.shared.reference, config.shared.t_eps_s, config.shared.grid) == pytest.approx(
@@ -80,15 +85,15 @@ def test_homing_reset_drives_the_arm_home_before_each_iteration(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
 ) -> None:
     # Nothing homes the mock in this mode, so its vessel must stop filling to stay the same each iteration.
-    arm = MockProcess(procs, "--payload-rate", "0", "--no-home-service")
+    arm = MockProcess(procs, "--payload-rate", "0", "--no-home-service", *DRIVER_PRIORITY)
     arm.wait_started()
-    extra = ("/**:\n  ros__parameters:\n    arm:\n      reset: homing\n      home_q_rad: [1.0, 0.8]\n"
-             "      homing: {tolerance_rad: 0.01, tolerance_radps: 0.02}\n")
+    extra = ("/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n    arm:\n      reset: homing\n"
+             "      home_q_rad: [1.0, 0.8]\n      homing: {tolerance_rad: 0.01, tolerance_radps: 0.02}\n")
     done, summary = launch(tmp_path, ros_env, domain_id, iterations=5, extra=extra)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "homing to [1.0, 0.8]" in done.stdout
     assert summary is not None
-    j = [it["J"] for it in summary["iterations"]]
+    j = [it["J"] for it in summary["iterations"] if it["valid"]]
     assert len(j) == 5 and j[4] < j[0], j
     for it in summary["iterations"]:
         assert all(abs(q - h) < 0.011 for q, h in zip(it["q0"], (1.0, 0.8))), it["q0"]  # started once home

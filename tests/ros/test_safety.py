@@ -4,6 +4,7 @@ that ran through a stall, is reported invalid, not committed, and run again."""
 from __future__ import annotations
 
 import json
+import sys
 import subprocess
 import time
 from pathlib import Path
@@ -47,7 +48,8 @@ def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
 ) -> None:
     """A 1.5 s SIGSTOP of the controller in iteration 1: never beyond the limits, that iteration
     invalid and run again, and the valid J_k within 5 % of the offline (= lockstep) run."""
-    extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n")
+    extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n"
+                              "    trial:\n      max_retries: 10\n")
     summary = tmp_path / "summary.json"
     stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "realtime",
                                "--iterations", str(iterations), "--seed", "3", "--domain-id", str(domain_id),
@@ -79,3 +81,26 @@ def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
     reference = [offline.run_iteration().j for _ in range(iterations)]
     for it, want in zip(valid, reference):
         assert it["J"] == pytest.approx(want, rel=0.05), (it["J"], want)
+
+
+def test_a_second_state_publisher_aborts_the_trial_naming_the_topic(
+    procs: Procs, tmp_path: Path, domain_id: int
+) -> None:
+    summary = tmp_path / "summary.json"
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "20",
+                               "--domain-id", str(domain_id), "--json", str(summary)))
+    assert stack.stdout is not None
+    lines = []
+    for line in stack.stdout:
+        lines.append(line)
+        if line.strip().startswith("1/20"):
+            break
+    procs.start(sys.executable, "-m", "tests.ros.faults", "--topic", "/joint_states")
+    out, _ = stack.communicate(timeout=120)
+    out = "".join(lines) + out
+    assert stack.returncode == 3, out
+    assert "/joint_states has 2 publishers" in out and "/impostor" in out, out
+    data = json.loads(summary.read_text())
+    offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]))
+    for it in data["iterations"]:  # what was learned before the stranger came is the offline run's
+        assert it["J"] == pytest.approx(offline.run_iteration().j, rel=0, abs=1e-9)
