@@ -74,6 +74,32 @@ def ros_environment(config: ExperimentConfig, domain_id: int | None) -> dict[str
     return env
 
 
+STACK_PROBE_S = 1.5  # how long the launcher listens for another stack before starting its own
+SHAREABLE_NODES = ("etilc_recorder", "etilc_domain_probe")  # may be on the domain already
+
+
+def etilc_nodes_on_domain(listen_s: float = STACK_PROBE_S) -> list[str]:
+    """Names of etilc nodes already on this process's ROS domain (another stack), after
+    listening up to `listen_s` for discovery; a recorder started alone is not a stack."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    try:
+        node = rclpy.create_node("etilc_domain_probe", context=context, start_parameter_services=False)
+        found: list[str] = []
+        deadline = time.monotonic() + listen_s
+        while time.monotonic() < deadline:
+            time.sleep(0.1)
+            found = sorted({n for n in node.get_node_names() if n.startswith("etilc_") and n not in SHAREABLE_NODES})
+            if found:  # let the rest of that stack show up too, to name it whole
+                deadline = min(deadline, time.monotonic() + 0.3)
+        node.destroy_node()
+        return found
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
     libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
@@ -130,6 +156,11 @@ def run(options: LaunchOptions) -> int:
     ros_args = ["--ros-args"]
     for path in [*options.config_paths, str(overlay)]:
         ros_args += ["--params-file", str(Path(path).resolve())]
+
+    others = etilc_nodes_on_domain()
+    if others:
+        raise LaunchError(f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']} already has an etilc stack ({', '.join(others)}): "
+                          f"stop it, or start this one on another domain with --domain-id")
 
     from etilc_ros.nodes.monitor import MonitorNode, spin_monitor
 

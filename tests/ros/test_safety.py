@@ -104,3 +104,30 @@ def test_a_second_state_publisher_aborts_the_trial_naming_the_topic(
     offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]))
     for it in data["iterations"]:  # what was learned before the stranger came is the offline run's
         assert it["J"] == pytest.approx(offline.run_iteration().j, rel=0, abs=1e-9)
+
+
+def test_a_second_stack_on_the_domain_is_refused_and_the_first_finishes(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    summary = tmp_path / "summary.json"
+    first = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "3",
+                               "--seed", "7", "--domain-id", str(domain_id), "--json", str(summary)))
+    assert first.stdout is not None
+    lines = []
+    for line in first.stdout:
+        lines.append(line)
+        if line.strip().startswith("1/3"):
+            break
+    started = time.monotonic()
+    second = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "1",
+                                  "--domain-id", str(domain_id)), env=ros_env, cwd=REPO, capture_output=True,
+                            text=True, timeout=60)
+    assert second.returncode == 1, second.stdout + second.stderr
+    assert time.monotonic() - started < 15.0
+    assert f"ERROR: ROS_DOMAIN_ID={domain_id} already has an etilc stack (" in second.stderr
+    assert "--domain-id" in second.stderr and "etilc_controller" in second.stderr
+    out, _ = first.communicate(timeout=120)
+    assert first.returncode == 0, "".join(lines) + out
+    offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7)
+    got = [it["J"] for it in json.loads(summary.read_text())["iterations"]]
+    assert got == pytest.approx([offline.run_iteration().j for _ in range(3)], rel=0, abs=1e-9)
