@@ -212,7 +212,7 @@ def node_diagnostics(
     """A node's `/diagnostics` message: its state `values` and its rejections per reason."""
     msg = DiagnosticArray()
     msg.header.stamp = ns_to_stamp(stamp_ns)
-    counts = {f"rejected.{reason}": n for reason, n in sorted(rejections.counts.items())}
+    counts = {f"rejected.{reason}": rejections.counts.get(reason, 0) for reason in REASONS}  # zeros too
     msg.status = [status(node, message, {**values, **counts})]
     return msg
 

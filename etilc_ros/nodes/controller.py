@@ -117,7 +117,7 @@ class ControllerNode(Node):
     def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.phase != IDLE:
             response.success = False
-            response.message = f"iteration {self.law.iteration} is {self.phase}"
+            response.message = f"a trial is running: iteration {self.law.iteration} is {self.phase}"
             return response
         response.success = True
         if self.arm.homing is not None:

@@ -6,13 +6,13 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Callable, Sequence
 
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import status_values
-from etilc_msgs_py.qos import REPORT_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, REPORT_QOS
 from etilc_ros.config import ExperimentConfig
 from etilc_ros.nodes.common import make_executor, steady_clock
 from etilc_ros.nodes.trial_manager import parse_report
@@ -58,6 +58,8 @@ class MonitorNode(Node):
         self.stack_clients = [self.create_client(Trigger, name) for name in services]
         self.create_subscription(DiagnosticStatus, names.ITERATION_REPORT, self.on_report, REPORT_QOS)
         self.create_subscription(DiagnosticStatus, names.TRIAL_STATUS, self.on_status, REPORT_QOS)
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
+        self.trial_manager_heard: float | None = None  # its last /diagnostics (it watches the others)
         self.create_timer(0.05, self.on_timer, clock=steady_clock())
 
     def stop(self, status: int, reason: str = "") -> None:
@@ -65,6 +67,10 @@ class MonitorNode(Node):
             self.finished = True
             self.exit_status = status
             self.reason = reason
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        if any(s.name == names.TRIAL_MANAGER_NODE for s in msg.status):
+            self.trial_manager_heard = time.monotonic()
 
     def on_timer(self) -> None:
         valid = sum(1 for it in self.iterations if it.get("valid", True))
@@ -91,12 +97,21 @@ class MonitorNode(Node):
                     missing.append(f"recorder: {self.recorder_said or 'no answer'}")
                 self.say(f"ERROR: the stack did not come up within {STARTUP_TIMEOUT_S:g} s (missing {missing})")
                 self.stop(EXIT_ERROR, f"startup timeout, missing {missing}")
+        elif self.trial_manager_silent():
+            reason = (f"{names.TRIAL_MANAGER_NODE} stopped answering: nothing on {names.DIAGNOSTICS} for "
+                      f"{self.config.trial.timeout_s:g} s")
+            self.say(f"ABORTED: trial aborted: {reason}")
+            self.stop(EXIT_ABORTED, reason)
         elif self.start_future is not None and self.start_future.done():
             answer = self.start_future.result()
             self.start_future = None
             if not answer.success:
                 self.say(f"ERROR: {names.TRIAL_START} refused: {answer.message}")
                 self.stop(EXIT_ERROR, answer.message)
+
+    def trial_manager_silent(self) -> bool:
+        heard = self.trial_manager_heard if self.trial_manager_heard is not None else self.trial_started
+        return heard is not None and time.monotonic() - heard > self.config.trial.timeout_s
 
     def poll_recorder(self) -> None:
         assert self.recorder_client is not None

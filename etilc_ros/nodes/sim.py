@@ -295,6 +295,10 @@ class SimNode(Node):
 
     # -- reset -----------------------------------------------------------------------------
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.phase == RUNNING:  # a reset now would teleport the arm under a running iteration
+            response.success = False
+            response.message = f"a trial is running (sample {self.trial_tick()} of {self.n_ticks}): reset refused"
+            return response
         mode = self.get_parameter("reset.mode").value
         if mode == "given":
             q0 = np.asarray(self.get_parameter("reset.q_rad").value, dtype=float)

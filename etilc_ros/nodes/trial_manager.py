@@ -37,6 +37,8 @@ from etilc_msgs_py import names
 from etilc_msgs_py.convert import (
     JointSelector,
     RejectedMessage,
+    RejectionCounter,
+    node_diagnostics,
     parse_number,
     state_from_joint_state,
     status,
@@ -127,7 +129,17 @@ class TrialManagerNode(Node):
         self.create_service(Trigger, names.TRIAL_START, self.on_start_trial)
         self.create_service(Trigger, names.TRIAL_ABORT, self.on_abort_trial)
         self.create_timer(0.01, self.on_timer, clock=steady_clock())
+        self.rejections = RejectionCounter(log=self.get_logger().warning)  # none so far; on /diagnostics from the start
+        self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
         self.publish_status(OK, "idle: call /etilc/start_trial")
+
+    def publish_diagnostics(self) -> None:
+        """Liveness for whoever watches the trial manager (the launcher): state, k, retries."""
+        k = self.iteration.k if self.iteration else -1
+        values = {"state": self.state, "k": k, "retries": self.retries, "beat": time.monotonic_ns()}
+        self.diag_pub.publish(node_diagnostics(names.TRIAL_MANAGER_NODE, 0, f"{self.state}, iteration {k}", values,
+                                               self.rejections))
 
     # -- status ----------------------------------------------------------------------------
     def publish_status(self, level: int, message: str, **values: object) -> None:

@@ -45,7 +45,8 @@ def test_tracking_error_bound_aborts_after_the_iteration(tmp_path: Path, ros_env
 
 
 @pytest.mark.parametrize(("module", "node"), [("etilc_ros.nodes.controller", "etilc_controller"),
-                                             ("etilc_ros.nodes.sim", "etilc_sim")])
+                                             ("etilc_ros.nodes.sim", "etilc_sim"),
+                                             ("etilc_ros.nodes.trial_manager", "etilc_trial_manager")])
 def test_a_frozen_node_aborts_the_trial_and_is_named(
     procs: Procs, tmp_path: Path, domain_id: int, module: str, node: str
 ) -> None:

@@ -73,7 +73,7 @@ def probe(domain_id: int) -> Iterator[Probe]:
 
 
 def counts(probe: Probe, node_name: str) -> dict[str, int]:
-    return {k: int(v) for k, v in probe.diagnostics.get(node_name, {}).items() if k.startswith("rejected.")}
+    return {k: int(v) for k, v in probe.diagnostics.get(node_name, {}).items() if k.startswith("rejected.") and int(v)}
 
 
 def test_simulator_rejects_bad_commands(procs: Procs, probe: Probe) -> None:
