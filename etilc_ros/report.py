@@ -294,8 +294,9 @@ def _save(fig, path: Path) -> Path:
 
 def _joint_plot(path: Path, title: str, t: np.ndarray, series: list[tuple[np.ndarray, str, str]],
                 ylabel: str, joint_names: Sequence[str], t_eps_s: float | None = None) -> Path:
-    """One panel per joint; each series is (values (n, joints), label, style)."""
-    fig, axes = _figure(len(joint_names))
+    """One panel per joint, tiled in two columns past three joints; each series is
+    (values (n, joints), label, style)."""
+    fig, axes = _tiles(len(joint_names))
     for j, ax in enumerate(axes):
         for values, label, style in series:
             tt = t if values.shape[0] == t.shape[0] else np.arange(values.shape[0])
@@ -305,9 +306,22 @@ def _joint_plot(path: Path, title: str, t: np.ndarray, series: list[tuple[np.nda
         ax.set_ylabel(f"{ylabel} {joint_names[j]}")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(title)
+    for ax in axes[-2 if len(axes) > 3 else -1:]:
+        ax.set_xlabel("t (s)")
+    fig.suptitle(title)
     return _save(fig, path)
+
+
+def _tiles(n: int):
+    """A figure with one panel per joint: one column up to three joints, else two."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    cols = 1 if n <= 3 else 2
+    rows = math.ceil(n / cols)
+    fig = Figure(figsize=(7.0 * cols, 2.4 * rows + 0.6), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig, [fig.add_subplot(rows, cols, i + 1) for i in range(n)]
 
 
 def _j_plot(path: Path, title: str, curves: list[tuple[list[int], list[float], str]]) -> Path:

@@ -19,8 +19,11 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 @pytest.fixture
 def domain_id() -> int:
-    """A domain no other test of this run uses (pid-salted, in 100..199)."""
-    return 100 + (os.getpid() * 7 + random.randrange(1000)) % 100
+    """A domain for this test alone: random in 1..99 (42, `make run`'s, excluded)."""
+    while True:
+        candidate = 1 + (os.getpid() * 7 + random.randrange(1000)) % 99
+        if candidate != 42:
+            return candidate
 
 
 @pytest.fixture
