@@ -1,6 +1,7 @@
 """`etilc offline | launch | report`: the command line.
 
-Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2.
+Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2;
+a usage error (unknown option, bad option value) prints the usage and exits 64 (`EXIT_USAGE`).
 """
 
 from __future__ import annotations
@@ -8,11 +9,31 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import Sequence
+from typing import NoReturn, Sequence
 
-from etilc_ros.params import ConfigError
+from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_USAGE
+from etilc_ros.params import LAUNCHER, LAUNCHER_PARAMS, ConfigError
 
-from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED
+
+class UsageParser(argparse.ArgumentParser):
+    """argparse with its own exit status for usage errors (argparse's 2 is "diverged" here)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def domain_id(text: str) -> int:
+    """`--domain-id`: checked like the config key `etilc_launcher.domain_id` (ROS allows 0..232)."""
+    spec = next(s for s in LAUNCHER_PARAMS if s.name == "domain_id")
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer in {spec.range_text()}, got {text!r}") from None
+    try:
+        return int(spec.validate(value, LAUNCHER))  # type: ignore[arg-type]
+    except ConfigError:
+        raise argparse.ArgumentTypeError(f"must be in {spec.range_text()} (as {LAUNCHER}.domain_id), got {value}") from None
 
 
 def _config_args(parser: argparse.ArgumentParser) -> None:
@@ -72,7 +93,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="etilc", description=__doc__)
+    parser = UsageParser(prog="etilc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     offline = sub.add_parser("offline", help="run the experiment without ROS (section VI)")
     _config_args(offline)
@@ -82,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--mode", choices=("realtime", "lockstep"), help="simulator mode (default: the config's)")
     launch.add_argument("--in-process", action="store_true", help="compose all nodes in one process")
     launch.add_argument("--record", metavar="DIR", help="record a rosbag2 bag of the run into DIR")
-    launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: etilc_launcher.domain_id)")
+    launch.add_argument("--domain-id", type=domain_id, metavar="ID",
+                        help="ROS_DOMAIN_ID, 0..232 (default: etilc_launcher.domain_id)")
     launch.add_argument("--checkpoint-dir", metavar="DIR",
                         help="where the controller saves its memory after each iteration (default: the run's log dir); "
                              "a memory found there is resumed")

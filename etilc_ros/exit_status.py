@@ -6,4 +6,5 @@ EXIT_OK = 0
 EXIT_ERROR = 1  # a project error, printed as `ERROR: ...`
 EXIT_DIVERGED = 2  # offline: the closed loop diverged
 EXIT_ABORTED = 3  # launch: the trial manager aborted the trial
+EXIT_USAGE = 64  # a command-line usage error: unknown option, bad option value (sysexits' EX_USAGE)
 EXIT_INTERRUPTED = 130  # Ctrl-C

@@ -8,7 +8,9 @@ A config file is a ROS 2 parameter file: sections `/**` (every node), `etilc_sim
 
 from __future__ import annotations
 
+import array
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Union
 
@@ -50,34 +52,45 @@ class ParamSpec:
         return f"{lo}, {hi}"
 
     def validate(self, value: object, where: str) -> ParamValue:
-        """Return the value coerced to the kind, or raise `ConfigError` naming key and range."""
+        """Return the value converted to the kind, or raise `ConfigError` naming key and range.
+
+        The conversions are the ones a ROS parameter can need: an integer where a float is
+        declared (also inside a list, `[1, 0.8]`), and the array types rclpy hands over at run
+        time (`array.array('d', ...)` from `ros2 param set`) or numpy vectors. Nothing else is
+        converted: a string is never a number, a number never a string.
+        """
         key = f"{where}: {self.name}"
         if self.kind.endswith("[]"):
-            if not isinstance(value, (list, tuple)):
-                raise ConfigError(f"{key} must be a list of {self.kind[:-2]}, got {value!r}")
-            if self.length is not None and len(value) != self.length:
-                raise ConfigError(f"{key} must have {self.length} elements, got {len(value)}")
-            return [self._scalar(v, self.kind[:-2], key) for v in value]  # type: ignore[return-value]
+            element = self.kind[:-2]
+            if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, array.array, _ndarray())):
+                raise ConfigError(f"{key} must be a list of {element}, got {_shown(value)}")
+            items = list(value)  # type: ignore[call-overload]
+            if not items:
+                raise ConfigError(f"{key} must be a non-empty list of {element} (a ROS parameter file cannot type []) ")
+            if self.length is not None and len(items) != self.length:
+                raise ConfigError(f"{key} must have {self.length} elements, got {len(items)}")
+            return [self._scalar(v, element, key) for v in items]  # type: ignore[return-value]
         return self._scalar(value, self.kind, key)
 
     def _scalar(self, value: object, kind: str, key: str) -> bool | int | float | str:
+        value = _python_scalar(value)
         if kind == "bool":
             if not isinstance(value, bool):
-                raise ConfigError(f"{key} must be true or false, got {value!r}")
+                raise ConfigError(f"{key} must be true or false, got {_shown(value)}")
             return value
         if kind == "str":
             if not isinstance(value, str):
-                raise ConfigError(f"{key} must be a string, got {value!r}")
+                raise ConfigError(f"{key} must be a string (quote it in YAML), got {_shown(value)}")
             if self.choices and value not in self.choices:
                 raise ConfigError(f"{key} must be {self.range_text()}, got {value!r}")
             return value
         if kind == "int":
             if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"{key} must be an integer in {self.range_text()}, got {value!r}")
+                raise ConfigError(f"{key} must be an integer in {self.range_text()}, got {_shown(value)}")
             number: float = value
         elif kind == "float":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{key} must be a number in {self.range_text()}, got {value!r}")
+                raise ConfigError(f"{key} must be a number in {self.range_text()}, got {_shown(value)}")
             number = float(value)
             if not math.isfinite(number):
                 raise ConfigError(f"{key} must be finite, got {value!r}")
@@ -88,6 +101,36 @@ class ParamSpec:
         if self.high is not None and (number > self.high or (self.high_open and number == self.high)):
             raise ConfigError(f"{key} must be in {self.range_text()}, got {value!r}")
         return int(number) if kind == "int" else float(number)
+
+
+def _ndarray() -> type:
+    """numpy's array type when numpy is loaded (it always is here), else a type nothing is."""
+    import sys
+
+    numpy = sys.modules.get("numpy")
+    return numpy.ndarray if numpy is not None else type("_NoArray", (), {})
+
+
+def _python_scalar(value: object) -> object:
+    """numpy scalars (elements of a numpy vector) as the Python bool/int/float they stand for."""
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    if type(value).__name__ == "bool_":
+        return bool(value)  # type: ignore[arg-type]
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    return value
+
+
+def _shown(value: object) -> str:
+    """A value in an error message: strings say they are strings (a quoted number in YAML)."""
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, array.array):
+        return f"array({value.typecode!r}, {value.tolist()!r})"
+    return repr(value)
 
 
 def _f(name: str, default: float, description: str, low: float | None = None, high: float | None = None,

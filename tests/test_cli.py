@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from etilc_ros.cli import EXIT_DIVERGED, EXIT_ERROR, main
+from etilc_ros.cli import EXIT_DIVERGED, EXIT_ERROR, EXIT_USAGE, main
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = str(REPO / "config" / "paper.yaml")
@@ -99,3 +99,53 @@ def test_console_script(tmp_path: Path) -> None:
                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert result.returncode == 1
     assert result.stderr.strip() == "ERROR: etilc_trial_manager: iterations must be in [1, 100000], got 0"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["launch", "--config", PAPER, "--domain-id", "300"],
+         "argument --domain-id: must be in [0, 232] (as etilc_launcher.domain_id), got 300"),
+        (["launch", "--config", PAPER, "--domain-id", "-1"],
+         "argument --domain-id: must be in [0, 232] (as etilc_launcher.domain_id), got -1"),
+        (["launch", "--config", PAPER, "--domain-id", "4x"], "argument --domain-id: must be an integer in [0, 232], got '4x'"),
+        (["offline", "--config", PAPER, "--no-such-option"], "unrecognized arguments: --no-such-option"),
+        (["offline"], "the following arguments are required: --config"),
+        (["launch", "--config", PAPER, "--mode", "fast"], "argument --mode: invalid choice: 'fast'"),
+    ],
+)
+def test_usage_errors_have_their_own_exit_status(capsys: pytest.CaptureFixture[str], argv: list[str],
+                                                 message: str) -> None:
+    """Checked before anything starts (no ROS, no process); not 2, which is "diverged"."""
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == EXIT_USAGE == 64 != EXIT_DIVERGED
+    err = capsys.readouterr().err
+    assert err.startswith("usage: etilc ") and message in err and "Traceback" not in err
+
+
+def test_domain_id_bounds_are_accepted() -> None:
+    from etilc_ros.cli import build_parser
+
+    for text in ("0", "232"):
+        args = build_parser().parse_args(["launch", "--config", PAPER, "--domain-id", text])
+        assert args.domain_id == int(text)
+
+
+def test_usage_error_exit_status_of_the_console_script(tmp_path: Path) -> None:
+    result = subprocess.run([sys.executable, "-m", "etilc_ros.cli", "launch", "--config", PAPER, "--domain-id", "300"],
+                            capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert result.returncode == 64
+    assert result.stderr.splitlines()[-1] == ("etilc launch: error: argument --domain-id: must be in [0, 232] "
+                                              "(as etilc_launcher.domain_id), got 300")
+
+
+def test_offline_accepts_the_values_rcl_reads_as_numbers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    odd = tmp_path / "odd.yaml"
+    odd.write_text("/**:\n  ros__parameters:\n    trial: {period_s: 1, dt_s: 1e-3}\n    robot: {link_lengths_m: [1, 0.6]}\n",
+                   encoding="utf-8")
+    out = tmp_path / "odd.json"
+    assert main(["offline", "--config", PAPER, "--config", str(odd), "--iterations", "1", "--json", str(out)]) == 0
+    config = json.loads(out.read_text(encoding="utf-8"))["config"]["/**"]
+    assert config["trial.period_s"] == 1.0 and config["trial.dt_s"] == 0.001 and config["robot.link_lengths_m"] == [1.0, 0.6]
+    capsys.readouterr()

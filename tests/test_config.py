@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
+import os
+import random
 import re
 from pathlib import Path
 
 import pytest
 
-from etilc_ros.config import load_config, make_law
+from etilc_ros.config import load_config, load_ros_yaml, make_law, node_parameter_document, rcl_scalar
 from etilc_ros.laws import EtilcGains, EtilcLaw, PTypeLaw, RectifiedLaw, RobustLaw
 from etilc_ros.params import ConfigError
 
@@ -97,7 +100,7 @@ ERRORS = [
     ),
     pytest.param(
         section("etilc_controller", "gains:\n  gamma1: fast"),
-        r"etilc_controller: gains\.gamma1 must be a number in \(0, inf\), got 'fast'",
+        r"etilc_controller: gains\.gamma1 must be a number in \(0, inf\), got the string 'fast'",
         id="wrong type: string for float",
     ),
     pytest.param(
@@ -112,7 +115,7 @@ ERRORS = [
     ),
     pytest.param(
         section("/**", "joint_names: joint1"),
-        r"/\*\*: joint_names must be a list of str, got 'joint1'",
+        r"/\*\*: joint_names must be a list of str, got the string 'joint1'",
         id="wrong type: scalar for list",
     ),
     pytest.param(
@@ -241,3 +244,105 @@ def test_missing_file(tmp_path: Path) -> None:
 
 def test_config_error_is_a_value_error() -> None:
     assert issubclass(ConfigError, ValueError)
+
+
+# -- parity with the nodes: a file means to `offline` what it means to rcl ---------------------
+RCL_SCALARS = ["2", "-0", "+3", "0x10", "0X1F", "010", "08", "1e-3", "1E3", "+.5e+2", "1.", ".5", "1_000", "1:30",
+               "2024-01-01", "yes", "Off", "TRUE", "tRue", "y", ".inf", "-.Inf", "inf", "Infinity", "nan", ".NaN",
+               "1e999", "1e-400", "0x1p3", "0x1.8", "99999999999999999999", "null", "~", "abc", "'5'", '"1e-3"',
+               "'yes'"]
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a):
+        return math.isnan(b)
+    return type(a) is type(b) and a == b
+
+
+def test_scalars_are_typed_as_rcl_types_them(tmp_path: Path) -> None:
+    """Every scalar above read by rcl's own parser (through rclpy) and by `load_ros_yaml`: the same values."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    text = "/**:\n  ros__parameters:\n" + "".join(f"    k{i}: {v}\n" for i, v in enumerate(RCL_SCALARS))
+    path = overlay(tmp_path, text)
+    ours = load_ros_yaml(text)["/**"]["ros__parameters"]  # type: ignore[index]
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = Context()
+    rclpy.init(args=["test", "--ros-args", "--params-file", str(path)], context=context,
+               domain_id=random.randrange(100, 200))
+    try:
+        node = Node("probe", context=context, automatically_declare_parameters_from_overrides=True)
+        theirs = {f"k{i}": node.get_parameter(f"k{i}").value for i in range(len(RCL_SCALARS))}
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    differ = {RCL_SCALARS[int(k[1:])]: (theirs[k], ours[k]) for k in theirs if not _same(theirs[k], ours[k])}
+    assert differ == {}
+    assert rcl_scalar("1e-3") == 0.001 and rcl_scalar("1_000") == "1_000" and rcl_scalar("010") == 8
+
+
+def test_a_number_in_exponent_form_an_integer_for_a_float_and_a_mixed_list(tmp_path: Path) -> None:
+    config = load_with(tmp_path, section("/**", "trial: {period_s: 2, dt_s: 1e-3}\nrobot: {link_lengths_m: [1, 0.8]}"))
+    assert config.shared.grid.dt_s == 0.001 and config.shared.grid.period_s == 2.0
+    assert config.raw["/**"]["trial.period_s"] == 2.0 and type(config.raw["/**"]["trial.period_s"]) is float
+    assert config.raw["/**"]["robot.link_lengths_m"] == [1.0, 0.8]
+    assert all(type(x) is float for x in config.raw["/**"]["robot.link_lengths_m"])  # type: ignore[union-attr]
+
+
+def test_a_quoted_number_is_a_string_and_refused_where_a_number_is_expected(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"/\*\*: trial\.dt_s must be a number in \(0, 0\.1\], got the string '1e-3'"):
+        load_with(tmp_path, section("/**", "trial: {dt_s: '1e-3'}"))
+
+
+def test_a_number_where_a_string_is_expected(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_with(tmp_path, section("etilc_controller", "checkpoint_dir: 5"))
+    assert str(err.value) == "etilc_controller: checkpoint_dir must be a string (quote it in YAML), got 5"
+
+
+def test_a_key_without_a_value(tmp_path: Path) -> None:
+    path = overlay(tmp_path, section("etilc_controller", "checkpoint_dir:"))
+    with pytest.raises(ConfigError, match=rf"{re.escape(str(path))}: a key has no value"):
+        load_config([PAPER, path])
+
+
+PARITY_OVERLAY = section("/**", "trial: {period_s: 2, dt_s: 1e-3, t_eps_s: 1}\nrobot: {link_lengths_m: [1, 0.8]}") + section(
+    "etilc_sim", "initial_state: {q_base_rad: [1, 0]}\nwatchdog_timeout_s: 1\nmode: lockstep") + section(
+    "etilc_controller", "checkpoint_dir: '1e-3'\nptype: {learning_gain: [1, 1]}")
+
+
+def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
+    """The generated node parameter file of a config that only `offline` could read as such (integers for
+    floats, a mixed list rcl refuses, `1e-3`, a string that looks like a number) starts every node's tables
+    with exactly the offline values, and reads back into the same config."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from etilc_ros.nodes.common import declare_table
+    from etilc_ros.params import TABLES
+
+    config = load_with(tmp_path, PARITY_OVERLAY)
+    generated = overlay(tmp_path, node_parameter_document(config, {"etilc_sim": {"use_sim_time": False}}),
+                        "nodes.yaml")
+    plain = overlay(tmp_path, node_parameter_document(config), "plain.yaml")
+    assert load_config([plain]).raw == config.raw  # offline reads the generated file alike
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = Context()
+    rclpy.init(args=["test", "--ros-args", "--params-file", str(generated)], context=context,
+               domain_id=random.randrange(100, 200))
+    try:
+        for node_name in ("etilc_sim", "etilc_controller", "etilc_trial_manager"):
+            node = Node(node_name, context=context)
+            try:
+                assert declare_table(node, TABLES["/**"], "/**") == config.raw["/**"]
+                declared = declare_table(node, TABLES[node_name], node_name)
+                assert declared == config.raw[node_name]
+                assert all(_same(v, config.raw[node_name][k]) for k, v in declared.items() if not isinstance(v, list))
+            finally:
+                node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert config.controller.checkpoint_dir == "1e-3"

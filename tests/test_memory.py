@@ -131,7 +131,7 @@ def test_not_a_memory_file(tmp_path: Path) -> None:
 def test_npz_without_header(tmp_path: Path) -> None:
     path = tmp_path / "plain.npz"
     np.savez(path, theta=np.zeros((3, 3)))
-    with pytest.raises(MemoryFormatError, match=r"plain\.npz: not an iteration memory"):
+    with pytest.raises(MemoryFormatError, match=r"plain\.npz: not an iteration memory \(an \.npz archive without __law__"):
         IterationMemory.load(path)
 
 
@@ -146,3 +146,67 @@ def test_load_during_an_iteration_is_rejected() -> None:
     law.start_iteration(np.array([1.0, 0.8]), np.zeros(2))
     with pytest.raises(LawError, match=r"cannot load a memory during an iteration"):
         law.load_memory(memory_of("etilc"))
+
+
+def _saved_memory(tmp_path: Path) -> bytes:
+    rng = np.random.default_rng(1)
+    memory = IterationMemory(law="etilc", n_samples=7, signals={"theta": rng.normal(size=(7, 3)),
+                                                                 "eta": rng.normal(size=(7, 4))}, iteration=3)
+    return memory.save(tmp_path / "good.npz").read_bytes()
+
+
+def test_every_truncation_is_one_line_error(tmp_path: Path) -> None:
+    """A checkpoint cut at any byte (a full disk, a copy interrupted): MemoryFormatError, one line."""
+    data = _saved_memory(tmp_path)
+    path = tmp_path / "cut.npz"
+    for n in range(len(data)):
+        path.write_bytes(data[:n])
+        with pytest.raises(MemoryFormatError) as err:
+            IterationMemory.load(path)
+        text = str(err.value)
+        assert "\n" not in text and text.startswith(f"{path}: not an iteration memory ("), (n, text)
+        assert err.value.__cause__ is None and err.value.__suppress_context__  # no chained traceback
+    path.write_bytes(data)
+    assert IterationMemory.load(path).iteration == 3
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        (b"", "truncated or not written by etilc: No data left in file"),
+        (b"garbage " * 20, "truncated or not written by etilc: not an .npz archive"),
+        (b"\x80\x04\x95" + bytes(40), "truncated or not written by etilc: not an .npz archive"),  # a pickle
+    ],
+)
+def test_garbage_is_one_line_error(tmp_path: Path, content: bytes, why: str) -> None:
+    path = tmp_path / "junk.npz"
+    path.write_bytes(content)
+    with pytest.raises(MemoryFormatError) as err:
+        IterationMemory.load(path)
+    assert str(err.value) == f"{path}: not an iteration memory ({why})"
+
+
+def test_damaged_bytes_never_escape_as_another_exception(tmp_path: Path) -> None:
+    """Single damaged bytes anywhere: either the memory loads (a byte the format ignores) or the error is ours."""
+    data = _saved_memory(tmp_path)
+    path = tmp_path / "damaged.npz"
+    refused = 0
+    rng = np.random.default_rng(7)
+    for i in rng.choice(len(data), size=min(len(data), 400), replace=False):
+        damaged = bytearray(data)
+        damaged[int(i)] ^= 0xFF
+        path.write_bytes(bytes(damaged))
+        try:
+            IterationMemory.load(path)
+        except MemoryFormatError as err:
+            assert "\n" not in str(err)
+            refused += 1
+    assert refused > 0
+
+
+def test_a_bare_npy_and_a_directory(tmp_path: Path) -> None:
+    np.save(tmp_path / "one.npy", np.zeros(3))
+    with pytest.raises(MemoryFormatError, match=r"one\.npy: not an iteration memory \(a single \.npy array"):
+        IterationMemory.load(tmp_path / "one.npy")
+    with pytest.raises(MemoryFormatError, match=r"not an iteration memory \(cannot read it: Is a directory\)"):
+        IterationMemory.load(tmp_path)

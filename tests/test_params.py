@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+import array
+import contextlib
+import os
+import random
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
 import pytest
 
 from etilc_ros.params import TABLES, ConfigError, ParamSpec, defaults, flatten, validate_section
@@ -59,7 +67,7 @@ def test_bool_kind() -> None:
 
 def test_string_kind() -> None:
     spec = ParamSpec("name", "str", "", "d")
-    with pytest.raises(ConfigError, match=r"s: name must be a string, got 3"):
+    with pytest.raises(ConfigError, match=r"s: name must be a string \(quote it in YAML\), got 3"):
         spec.validate(3, "s")
 
 
@@ -71,3 +79,128 @@ def test_unknown_key_lists_the_known_ones() -> None:
 def test_int_range() -> None:
     with pytest.raises(ConfigError, match=r"etilc_launcher: domain_id must be in \[0, 232\], got 300"):
         validate_section("etilc_launcher", {"domain_id": 300})
+
+
+# -- conversions: what ROS hands over is converted to the declared type ----------------------
+def test_integers_in_a_float_list_are_floats() -> None:
+    spec = ParamSpec("v", "float[]", [0.0, 0.0], "d")
+    value = spec.validate([1, 0.8], "s")
+    assert value == [1.0, 0.8] and [type(x) for x in value] == [float, float]
+
+
+def test_array_types_of_rclpy_and_numpy_are_lists() -> None:
+    """`ros2 param set /etilc_sim reset.q_rad "[1.0, 0.8]"` reaches the node as array('d', ...)."""
+    spec = next(s for s in TABLES["etilc_sim"] if s.name == "reset.q_rad")
+    for given in (array.array("d", [1.0, 0.8]), array.array("q", [1, 0]), np.array([1.0, 0.8]), (1.0, 0.8)):
+        value = spec.validate(given, "etilc_sim")
+        assert type(value) is list and all(type(x) is float for x in value)
+        assert value == [float(x) for x in given]
+    names = next(s for s in TABLES["/**"] if s.name == "joint_names")
+    assert names.validate(["a", "b"], "/**") == ["a", "b"]
+
+
+def test_a_string_is_never_a_list_or_a_number() -> None:
+    vector = ParamSpec("v", "float[]", [0.0], "d")
+    with pytest.raises(ConfigError, match=r"^s: v must be a list of float, got the string '1\.0, 0\.8'$"):
+        vector.validate("1.0, 0.8", "s")
+    number = ParamSpec("x", "float", 1.0, "d", 0.0, None)
+    with pytest.raises(ConfigError, match=r"^s: x must be a number in \[0, inf\), got the string '1e-3'$"):
+        number.validate("1e-3", "s")
+
+
+def test_an_empty_list_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"^s: v must be a non-empty list of float"):
+        ParamSpec("v", "float[]", [0.0], "d").validate([], "s")
+
+
+def test_a_number_is_never_a_string() -> None:
+    spec = next(s for s in TABLES["etilc_controller"] if s.name == "checkpoint_dir")
+    with pytest.raises(ConfigError) as err:
+        spec.validate(5, "etilc_controller")
+    assert str(err.value) == "etilc_controller: checkpoint_dir must be a string (quote it in YAML), got 5"
+
+
+# -- the nodes' side: declare_table on a real rclpy node --------------------------------------
+@contextlib.contextmanager
+def ros_node(name: str, params_file: Path | None = None) -> Iterator[object]:
+    """An rclpy node in its own context (no executor, no other process), given `params_file`."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    args = ["--ros-args", "--params-file", str(params_file)] if params_file is not None else []
+    context = Context()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=["test", *args], context=context, domain_id=random.randrange(100, 200))
+    node = Node(name, context=context)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def params_file(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "params.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_declare_table_converts_what_rcl_read_from_a_file(tmp_path: Path) -> None:
+    """rcl reads `period_s: 2` as an integer and `[1, 2]` as an integer list: rclpy alone would refuse both."""
+    from etilc_ros.nodes.common import declare_table
+    from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
+
+    text = ("/**:\n  ros__parameters:\n    trial: {period_s: 2, dt_s: 1e-3}\n    robot: {link_lengths_m: [1, 2]}\n"
+            "etilc_sim:\n  ros__parameters:\n    watchdog_timeout_s: 1\n    integrator: {substeps: 3}\n")
+    with ros_node("etilc_sim", params_file(tmp_path, text)) as node:
+        shared = declare_table(node, SHARED_PARAMS, SHARED)
+        sim = declare_table(node, SIM_PARAMS, SIM)
+        assert shared["trial.period_s"] == 2.0 and type(shared["trial.period_s"]) is float
+        assert shared["trial.dt_s"] == 0.001
+        assert shared["robot.link_lengths_m"] == [1.0, 2.0]
+        assert sim["watchdog_timeout_s"] == 1.0 and sim["integrator.substeps"] == 3
+        assert node.get_parameter("trial.period_s").value == 2.0  # declared as a double
+        assert node.get_parameter("robot.link_lengths_m").type_.name == "DOUBLE_ARRAY"
+
+
+def test_declare_table_refuses_a_number_for_a_string_in_one_line(tmp_path: Path) -> None:
+    from etilc_ros.nodes.common import declare_table
+    from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS
+
+    text = "etilc_controller:\n  ros__parameters:\n    checkpoint_dir: 5\n"
+    with ros_node("etilc_controller", params_file(tmp_path, text)) as node:
+        with pytest.raises(ConfigError) as err:
+            declare_table(node, CONTROLLER_PARAMS, CONTROLLER)
+    assert str(err.value) == "etilc_controller: checkpoint_dir must be a string (quote it in YAML), got 5"
+
+
+def test_run_time_sets_take_what_rclpy_passes() -> None:
+    """What the parameter service hands the node for `ros2 param set ... "[1.0, 0.8]"` (array('d')), an
+    integer list for a float list, and a refused value with the table's message as the reason."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rclpy.parameter import Parameter
+
+    from etilc_ros.nodes.common import declare_table
+    from etilc_ros.params import SIM, SIM_PARAMS
+
+    def from_service(name: str, **value: object) -> Parameter:
+        return Parameter.from_parameter_msg(ParameterMsg(name=name, value=ParameterValue(**value)))
+
+    with ros_node("etilc_sim") as node:
+        declare_table(node, SIM_PARAMS, SIM)
+        given = from_service("reset.q_rad", type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[1.25, 0.5])
+        assert isinstance(given.value, array.array)  # as rclpy gives it
+        assert node.set_parameters([given])[0].successful
+        assert list(node.get_parameter("reset.q_rad").value) == [1.25, 0.5]
+        ints = from_service("reset.dq_radps", type=ParameterType.PARAMETER_INTEGER_ARRAY, integer_array_value=[1, 0])
+        assert node.set_parameters([ints])[0].successful
+        assert node.get_parameter("reset.dq_radps").type_ == Parameter.Type.DOUBLE_ARRAY
+        assert list(node.get_parameter("reset.dq_radps").value) == [1.0, 0.0]
+        bad = node.set_parameters([Parameter("reset.mode", value="sideways")])[0]
+        assert not bad.successful
+        assert bad.reason == "etilc_sim: reset.mode must be one of 'random', 'given', got 'sideways'"
+        text = node.set_parameters([Parameter("reset.q_rad", value="1.0, 0.8")])[0]
+        assert not text.successful and "DOUBLE_ARRAY" in text.reason  # rclpy checks the type first
+        assert list(node.get_parameter("reset.q_rad").value) == [1.25, 0.5]  # unchanged

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,15 +52,34 @@ class IterationMemory:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> IterationMemory:
-        """Read a memory written by `save`."""
+        """Read a memory written by `save`; anything else raises `MemoryFormatError`, one line."""
         try:
-            with np.load(Path(path), allow_pickle=False) as data:
+            data = np.load(Path(path), allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):  # a bare .npy array, not an archive
+                raise MemoryFormatError(f"{path}: not an iteration memory (a single .npy array, not an .npz archive)")
+            with data:
+                missing = [k for k in ("__law__", "__iteration__", "__n_samples__") if k not in data.files]
+                if missing:
+                    raise MemoryFormatError(f"{path}: not an iteration memory (an .npz archive without "
+                                            f"{', '.join(missing)})")
                 law = str(data["__law__"])
                 iteration = int(data["__iteration__"])
                 n_samples = int(data["__n_samples__"])
                 signals = {k: np.array(data[k]) for k in data.files if not k.startswith("__")}
-        except (OSError, KeyError, ValueError) as err:
-            raise MemoryFormatError(f"{path}: not an iteration memory ({err})") from err
+        except MemoryFormatError:
+            raise
+        except FileNotFoundError:
+            raise MemoryFormatError(f"{path}: not an iteration memory (no such file)") from None
+        except OSError as err:
+            raise MemoryFormatError(f"{path}: not an iteration memory (cannot read it: {err.strerror or err})") from None
+        except (zipfile.BadZipFile, EOFError, zlib.error, ValueError, KeyError, TypeError, NotImplementedError,
+                RuntimeError, OverflowError) as err:
+            # truncated (BadZipFile, EOFError, ValueError of a short array), garbage (numpy's
+            # "pickled data" ValueError, as allow_pickle is off), a damaged member (CRC, zlib,
+            # a zip header naming a compression or encryption zipfile does not do)
+            raise MemoryFormatError(
+                f"{path}: not an iteration memory (truncated or not written by etilc: {_one_line(err)})"
+            ) from None
         return cls(law=law, n_samples=n_samples, signals=signals, iteration=iteration)
 
     def check_fits(self, law: str, shapes: dict[str, tuple[int, ...]]) -> None:
@@ -72,3 +93,11 @@ class IterationMemory:
                 raise MemoryFormatError(
                     f"memory signal {name!r} has shape {self.signals[name].shape}, expected {shape}"
                 )
+
+
+def _one_line(err: BaseException) -> str:
+    """An exception as one short line: numpy's pickle advice is no help for a checkpoint."""
+    if isinstance(err, ValueError) and "pickled" in str(err):
+        return "not an .npz archive"
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text if len(text) <= 120 else text[:117] + "..."

@@ -55,14 +55,37 @@ def declare_table(node: Node, specs: Iterable[ParamSpec], section: str) -> dict[
     """Declare every parameter of a table and return the validated values.
 
     Values from parameter files pass through the same `ParamSpec.validate` as offline
-    configs; a bad value raises `ConfigError` naming the key and its range.
+    configs, and are converted to the declared type before they are declared: rcl's parser
+    reads `period_s: 2` as an integer, which rclpy would refuse for a float parameter. A bad
+    value raises `ConfigError` naming the key and its range. At run time (`ros2 param set`)
+    the same conversions apply (an integer for a float, an integer list for a float list),
+    and a value `validate` refuses is refused with its message as the reason.
     """
     specs = tuple(specs)
     values: dict[str, ParamValue] = {}
+    overrides = getattr(node, "_parameter_overrides", {})  # rclpy: the values of --params-file / -p
     for spec in specs:
+        given = overrides.get(spec.name)
+        if given is not None and given.type_ != Parameter.Type.NOT_SET:
+            overrides[spec.name] = Parameter(spec.name, _TYPES[spec.kind], spec.validate(given.value, section))
+        elif given is not None:  # an empty list in a parameter file: rcl gives it no type
+            spec.validate([] if spec.kind.endswith("[]") else None, section)
         param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         values[spec.name] = spec.validate(param.value, section)
     table = {s.name: s for s in specs}
+
+    def convert(params: list[Parameter]) -> list[Parameter]:
+        """Pre-set: what `validate` accepts, converted to the declared type (else left to on_set)."""
+        out = []
+        for p in params:
+            spec = table.get(p.name)
+            if spec is not None and p.type_ != _TYPES[spec.kind] and p.type_ != Parameter.Type.NOT_SET:
+                try:
+                    p = Parameter(p.name, _TYPES[spec.kind], spec.validate(p.value, section))
+                except ConfigError:
+                    pass
+            out.append(p)
+        return out
 
     def on_set(params: list[Parameter]) -> SetParametersResult:
         for p in params:
@@ -75,6 +98,7 @@ def declare_table(node: Node, specs: Iterable[ParamSpec], section: str) -> dict[
                 return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
+    node.add_pre_set_parameters_callback(convert)
     node.add_on_set_parameters_callback(on_set)
     return values
 
