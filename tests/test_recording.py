@@ -29,7 +29,8 @@ from etilc_msgs_py import names
 from etilc_msgs_py.convert import parse_number
 from etilc_msgs_py.qos import LOOP_QOS
 from etilc_ros.recording import BagRecorder, RecorderError, SplitBagWriter, jazzy_typestore
-from etilc_ros.recording.bag import RECORDING_DIR
+from etilc_ros.recording.bag import FAULT_ENV, RECORDING_DIR, SPLIT_STEPS, recover_bag
+from etilc_ros.recording.core import PART_STATS_TOPIC
 from etilc_ros.recording.synthetic import iteration_samples, report_values
 
 REPO = Path(__file__).resolve().parents[1]
@@ -237,6 +238,117 @@ def test_split_writer_killed_mid_part_keeps_the_closed_parts(tmp_path: Path, sto
     assert len(metadata(bag)["relative_file_paths"]) == 2
 
 
+CHILD_RECORDER = """
+import sys
+from etilc_ros.recording import BagRecorder, SplitBagWriter
+from tests.test_recording import FakeClock, joint_state_cdr, status_cdr
+bag, storage = sys.argv[1], sys.argv[2]
+clock = FakeClock()
+rec = BagRecorder(SplitBagWriter(bag, storage=storage), threaded=False, clock=clock)
+rec.start()
+rec.declare('/joint_states', 'sensor_msgs/msg/JointState', [])
+rec.declare('/etilc/iteration_report', 'diagnostic_msgs/msg/DiagnosticStatus', [])
+for k in range(3):
+    for i in range(50):
+        rec.put('/joint_states', k * 1000 + i, joint_state_cdr(k * 1000 + i, [k, i]))
+    rec.put('/etilc/iteration_report', k * 1000 + 60, status_cdr(f'iteration {k}', {'k': str(k)}))
+    clock.now += 1.0
+    rec.poll()  # the grace time has passed: the iteration's part closes
+    print('announced', rec.stats.reports, rec.stats.last_report_k, flush=True)
+rec.stop()
+"""
+
+
+def report_ks(bag: Path) -> list[int]:
+    return [int({kv.key: kv.value for kv in m.values}["k"]) for _, m in read_messages(bag).get(names.ITERATION_REPORT, [])]
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_a_kill_at_any_step_of_a_split_loses_nothing_announced(tmp_path: Path, storage: str) -> None:
+    """The recorder SIGKILLs itself at each step of the split of part 1 (FAULT_ENV). Whatever it had
+    announced is listed in metadata.yaml there and then; no temp file is in the bag; `recover_bag`
+    lists the part whenever its writer had closed, and then the bag is exactly what a clean split gives."""
+    for step in SPLIT_STEPS:
+        bag = tmp_path / step / "bag"
+        bag.parent.mkdir()
+        env = {**os.environ, FAULT_ENV: f"{step}@1", "PYTHONPATH": str(REPO)}
+        child = subprocess.run([sys.executable, "-c", CHILD_RECORDER, str(bag), storage], cwd=REPO, env=env,
+                               capture_output=True, text=True, timeout=60)
+        assert child.returncode == -signal.SIGKILL, (step, child.stderr)
+        announced = [tuple(map(int, line.split()[1:])) for line in child.stdout.splitlines()]
+        assert announced == [(1, 0)], (step, announced)  # part 0 announced; killed inside the split of part 1
+        listed = report_ks(bag)  # as the killed recorder left the bag, unrepaired
+        assert listed[: announced[-1][0]] == list(range(announced[-1][0])), (step, listed)
+        assert listed == ([0, 1] if SPLIT_STEPS.index(step) >= SPLIT_STEPS.index("listed") else [0]), step
+        assert sorted(p.name for p in bag.iterdir() if p.name.endswith(".tmp")) == [], step
+        read_counts(bag)  # metadata and storage files agree
+
+        recovery = recover_bag(bag)
+        closed = step != "begin"
+        assert report_ks(bag) == ([0, 1] if closed else [0]), (step, recovery)
+        unlisted_before = SPLIT_STEPS.index(step) < SPLIT_STEPS.index("listed")
+        assert recovery.recovered == ([f"bag_1{SUFFIX[storage]}"] if closed and unlisted_before else []), step
+        assert recovery.lost == ([] if closed else [f"bag_1{SUFFIX[storage]}"]), step
+        assert list(bag.rglob("*.tmp")) == [], step
+        assert (bag / RECORDING_DIR).exists() == (not closed), step  # only a never-closed part stays there
+        counts = read_counts(bag)
+        assert counts == {names.JOINT_STATES: 100 if closed else 50, names.ITERATION_REPORT: 2 if closed else 1,
+                          PART_STATS_TOPIC: 2 if closed else 1}, step
+        meta = metadata(bag)
+        assert meta["relative_file_paths"] == [f"bag_{i}{SUFFIX[storage]}" for i in range(2 if closed else 1)]
+        assert meta["message_count"] == sum(f["message_count"] for f in meta["files"]) == sum(counts.values())
+        stats = [{kv.key: kv.value for kv in m.values} for _, m in read_messages(bag)[PART_STATS_TOPIC]]
+        assert [(v["part"], v["messages"], v["report_k"]) for v in stats] == [("0", "51", "0"), ("1", "51", "1")][: len(stats)]
+        assert str(recover_bag(bag)) == f"{bag}: listed 0 more part(s)" + (
+            "" if closed else f"; lost open part(s) bag_1{SUFFIX[storage]} (never closed, left in {RECORDING_DIR}/)")
+
+
+def test_recovery_of_a_bag_killed_the_old_way(tmp_path: Path) -> None:
+    """The ordering before this fix: file moved, part directory removed, metadata.yaml.tmp written, not
+    renamed. The file's embedded metadata is enough to list it; the stray temp file goes."""
+    bag = tmp_path / "bag"
+    writer = SplitBagWriter(bag, storage="mcap", fsync=False)
+    writer.open()
+    writer.add_topic(names.JOINT_STATES, JS)
+    for k in range(2):
+        for i in range(20):
+            writer.write(names.JOINT_STATES, k * 100 + i, joint_state_cdr(k * 100 + i, [k, i]))
+        writer.split()
+        if k == 0:
+            only_part_0 = (bag / "metadata.yaml").read_text()
+    writer.close()
+    (bag / "metadata.yaml").write_text(only_part_0)  # part 1 in place, unlisted, its directory gone
+    (bag / "metadata.yaml.tmp").write_text("half")
+    assert read_counts(bag) == {names.JOINT_STATES: 20}
+    recovery = recover_bag(bag, fsync=False)
+    assert recovery.recovered == ["bag_1.mcap"] and recovery.removed == ["metadata.yaml.tmp"]
+    assert read_counts(bag) == {names.JOINT_STATES: 40}
+    assert [stamp_ns(m) for _, m in read_messages(bag)[names.JOINT_STATES]] == [k * 100 + i for k in range(2) for i in range(20)]
+    assert metadata(bag)["custom_data"]["etilc.recovered"] == "bag_1.mcap"
+
+
+def test_loss_is_written_into_the_bag(tmp_path: Path) -> None:
+    """Sequence gaps the node found go into the part's stats message and the metadata's custom_data."""
+    rec, writer, clock = inline_recorder(tmp_path)
+    state = joint_state_cdr(0, [0, 0])
+    rec.put_batch([(names.JOINT_STATES, i, state, 3 if i == 4 else 0) for i in range(10)])
+    rec.put(names.ITERATION_REPORT, 20, status_cdr("r", {"k": "0"}))
+    rec.put_batch([(names.JOINT_STATES, 30, state, 2)])  # the next iteration: part 0 closes first
+    rec.stop()
+    assert (rec.stats.sequence_gaps, rec.stats.lost, rec.stats.reports, rec.stats.last_report_k) == (5, 5, 1, 0)
+    stats = [{kv.key: kv.value for kv in m.values} for _, m in read_messages(tmp_path / "bag")[PART_STATS_TOPIC]]
+    assert [(v["part"], v["sequence_gaps"], v.get(f"sequence_gaps.{names.JOINT_STATES}")) for v in stats] == [
+        ("0", "3", "3"), ("1", "2", "2")]
+    assert stats[1]["total.sequence_gaps"] == "5"
+    assert metadata(tmp_path / "bag")["custom_data"]["etilc.sequence_gaps"] == "5"
+
+
+def test_a_bad_fault_setting_is_an_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(FAULT_ENV, "halfway")
+    with pytest.raises(RecorderError, match=r"ETILC_RECORDER_FAULT='halfway': give STEP or STEP@PART"):
+        SplitBagWriter(tmp_path / "bag")
+
+
 def test_split_writer_refuses_an_existing_bag_and_unknown_types(tmp_path: Path) -> None:
     (tmp_path / "bag").mkdir()
     with pytest.raises(RecorderError, match="exists already, not overwriting"):
@@ -282,9 +394,9 @@ def test_split_comes_with_the_next_loop_message_after_a_report(tmp_path: Path) -
     rec.put(names.TRIAL_STATUS, 11, report)  # a status right after the report stays with it
     assert len(writer.parts) == 0
     rec.put(names.JOINT_STATES, 20, state)  # the next iteration begins: the part closes first
-    assert [p.count for p in writer.parts] == [7]
+    assert [p.count for p in writer.parts] == [7 + 1]  # + the part's stats message
     rec.stop()
-    assert [p.count for p in writer.parts] == [7, 1]
+    assert [p.count for p in writer.parts] == [8, 1 + 1]
 
 
 def test_split_after_the_grace_time_and_none_for_reports_alone(tmp_path: Path) -> None:
@@ -302,7 +414,7 @@ def test_split_after_the_grace_time_and_none_for_reports_alone(tmp_path: Path) -
     assert writer.parts == []
     clock.now = 10.6
     rec.poll()
-    assert [p.count for p in writer.parts] == [5]
+    assert [p.count for p in writer.parts] == [5 + 1]
     rec.stop()
 
 
@@ -314,7 +426,7 @@ def test_split_when_a_part_is_open_too_long(tmp_path: Path) -> None:
     assert writer.parts == []
     clock.now = 2.1
     rec.poll()
-    assert [p.count for p in writer.parts] == [2]
+    assert [p.count for p in writer.parts] == [2 + 1]
     rec.stop()
 
 
@@ -330,8 +442,9 @@ def test_threaded_recorder_writes_everything_before_closing(tmp_path: Path) -> N
         rec.put(names.ITERATION_REPORT, k * 100 + 60, status_cdr("r", {}))
     rec.stop()
     assert rec.stats.written == 153 and rec.stats.parts == 3
-    assert [p.count for p in writer.parts] == [51, 51, 51]
-    assert read_counts(tmp_path / "bag") == {names.JOINT_STATES: 150, names.ITERATION_REPORT: 3}
+    assert [p.count for p in writer.parts] == [51 + 1, 52, 52]
+    assert read_counts(tmp_path / "bag") == {names.JOINT_STATES: 150, names.ITERATION_REPORT: 3, PART_STATS_TOPIC: 3}
+    assert (rec.stats.reports, rec.stats.committed, rec.stats.lost) == (3, 153, 0)
 
 
 # -- the node, against a synthetic stack ----------------------------------------------------
@@ -350,10 +463,12 @@ def test_recorder_round_trip(tmp_path: Path, procs: list[Proc], storage: str) ->
     assert rec.wait(30.0) == 0, rec.output
     assert "sequence gaps 0" in rec.output, rec.output
 
-    assert read_counts(bag) == {names.JOINT_STATES: 1500, names.EFFORT_COMMAND: 1500, names.ITERATION_REPORT: 3}
+    assert read_counts(bag) == {names.JOINT_STATES: 1500, names.EFFORT_COMMAND: 1500, names.ITERATION_REPORT: 3,
+                                PART_STATS_TOPIC: 3}
     meta = metadata(bag)
     assert meta["relative_file_paths"] == [f"run_{k}{SUFFIX[storage]}" for k in range(3)]
-    assert [f["message_count"] for f in meta["files"]] == [1001, 1001, 1001]
+    assert [f["message_count"] for f in meta["files"]] == [1002, 1002, 1002]
+    assert (meta["custom_data"]["etilc.reports"], meta["custom_data"]["etilc.sequence_gaps"]) == ("3", "0")
     msgs = read_messages(bag)
     # log time = receive time on the system clock (the stamps are the synthetic trial times)
     log_times = [t for topic in msgs.values() for t, _ in topic]
@@ -378,7 +493,12 @@ def test_recorder_round_trip(tmp_path: Path, procs: list[Proc], storage: str) ->
         with Reader(bag / name) as part:
             counts = {c.topic: c.msgcount for c in part.connections}
             assert counts[names.JOINT_STATES] == counts[names.EFFORT_COMMAND] == 500
-            assert counts[names.ITERATION_REPORT] == 1
+            assert counts[names.ITERATION_REPORT] == counts[PART_STATS_TOPIC] == 1
+    for k, (_, stats) in enumerate(msgs[PART_STATS_TOPIC]):  # the recorder's own account of each part
+        values = {kv.key: kv.value for kv in stats.values}
+        assert values["part"] == str(k) and values["report_k"] == str(k) and values["sequence_gaps"] == "0"
+        assert values[f"messages.{names.JOINT_STATES}"] == values[f"messages.{names.EFFORT_COMMAND}"] == "500"
+        assert values["messages"] == "1001"
     with Reader(bag) as reader:  # offered QoS: the publishers', as ros2 bag play needs
         qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}  # type: ignore[union-attr]
         assert qos[names.ITERATION_REPORT][0].durability == QosDurability.TRANSIENT_LOCAL
@@ -403,7 +523,8 @@ def test_recorder_killed_mid_iteration_keeps_every_completed_iteration(
     rec.signal(signal.SIGKILL)
     assert rec.wait(10.0) == -signal.SIGKILL
 
-    assert read_counts(bag) == {names.JOINT_STATES: 1000, names.EFFORT_COMMAND: 1000, names.ITERATION_REPORT: 2}
+    assert read_counts(bag) == {names.JOINT_STATES: 1000, names.EFFORT_COMMAND: 1000, names.ITERATION_REPORT: 2,
+                                PART_STATS_TOPIC: 2}
     msgs = read_messages(bag)
     expected = [s.stamp_ns for k in range(2) for s in iteration_samples(k, 500, 0.01)]
     assert [stamp_ns(m) for _, m in msgs[names.JOINT_STATES]] == expected
@@ -481,5 +602,5 @@ def test_recorder_node_in_process_with_ready_check(tmp_path: Path, monkeypatch: 
             node.destroy_node()
         rclpy.shutdown(context=context)
     assert read_counts(tmp_path / "bag") == {names.JOINT_STATES: 400, names.EFFORT_COMMAND: 400,
-                                             names.ITERATION_REPORT: 2}
+                                             names.ITERATION_REPORT: 2, PART_STATS_TOPIC: 2}
     assert len(metadata(tmp_path / "bag")["relative_file_paths"]) == 2

@@ -1,18 +1,26 @@
 """`etilc_recorder`: records the etilc topics into a rosbag2 bag (rosbags, MCAP or sqlite3).
 
     python -m etilc_ros.nodes.recorder --out runs/bag [--storage mcap|sqlite3] [--topic NAME[:TYPE]]...
+    python -m etilc_ros.nodes.recorder --recover runs/bag
 
 Every topic is subscribed with `raw=True`: the CDR bytes go to the bag untouched, never
 deserialized. The bag is split into one closed part per iteration (at each
 /etilc/iteration_report), and metadata.yaml is rewritten after every part, so a recorder killed
-with SIGKILL leaves a valid bag of every completed iteration. Log time of a message = the time
-the middleware received it (system clock, ns). SIGINT/SIGTERM close the bag cleanly.
-See docs/recording.md.
+with SIGKILL leaves a valid bag of every completed iteration (`--recover` lists a part that was
+closed but not yet listed, and removes the leftovers). Log time of a message = the time the
+middleware received it (system clock, ns). SIGINT and SIGTERM (also repeated, as a terminal's
+Ctrl-C and a launcher send them) close the bag and exit 0.
+
+For a launcher: `/etilc_recorder/ready` (start the trial once it succeeds), `/diagnostics`
+(a heartbeat with the counts, every 0.5 s), `/etilc_recorder/flush` (at the end: do you hold
+the report of iteration k?). See docs/recording.md, "Starting the recorder from a launcher".
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import signal
 import sys
 import threading
 import time
@@ -20,20 +28,36 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
-from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter
+from etilc_msgs_py.convert import RejectionCounter, node_diagnostics
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS
+from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter, recover_bag
 from etilc_ros.recording.core import BagRecorder
 from etilc_ros.recording.topics import DEEP_QUEUE, TopicSpec, offered_qos, parse_topics
 
 READY_LINE = "etilc_recorder: recording"
+CLOSED_LINE = "etilc_recorder: closed"
 READY_SERVICE = names.RECORDER_READY  # std_srvs/srv/Trigger: success once matched (see is_ready)
+FLUSH_SERVICE = "/etilc_recorder/flush"  # std_srvs/srv/Trigger: close the part holding a report, answer counts
+DIAGNOSTICS_PERIOD_S = 0.5
 REQUIRED_TOPICS = (names.JOINT_STATES, names.EFFORT_COMMAND)
+#: The integer counts every answer and /diagnostics carry (see `RecorderStats`, docs/recording.md).
+COUNT_KEYS = ("reports", "last_report_k", "parts", "committed", "received", "written", "lost", "sequence_gaps",
+              "unwritten", "queued", "max_queue")
+
+
+def parse_counts(text: str) -> dict[str, int]:
+    """The `key=value` integer counts in a ready/flush answer or the closing line, e.g.
+    `parse_counts(response.message)["last_report_k"]`; other words are ignored."""
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"(?<![\w/.])([a-z_]+)=(-?\d+)(?![\w/.])", text)}
 
 
 class _PolledGroup(CallbackGroup):
@@ -99,7 +123,6 @@ class RecorderNode(Node):
         except BaseException:
             super().destroy_node()
             raise
-        self.sequence_gaps: dict[str, int] = {s.name: 0 for s in specs}
         self._last_seq: dict[str, int] = {s.name: 0 for s in specs}
         self._declared: set[str] = set()
         self._group = _PolledGroup()
@@ -113,6 +136,11 @@ class RecorderNode(Node):
         # steady time: with use_sim_time the node clock would stop whenever /clock does
         self._poll_timer = self.create_timer(poll_period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._ready_srv = self.create_service(Trigger, READY_SERVICE, self._on_ready)
+        self._flush_srv = self.create_service(Trigger, FLUSH_SERVICE, self._on_flush)
+        self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._storage = storage
         self.get_logger().info(
             f"recording {len(specs)} topics to {self.out} ({storage}): {', '.join(s.name for s in specs)}"
         )
@@ -143,7 +171,6 @@ class RecorderNode(Node):
             topic = spec.name
             taken = 0
             last_seq = self._last_seq[topic]
-            gaps = 0
             with sub.handle:
                 take = sub.handle.take_message
                 while True:
@@ -152,21 +179,18 @@ class RecorderNode(Node):
                         break
                     data, info = got
                     seq = info.get("publication_sequence_number") or 0
-                    if seq and last_seq and seq > last_seq + 1:
-                        gaps += seq - last_seq - 1
+                    gap = seq - last_seq - 1 if seq and last_seq and seq > last_seq + 1 else 0
                     last_seq = seq
-                    batch.append((info.get("received_timestamp") or time_ns(), order, topic, data))
+                    batch.append((info.get("received_timestamp") or time_ns(), order, topic, data, gap))
                     order += 1
                     taken += 1
             if taken:
                 self._last_seq[topic] = last_seq
-                if gaps:
-                    self.sequence_gaps[topic] += gaps
                 if topic not in self._declared:
                     self._declare(spec)
         if batch:
-            batch.sort()
-            self.recorder.put_batch([(topic, t, data) for t, _, topic, data in batch])
+            batch.sort(key=lambda item: (item[0], item[1]))
+            self.recorder.put_batch([(topic, t, data, gap) for t, _, topic, data, gap in batch])
         else:
             self.recorder.poll()
         return len(batch)
@@ -186,7 +210,52 @@ class RecorderNode(Node):
 
     def _on_ready(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = self.is_ready()
+        response.message += " " + self.counts_text()
         return response
+
+    def flush(self, timeout_s: float = 10.0) -> tuple[bool, dict[str, int]]:
+        """Take what the middleware holds, write it, close the open part if it holds an iteration
+        report; then (done, counts) where counts say what metadata.yaml lists (see `COUNT_KEYS`)."""
+        if self._closed:
+            return self.recorder.error is None, self.counts()
+        self._drain()
+        done = self.recorder.flush(timeout_s)
+        return done, self.counts()
+
+    def _on_flush(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """`/etilc_recorder/flush`: success = the bag lists every report received so far; message =
+        the counts as `key=value` (`parse_counts`). Call it at the end of a trial until
+        `last_report_k` is the final k (the report may reach the recorder after the launcher)."""
+        response.success, _ = self.flush()
+        response.message = self.counts_text()
+        if self.recorder.error is not None:
+            response.message += f" error={self.recorder.error!r}"
+        return response
+
+    def counts(self) -> dict[str, int]:
+        values = self.recorder.stats.as_dict()
+        values["queued"] = self.recorder.queued
+        return {k: int(values[k]) for k in COUNT_KEYS}
+
+    def counts_text(self) -> str:
+        return " ".join(f"{k}={v}" for k, v in self.counts().items())
+
+    def publish_diagnostics(self) -> None:
+        """The heartbeat: every 0.5 s, the counts (`COUNT_KEYS`, plus state, bag, storage); level
+        WARN once something was lost, ERROR when the writer failed."""
+        stats = self.recorder.stats
+        failed = self.recorder.error is not None
+        state = "failed" if failed else ("closed" if self._closed else "recording")
+        values: dict[str, object] = {"state": state, **self.counts(), "last_split_ms": round(stats.last_split_ms, 3),
+                                     "bag": str(self.out), "storage": self._storage}
+        text = (f"{state} {self.out}: {stats.reports} reports (last k={stats.last_report_k}) in {stats.parts} parts, "
+                f"{stats.lost} lost")
+        msg = node_diagnostics(names.RECORDER_NODE, time.time_ns(), text, values, RejectionCounter())
+        msg.status[0].level = bytes([2 if failed else 1 if stats.lost else 0])
+        try:
+            self._diag_pub.publish(msg)
+        except Exception:  # noqa: BLE001 - after a ROS shutdown the heartbeat simply stops
+            pass
 
     def _declare(self, spec: TopicSpec) -> None:
         """Fix the topic's offered QoS for the whole bag: the publishers' own, from the graph."""
@@ -199,9 +268,12 @@ class RecorderNode(Node):
 
     @property
     def stats(self) -> dict[str, int]:
-        s = self.recorder.stats
-        return {"received": s.received, "written": s.written, "parts": s.parts, "max_queue": s.max_queue,
-                "sequence_gaps": sum(self.sequence_gaps.values())}
+        return self.counts()
+
+    @property
+    def sequence_gaps(self) -> dict[str, int]:
+        """Publications missed per topic (gaps in the publishers' sequence numbers)."""
+        return {s.name: self.recorder.stats.gaps_by_topic.get(s.name, 0) for s in self.specs}
 
     def split(self) -> None:
         """Close the current part now (e.g. before a pause)."""
@@ -217,11 +289,14 @@ class RecorderNode(Node):
             self.get_logger().error(f"last poll failed: {err!r}")
         finally:
             self._closed = True
-            self.recorder.stop()
-            for _, sub in self._subs:
-                self.destroy_subscription(sub)
-            self._subs = []
-            self.destroy_service(self._ready_srv)
+            try:
+                self.recorder.stop()
+            finally:
+                for _, sub in self._subs:
+                    self.destroy_subscription(sub)
+                self._subs = []
+                self.destroy_service(self._ready_srv)
+                self.destroy_service(self._flush_srv)
 
     def destroy_node(self) -> None:
         try:
@@ -233,7 +308,10 @@ class RecorderNode(Node):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m etilc_ros.nodes.recorder", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", "-o", required=True, metavar="DIR", help="bag directory to create (must not exist)")
+    target = parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("--out", "-o", metavar="DIR", help="bag directory to create (must not exist)")
+    target.add_argument("--recover", metavar="DIR",
+                        help="list the closed parts a killed recorder left unlisted, remove its temp files, exit")
     parser.add_argument("--storage", "-s", choices=tuple(STORAGES), default="mcap", help="storage plugin (default mcap)")
     parser.add_argument("--topic", "-t", action="append", dest="topics", metavar="NAME[:pkg/msg/Type]",
                         help="topic to record; repeat (default: the etilc topics)")
@@ -245,11 +323,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Signals:
+    """SIGINT/SIGTERM as requests to stop, however often they come: the first ends the spin, the
+    rest are counted while the bag closes (a terminal's Ctrl-C reaches every process of the group,
+    and a launcher then signals its children again; a second KeyboardInterrupt inside the close
+    would lose the open part)."""
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self._old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.received.append(signum)
+
+    @property
+    def stop(self) -> bool:
+        return bool(self.received)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args = rclpy.utilities.remove_ros_args(["recorder", *argv])[1:]
     args = build_parser().parse_args(ros_args)
-    rclpy.init(args=["recorder", *argv])
+    if args.recover:
+        try:
+            print(f"etilc_recorder: recovered {recover_bag(args.recover, fsync=not args.no_fsync)}", flush=True)
+        except RecorderError as err:
+            print(f"ERROR: {err}", file=sys.stderr)
+            return 1
+        return 0
+    signals = _Signals()  # before rclpy: its own handlers would raise inside the close
+    rclpy.init(args=["recorder", *argv], signal_handler_options=SignalHandlerOptions.NO)
     node: RecorderNode | None = None
     status = 0
     try:
@@ -260,7 +364,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{READY_LINE} {node.out}", flush=True)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while not signals.stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)  # the 10 ms poll timer wakes it; a signal is seen within 10 ms
     except RecorderError as err:
         print(f"ERROR: {err}", file=sys.stderr)
         status = 1
@@ -272,12 +377,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if node is not None:
             try:
                 node.close()
-                stats = node.stats
-                print(f"etilc_recorder: closed {node.out}: {stats['written']} messages in {stats['parts']} parts, "
-                      f"max queue {stats['max_queue']}, sequence gaps {stats['sequence_gaps']}", flush=True)
-            except Exception as err:
+            except Exception as err:  # noqa: BLE001 - reported; the closed parts are in the bag
                 print(f"ERROR: closing the bag failed: {err}", file=sys.stderr)
                 status = 1
+            counts = node.counts()
+            print(f"{CLOSED_LINE} {node.out}: {node.counts_text()}; {counts['committed']} messages and "
+                  f"{counts['reports']} reports (last k={counts['last_report_k']}) in {counts['parts']} parts, "
+                  f"lost {counts['lost']} (sequence gaps {counts['sequence_gaps']}), max queue {counts['max_queue']}",
+                  flush=True)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
