@@ -31,6 +31,7 @@ from etilc_msgs_py.qos import LOOP_QOS
 from etilc_ros.recording import BagRecorder, RecorderError, SplitBagWriter, jazzy_typestore
 from etilc_ros.recording.bag import FAULT_ENV, RECORDING_DIR, SPLIT_STEPS, recover_bag
 from etilc_ros.recording.core import PART_STATS_TOPIC
+from etilc_ros.nodes.recorder import CLOSED_LINE, parse_counts
 from etilc_ros.recording.synthetic import iteration_samples, report_values
 
 REPO = Path(__file__).resolve().parents[1]
@@ -96,10 +97,10 @@ def ros_env() -> dict[str, str]:
 class Proc:
     """A child process whose output lines are collected by a thread."""
 
-    def __init__(self, argv: list[str], env: dict[str, str]) -> None:
+    def __init__(self, argv: list[str], env: dict[str, str], new_session: bool = False) -> None:
         self.argv = argv
         self.popen = subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                      text=True)
+                                      text=True, start_new_session=new_session)
         self.lines: list[str] = []
         self._queue: queue.Queue[str] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -153,8 +154,9 @@ def procs() -> Iterator[list[Proc]]:
         p.end()
 
 
-def start_recorder(procs: list[Proc], env: dict[str, str], bag: Path, storage: str) -> Proc:
-    rec = Proc([sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", str(bag), "--storage", storage], env)
+def start_recorder(procs: list[Proc], env: dict[str, str], bag: Path, storage: str, new_session: bool = False) -> Proc:
+    rec = Proc([sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", str(bag), "--storage", storage], env,
+               new_session)
     procs.append(rec)
     rec.wait_for_line("etilc_recorder: recording", 30.0)
     return rec
@@ -538,6 +540,56 @@ def test_recorder_killed_mid_iteration_keeps_every_completed_iteration(
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize(("storage", "how"), [("mcap", "ctrl-c"), ("sqlite3", "ctrl-c"), ("sqlite3", "sigterm")])
+def test_signals_close_the_bag_without_a_traceback(tmp_path: Path, procs: list[Proc], storage: str, how: str) -> None:
+    """Ctrl-C in a terminal: SIGINT to the recorder's whole process group, and the launcher's own SIGINT
+    right after (the second used to raise KeyboardInterrupt inside the close and lose the open part);
+    or SIGTERM twice. The bag closes with the half iteration in progress, exit 0, no traceback."""
+    env = ros_env()
+    bag = tmp_path / "run"
+    rec = start_recorder(procs, env, bag, storage, new_session=True)  # its own group, as a terminal's job
+    pub = start_synthetic(procs, env, "--hold")
+    pub.wait_for_line("holding after", 60.0)
+    wait_for_parts(bag, 2, 20.0)
+    time.sleep(0.5)  # the third iteration's first half is in the open part
+    if how == "ctrl-c":
+        os.killpg(rec.popen.pid, signal.SIGINT)
+        time.sleep(0.005)
+        rec.signal(signal.SIGINT)
+    else:
+        rec.signal(signal.SIGTERM)
+        rec.signal(signal.SIGTERM)
+    assert rec.wait(30.0) == 0, rec.output
+    assert "Traceback" not in rec.output and "Error" not in rec.output, rec.output
+    assert not (bag / RECORDING_DIR).exists() and list(bag.rglob("*.tmp")) == []
+    assert read_counts(bag) == {names.JOINT_STATES: 1250, names.EFFORT_COMMAND: 1250, names.ITERATION_REPORT: 2,
+                                PART_STATS_TOPIC: 3}
+    closing = next(line for line in rec.lines if line.startswith(CLOSED_LINE))
+    counts = parse_counts(closing)
+    assert (counts["reports"], counts["last_report_k"], counts["parts"], counts["lost"]) == (2, 1, 3, 0), closing
+
+
+@pytest.mark.ros
+def test_recorder_killed_inside_a_split_and_recovered(tmp_path: Path, procs: list[Proc]) -> None:
+    """The real recorder SIGKILLed after iteration 1's file was moved into the bag, before metadata.yaml
+    listed it (FAULT_ENV); `--recover` lists it."""
+    env = {**ros_env(), FAULT_ENV: "moved@1"}
+    bag = tmp_path / "run"
+    rec = start_recorder(procs, env, bag, "sqlite3")
+    start_synthetic(procs, env, "--hold")
+    assert rec.wait(60.0) == -signal.SIGKILL, rec.output
+    assert len(metadata(bag)["relative_file_paths"]) == 1 and (bag / "run_1.db3").exists()
+    assert list(bag.glob("*.tmp")) == []
+    result = subprocess.run([sys.executable, "-m", "etilc_ros.nodes.recorder", "--recover", str(bag)], cwd=REPO,
+                            env=env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == f"etilc_recorder: recovered {bag}: listed 1 more part(s) (run_1.db3)"
+    assert read_counts(bag) == {names.JOINT_STATES: 1000, names.EFFORT_COMMAND: 1000, names.ITERATION_REPORT: 2,
+                                PART_STATS_TOPIC: 2}
+    assert not (bag / RECORDING_DIR).exists() or list((bag / RECORDING_DIR).iterdir()) == []
+
+
+@pytest.mark.ros
 def test_recorder_refuses_to_overwrite_a_bag(tmp_path: Path) -> None:
     bag = tmp_path / "old"
     bag.mkdir()
@@ -551,7 +603,8 @@ def test_recorder_refuses_to_overwrite_a_bag(tmp_path: Path) -> None:
 
 @pytest.mark.ros
 def test_recorder_node_in_process_with_ready_check(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The class, as an in-process launcher would use it: spun with another node, ready when matched."""
+    """The class, as an in-process launcher would use it: spun with another node, ready when matched,
+    watched on /diagnostics, asked through its flush service whether it holds the last report."""
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     import rclpy
     from rclpy.context import Context
@@ -560,9 +613,12 @@ def test_recorder_node_in_process_with_ready_check(tmp_path: Path, monkeypatch: 
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
 
-    from etilc_msgs_py.convert import effort_command, joint_state, status
-    from etilc_msgs_py.qos import LOOP_QOS, REPORT_QOS
-    from etilc_ros.nodes.recorder import RecorderNode
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
+
+    from etilc_msgs_py.convert import effort_command, joint_state, status, status_values
+    from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
+    from etilc_ros.nodes.recorder import FLUSH_SERVICE, RecorderNode, parse_counts
 
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
@@ -589,10 +645,36 @@ def test_recorder_node_in_process_with_ready_check(tmp_path: Path, monkeypatch: 
                 commands.publish(effort_command(stamp, joints, np.array([i, k], float)))
                 time.sleep(0.0005)
             reports.publish(status("etilc_trial_manager", f"iteration {k}", {"k": k, "J": 0.5**k}))
+        # the launcher's question at the end: "do you hold the report of iteration 1?" (the flush
+        # service, until last_report_k says so), and the heartbeat it watches meanwhile
+        heartbeats: list[dict[str, str]] = []
+        source.create_subscription(DiagnosticArray, names.DIAGNOSTICS,
+                                   lambda msg: heartbeats.extend(status_values(s) for s in msg.status
+                                                                 if s.name == names.RECORDER_NODE), DIAGNOSTICS_QOS)
+        flush = source.create_client(Trigger, FLUSH_SERVICE)
+        assert flush.wait_for_service(timeout_sec=10.0)
         deadline = time.monotonic() + 20.0
-        while recorder.stats["received"] < 802:
-            assert time.monotonic() < deadline, recorder.stats
+        while True:
+            future = flush.call_async(Trigger.Request())
+            while not future.done():
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+            answer = future.result()
+            counts = parse_counts(answer.message)
+            if counts["last_report_k"] == 1:
+                break
+            assert time.monotonic() < deadline, answer.message
             time.sleep(0.05)
+        assert answer.success
+        # both iterations listed in metadata.yaml when the answer says so: no split grace to wait for
+        assert len(metadata(tmp_path / "bag")["relative_file_paths"]) == 2
+        assert (counts["reports"], counts["parts"], counts["lost"], counts["committed"]) == (2, 2, 0, 802)
+        while not any(h.get("reports") == "2" for h in heartbeats):
+            assert time.monotonic() < deadline, heartbeats[-1:]
+            time.sleep(0.05)
+        beat = next(h for h in heartbeats if h.get("reports") == "2")
+        assert (beat["state"], beat["last_report_k"], beat["lost"], beat["storage"]) == ("recording", "1", "0", "sqlite3")
+        assert parse_counts(recorder.is_ready()[1] + " " + recorder.counts_text())["reports"] == 2
         recorder.close()  # from this thread, while the executor spins: safe
         assert recorder.stats["sequence_gaps"] == 0
     finally:

@@ -381,10 +381,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"ERROR: closing the bag failed: {err}", file=sys.stderr)
                 status = 1
             counts = node.counts()
-            print(f"{CLOSED_LINE} {node.out}: {node.counts_text()}; {counts['committed']} messages and "
-                  f"{counts['reports']} reports (last k={counts['last_report_k']}) in {counts['parts']} parts, "
-                  f"lost {counts['lost']} (sequence gaps {counts['sequence_gaps']}), max queue {counts['max_queue']}",
-                  flush=True)
+            print(f"{CLOSED_LINE} {node.out}: {counts['committed']} messages and {counts['reports']} reports "
+                  f"(last k={counts['last_report_k']}) in {counts['parts']} parts, lost {counts['lost']} (sequence "
+                  f"gaps {counts['sequence_gaps']}), max queue {counts['max_queue']} [{node.counts_text()}]", flush=True)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
