@@ -12,7 +12,10 @@
   fraction no worse than without), `--compare-pairs` times in alternating order, with the
   median of the pairs' ratios;
 - stack (`--stack`): `etilc launch --mode lockstep|realtime --record DIR`, then per iteration
-  the commanded samples against the states in the bag, and the time `etilc report` takes.
+  the commanded samples against the states in the bag, and the time `etilc report` takes;
+- signals (`--signal-trials N`): the recorder with one full iteration and half of the next in
+  its open part, then SIGINT twice, `--signal-gap-ms` apart (a terminal's Ctrl-C to the process
+  group, then the launcher's own): messages lost, exit statuses, tracebacks, `.tmp` files left.
 
 Each run gets its own ROS_DOMAIN_ID and stays on this host. The machine is shared and noisy:
 quote medians. Run: `.venv/bin/python bench/record.py [--rates 1000 2000 3000 5000]
@@ -111,6 +114,37 @@ def synthetic_run(rate: int, seconds: float, storage: str) -> dict[str, float]:
         "cpu_us_per_msg": (cpu1 - cpu0) / max(recorded, 1) * 1e6,
         "cpu_share": (cpu1 - cpu0) / (2 * samples / rate + 1.0),
     }
+
+
+def signal_run(storage: str, gap_s: float, samples: int = 8000) -> dict[str, object]:
+    """One recorder closed by two SIGINTs `gap_s` apart while its open part holds half an iteration."""
+    domain = random.randrange(100, 200)
+    env = env_for(domain)
+    published = 2 * samples + 2 * (samples // 2) + 1  # states + commands, and the one report
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        rec = subprocess.Popen([sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", str(bag), "--storage", storage],
+                               cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        pub = None
+        try:
+            wait_line(rec, "etilc_recorder: recording", 30.0)
+            pub = subprocess.Popen([sys.executable, "-m", "etilc_ros.recording.synthetic", "--iterations", "2",
+                                    "--samples", str(samples), "--rate", "2000", "--hold"], cwd=REPO, env=env,
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            wait_line(pub, "holding after", 60.0)
+            time.sleep(0.5)
+            os.kill(rec.pid, signal.SIGINT)
+            time.sleep(gap_s)
+            out = end(rec, signal.SIGINT)
+        finally:
+            if pub is not None:
+                end(pub, signal.SIGKILL)
+            end(rec, signal.SIGKILL)
+        with Reader(bag) as reader:
+            got = sum(c.msgcount for c in reader.connections
+                      if c.topic in (names.JOINT_STATES, names.EFFORT_COMMAND, names.ITERATION_REPORT))
+        return {"lost": published - got, "published": published, "rc": rec.returncode, "traceback": "Traceback" in out,
+                "tmp": any(p.name.endswith(".tmp") for p in bag.rglob("*"))}
 
 
 def stack_run(mode: str, iterations: int) -> None:
@@ -226,7 +260,21 @@ def main() -> None:
                         help="realtime run without and with recording (0: skip)")
     parser.add_argument("--compare-pairs", type=int, default=3,
                         help="how many without/with pairs the comparison runs (median of their ratios)")
+    parser.add_argument("--signal-trials", type=int, default=0,
+                        help="only this: the recorder closed by a double SIGINT, N trials per storage")
+    parser.add_argument("--signal-gap-ms", type=float, default=10.0, help="time between the two SIGINTs")
     args = parser.parse_args()
+    if args.signal_trials:
+        print(f"recorder closed by SIGINT twice, {args.signal_gap_ms:g} ms apart, open part = half an iteration "
+              f"(load {os.getloadavg()[0]:.2f})")
+        for storage in ("mcap", "sqlite3"):
+            runs = [signal_run(storage, args.signal_gap_ms / 1e3) for _ in range(args.signal_trials)]
+            lost, total = sum(r["lost"] for r in runs), sum(r["published"] for r in runs)  # type: ignore[misc]
+            print(f"  {storage:8s} lost {lost} of {total} messages ({100 * lost / total:.1f} %), per trial "
+                  f"{[r['lost'] for r in runs]}; exit statuses {[r['rc'] for r in runs]}, "
+                  f"tracebacks {sum(bool(r['traceback']) for r in runs)}, .tmp left {sum(bool(r['tmp']) for r in runs)}",
+                  flush=True)
+        return  # the signal trials alone
     if args.compare_iterations:
         realtime_compare(args.compare_iterations, args.compare_pairs)
 
