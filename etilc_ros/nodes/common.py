@@ -15,6 +15,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from etilc_ros.laws.errors import LawError
 from etilc_ros.params import ConfigError, ParamSpec, ParamValue
 
 DIAGNOSTICS_PERIOD_S = 0.5  # /diagnostics: rejection counters and liveness, per node
@@ -174,7 +175,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
-    except ConfigError as err:
+    except (ConfigError, LawError) as err:  # a bad value, a checkpoint that is not one: one line
         print(f"ERROR: {err}", file=sys.stderr)
         return 1
     finally:
