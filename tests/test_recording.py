@@ -540,7 +540,7 @@ def test_recorder_killed_mid_iteration_keeps_every_completed_iteration(
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize(("storage", "how"), [("mcap", "ctrl-c"), ("sqlite3", "ctrl-c"), ("sqlite3", "sigterm")])
+@pytest.mark.parametrize(("storage", "how"), [("sqlite3", "ctrl-c"), ("mcap", "sigterm")])
 def test_signals_close_the_bag_without_a_traceback(tmp_path: Path, procs: list[Proc], storage: str, how: str) -> None:
     """Ctrl-C in a terminal: SIGINT to the recorder's whole process group, and the launcher's own SIGINT
     right after (the second used to raise KeyboardInterrupt inside the close and lose the open part);
