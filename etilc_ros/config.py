@@ -43,7 +43,65 @@ from etilc_ros.params import (
     validate_section,
 )
 from etilc_sim import IntegratorConfig, PayloadProfile, TwoLinkArm, TwoLinkGeometry
+from etilc_sim.chain import JointLimits, SerialChain
+from etilc_sim.errors import ModelError
+from etilc_sim.serial_arm import ChainPayload, ChainRegressorModel, SerialChainArm, gravity_vector
 from etilc_sim.simulation import InitialStateDistribution, SinusoidalDisturbance
+from etilc_sim.urdf import chain_from_urdf_file, chain_from_urdf_text, resolve_urdf_path
+
+
+@dataclass(frozen=True)
+class UrdfSource:
+    """`robot.model: urdf`: where the chain comes from (a file, or robot_description text) and its ends."""
+
+    path: str
+    description: str
+    base_link: str
+    tip_link: str
+
+    def load(self, joint_names: Sequence[str]) -> SerialChain:
+        """The chain, its moving joints checked against `joint_names`; a bad URDF is a `ConfigError`."""
+        try:
+            if self.description:
+                return chain_from_urdf_text(self.description, self.base_link, self.tip_link, joint_names)
+            return chain_from_urdf_file(resolve_urdf_path(self.path), self.base_link, self.tip_link, joint_names)
+        except ModelError as err:
+            raise ConfigError(f"{SHARED}: {err}") from err
+
+
+@dataclass(frozen=True)
+class HomingConfig:
+    """arm.reset: homing: a joint-space PD move to `home_q_rad`, effort clipped per joint."""
+
+    home_q_rad: tuple[float, ...]
+    kp: float = 100.0
+    kd: float = 20.0
+    max_effort_nm: float = 20.0
+    tolerance_rad: float = 0.01
+    tolerance_radps: float = 0.02
+    timeout_s: float = 10.0
+
+
+@dataclass(frozen=True)
+class ArmConfig:
+    """What the stack needs from the arm, and how it gets it (docs/architecture.md, "The arm contract")."""
+
+    driver: str = "sim"  # sim | external
+    reset: str = "sim"  # sim | trigger | homing
+    reset_service: str = ""
+    homing: HomingConfig | None = None
+    state_topic: str = "/joint_states"
+    command_topic: str = "/etilc/effort_command"
+    command_stamped: bool = True
+    command_reliable: bool = False
+
+
+@dataclass(frozen=True)
+class EffortLimits:
+    """`limits.*`: |tau_i| <= effort_nm[i], and |tau_i - tau_i,prev| <= rate_nm_per_s dt."""
+
+    effort_nm: tuple[float, ...]
+    rate_nm_per_s: float = 1.0e5
 
 
 @dataclass(frozen=True)
@@ -53,14 +111,19 @@ class SharedConfig:
     t_eps_s: float
     geometry: TwoLinkGeometry
     reference: CosineReference
-    command_stamped: bool = True
-    command_topic: str = "/etilc/effort_command"
     max_tau_nm: float = 1.0e4
+    arm: ArmConfig = field(default_factory=ArmConfig)
+    limits: EffortLimits = field(default_factory=lambda: EffortLimits(PAPER_EFFORT_LIMITS_NM))
+    max_bad_samples: int = 20
+    max_retries: int = 3
+    robot_model: str = "two_link"
+    urdf: UrdfSource | None = None  # robot_model urdf: the plant's source; the controller uses `geometry` only
+    joint_limits: tuple[JointLimits, ...] = ()  # robot_model urdf: from the URDF
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    arm: TwoLinkArm
+    arm: TwoLinkArm | SerialChainArm
     integrator: IntegratorConfig
     initial_state: InitialStateDistribution
     disturbance: SinusoidalDisturbance
@@ -120,7 +183,8 @@ def _n(values: dict[str, ParamValue], key: str, n: int, section: str) -> tuple[f
 def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
     names = tuple(str(x) for x in values["joint_names"])  # type: ignore[union-attr]
     n = len(names)
-    if n != 2:
+    robot_model = str(values["robot.model"])
+    if robot_model == "two_link" and n != 2:
         raise ConfigError(f"{SHARED}: joint_names must name 2 joints for the two-link arm, got {n}")
     if len(set(names)) != n:
         raise ConfigError(f"{SHARED}: joint_names must be unique, got {list(names)}")
@@ -132,34 +196,126 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
         grid = TrialGrid(period_s=period, dt_s=float(values["trial.dt_s"]))  # type: ignore[arg-type]
     except ValueError as err:
         raise ConfigError(f"{SHARED}: {err}") from err
-    lengths = _n(values, "robot.link_lengths_m", n, SHARED)
-    geometry = TwoLinkGeometry(l1_m=lengths[0], l2_m=lengths[1], gravity_mps2=float(values["robot.gravity_mps2"]))  # type: ignore[arg-type]
+    gravity = float(values["robot.gravity_mps2"])  # type: ignore[arg-type]
+    geometry: TwoLinkGeometry | ChainRegressorModel
+    urdf, limits = None, ()
+    if robot_model == "two_link":
+        lengths = _n(values, "robot.link_lengths_m", n, SHARED)
+        geometry = TwoLinkGeometry(l1_m=lengths[0], l2_m=lengths[1], gravity_mps2=gravity)
+    else:
+        urdf = _urdf_source(values)
+        chain = urdf.load(names)
+        geometry = ChainRegressorModel(chain.kinematics, gravity_vector(gravity))  # kinematics only
+        limits = chain.limits
+    offset = _n(values, "reference.offset_rad", n, SHARED)
     reference = CosineReference(
         amplitude_rad=_n(values, "reference.amplitude_rad", n, SHARED),
         angular_rate_radps=_n(values, "reference.angular_rate_radps", n, SHARED),
+        offset_rad=offset if any(offset) else (),
     )
+    _check_reference_within_limits(reference, names, limits)
     return SharedConfig(
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
-        command_stamped=bool(values["command.stamped"]), command_topic=str(values["command.topic"]),
         max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
+        arm=build_arm(values, n),
+        limits=EffortLimits(_effort_limits(values, n, limits), float(values["limits.effort_rate_nm_per_s"])),  # type: ignore[arg-type]
+        max_bad_samples=int(values["trial.max_bad_samples"]),  # type: ignore[arg-type]
+        max_retries=int(values["trial.max_retries"]),  # type: ignore[arg-type]
+        robot_model=robot_model, urdf=urdf, joint_limits=limits,
     )
+
+
+PAPER_EFFORT_LIMITS_NM = (80.0, 12.0)  # about 2.6x and 3x the joint peaks of the paper's run
+
+
+def _effort_limits(values: dict[str, ParamValue], n: int, joint_limits: Sequence[JointLimits]) -> tuple[float, ...]:
+    """`limits.effort_nm`, or when it is not set: the URDF's effort limits, else the paper arm's."""
+    if values["limits.effort_nm"]:
+        return _n(values, "limits.effort_nm", n, SHARED)
+    if joint_limits:
+        return tuple(limit.effort_nm for limit in joint_limits)
+    if n == len(PAPER_EFFORT_LIMITS_NM):
+        return PAPER_EFFORT_LIMITS_NM
+    raise ConfigError(f"{SHARED}: limits.effort_nm must give {n} effort limits (N m), one per joint")
+
+
+def build_arm(values: dict[str, ParamValue], n: int) -> ArmConfig:
+    """The arm contract's settings, checked against each other (each message names the key)."""
+    driver, reset, service = str(values["arm.driver"]), str(values["arm.reset"]), str(values["arm.reset_service"])
+    stamped = bool(values["command.stamped"])
+    reliable = values["command.reliable"]
+    if reset == "sim" and driver != "sim":
+        raise ConfigError(f"{SHARED}: arm.reset: sim resets through the simulator; with arm.driver: {driver} "
+                          f"use arm.reset: trigger (a driver's home service) or homing")
+    if reset == "trigger" and not service:
+        raise ConfigError(f"{SHARED}: arm.reset: trigger needs arm.reset_service, the std_srvs/Trigger that homes the arm")
+    homing = None
+    if reset == "homing":
+        if driver == "sim":
+            raise ConfigError(f"{SHARED}: arm.reset: homing needs an arm that follows commands between iterations; "
+                              f"the simulator holds its arm there (use arm.reset: sim)")
+        home = _n(values, "arm.home_q_rad", n, SHARED)
+        f = lambda key: float(values[key])  # type: ignore[arg-type]  # noqa: E731
+        homing = HomingConfig(home_q_rad=home, kp=f("arm.homing.kp"), kd=f("arm.homing.kd"),
+                              max_effort_nm=f("arm.homing.max_effort_nm"), tolerance_rad=f("arm.homing.tolerance_rad"),
+                              tolerance_radps=f("arm.homing.tolerance_radps"), timeout_s=f("arm.homing.timeout_s"))
+    return ArmConfig(
+        driver=driver, reset=reset, reset_service=service, homing=homing, state_topic=str(values["state.topic"]),
+        command_topic=str(values["command.topic"]), command_stamped=stamped,
+        command_reliable=(not stamped) if reliable is None else bool(reliable),
+    )
+
+
+def _urdf_source(values: dict[str, ParamValue]) -> UrdfSource:
+    source = UrdfSource(path=str(values["robot.urdf_path"]), description=str(values["robot.description"]),
+                        base_link=str(values["robot.base_link"]), tip_link=str(values["robot.tip_link"]))
+    if not (source.path or source.description):
+        raise ConfigError(f"{SHARED}: robot.model urdf needs robot.urdf_path or robot.description")
+    for key, value in (("robot.base_link", source.base_link), ("robot.tip_link", source.tip_link)):
+        if not value:
+            raise ConfigError(f"{SHARED}: robot.model urdf needs {key}")
+    return source
+
+
+def _check_reference_within_limits(
+    reference: CosineReference, names: Sequence[str], limits: Sequence[JointLimits]
+) -> None:
+    """q_d must stay inside each joint's URDF position limits and its speed below the velocity limit."""
+    for name, lim, a, w, offset in zip(names, limits, reference.amplitude_rad, reference.angular_rate_radps,
+                                       reference.offset_rad or (0.0,) * len(names)):
+        low, high = offset - abs(a), offset + abs(a)
+        if low < lim.lower_rad or high > lim.upper_rad:
+            raise ConfigError(f"{SHARED}: the reference of joint {name} spans [{low:g}, {high:g}] rad, outside its limits "
+                              f"[{lim.lower_rad:g}, {lim.upper_rad:g}] (reference.offset_rad, reference.amplitude_rad)")
+        if abs(a * w) > lim.velocity_radps:
+            raise ConfigError(f"{SHARED}: the reference of joint {name} reaches {abs(a * w):g} rad/s, above its velocity "
+                              f"limit {lim.velocity_radps:g} (reference.amplitude_rad, reference.angular_rate_radps)")
 
 
 def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
     n = len(shared.joint_names)
-    arm = TwoLinkArm(
-        geometry=shared.geometry,
-        p1=float(values["plant.p1"]),  # type: ignore[arg-type]
-        p2=float(values["plant.p2"]),  # type: ignore[arg-type]
-        p3=float(values["plant.p3"]),  # type: ignore[arg-type]
-        payload=PayloadProfile(
-            mass0_kg=float(values["payload.mass0_kg"]),  # type: ignore[arg-type]
-            rate_kgps=float(values["payload.rate_kgps"]),  # type: ignore[arg-type]
-            radius_m=float(values["payload.radius_m"]),  # type: ignore[arg-type]
-        ),
+    profile = PayloadProfile(
+        mass0_kg=float(values["payload.mass0_kg"]),  # type: ignore[arg-type]
+        rate_kgps=float(values["payload.rate_kgps"]),  # type: ignore[arg-type]
+        radius_m=float(values["payload.radius_m"]),  # type: ignore[arg-type]
     )
-    if arm.payload.mass(shared.grid.period_s) < 0.0:
+    if profile.mass(shared.grid.period_s) < 0.0:
         raise ConfigError(f"{SIM}: payload.rate_kgps makes the payload mass negative before T")
+    arm: TwoLinkArm | SerialChainArm
+    if isinstance(shared.geometry, TwoLinkGeometry):
+        arm = TwoLinkArm(
+            geometry=shared.geometry,
+            p1=float(values["plant.p1"]),  # type: ignore[arg-type]
+            p2=float(values["plant.p2"]),  # type: ignore[arg-type]
+            p3=float(values["plant.p3"]),  # type: ignore[arg-type]
+            payload=profile,
+        )
+    else:
+        assert shared.urdf is not None
+        com = _n(values, "payload.com_m", 3, SIM)
+        arm = SerialChainArm(shared.urdf.load(shared.joint_names), ChainPayload(profile, (com[0], com[1], com[2])),
+                             shared.geometry.gravity, armature_kgm2=_n(values, "plant.armature_kgm2", n, SIM))
+        _check_initial_state_within_limits(values, shared)
     return SimConfig(
         arm=arm,
         integrator=IntegratorConfig(dt_s=shared.grid.dt_s, substeps=int(values["integrator.substeps"])),  # type: ignore[arg-type]
@@ -176,6 +332,15 @@ def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
         mode=str(values["mode"]),
         watchdog_timeout_s=float(values["watchdog_timeout_s"]),  # type: ignore[arg-type]
     )
+
+
+def _check_initial_state_within_limits(values: dict[str, ParamValue], shared: SharedConfig) -> None:
+    n = len(shared.joint_names)
+    base, spread = _n(values, "initial_state.q_base_rad", n, SIM), _n(values, "initial_state.q_spread_rad", n, SIM)
+    for name, lim, b, r in zip(shared.joint_names, shared.joint_limits, base, spread):
+        if b < lim.lower_rad or b + r > lim.upper_rad:
+            raise ConfigError(f"{SIM}: initial positions of joint {name} span [{b:g}, {b + r:g}] rad, outside its limits "
+                              f"[{lim.lower_rad:g}, {lim.upper_rad:g}] (initial_state.q_base_rad, initial_state.q_spread_rad)")
 
 
 def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> ControllerConfig:
@@ -222,6 +387,8 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
     if name == "ptype":
         return PTypeLaw(n_joints=len(shared.joint_names), gains=controller.ptype, **common)
     if name == "rectified":
+        if not isinstance(shared.geometry, TwoLinkGeometry):
+            raise ConfigError(f"{CONTROLLER}: law rectified needs the lumped regressor (55) of robot.model two_link")
         return RectifiedLaw(model=shared.geometry, gains=controller.rectified, **common)
     if name == "robust":
         return RobustLaw(model=shared.geometry, gains=controller.gains, robust=controller.robust, **common)
@@ -260,11 +427,11 @@ _INT64 = 2**63
 
 
 class _Plain(str):
-    """An unquoted YAML scalar, still to be typed the way rcl types it."""
+    """An unquoted YAML scalar (plain or block), still to be typed the way rcl types it."""
 
 
 class _RosParameterLoader(yaml.SafeLoader):
-    """PyYAML's safe loader with no implicit typing: every plain scalar comes out as `_Plain`."""
+    """PyYAML's safe loader with no implicit typing: every unquoted scalar comes out as `_Plain`."""
 
 
 _RosParameterLoader.yaml_implicit_resolvers = {}
@@ -272,7 +439,7 @@ _RosParameterLoader.yaml_implicit_resolvers = {}
 
 def _construct_str(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> str:
     value = loader.construct_scalar(node)
-    return _Plain(value) if node.style is None else str(value)
+    return str(value) if node.style in ("'", '"') else _Plain(value)  # rcl: only quotes make a string
 
 
 _RosParameterLoader.add_constructor("tag:yaml.org,2002:str", _construct_str)
@@ -367,7 +534,8 @@ def node_parameter_document(config: ExperimentConfig, extra: dict[str, dict[str,
     """
     doc: dict[str, Any] = {}
     for section, values in config.raw.items():
-        params = _nest(dict(values))
+        # unset values (None, []) are left out: a parameter file cannot type them, the node's default is the same
+        params = _nest({k: v for k, v in values.items() if v is not None and v != []})
         params.update((extra or {}).get(section, {}))
         doc[section] = {"ros__parameters": params}
     for section, values in (extra or {}).items():
@@ -419,9 +587,13 @@ def config_from_sections(
         merged[name].update(values)
     raw = {name: validate_section(name, merged[name]) for name in TABLES}
     shared = build_shared(raw[SHARED])
+    sim = build_sim(raw[SIM], shared)
+    if shared.arm.driver == "external" and sim.mode == "lockstep":
+        raise ConfigError(f"{SIM}: mode lockstep steps the simulator; with arm.driver: external the arm runs on its "
+                          f"own clock (use mode realtime)")
     return ExperimentConfig(
         shared=shared,
-        sim=build_sim(raw[SIM], shared),
+        sim=sim,
         controller=build_controller(raw[CONTROLLER], shared),
         trial=build_trial(raw[TRIAL]),
         launcher=build_launcher(raw[LAUNCHER]),

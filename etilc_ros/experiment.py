@@ -51,7 +51,7 @@ class IterationResult:
     trace: Trace | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict[str, object]:
-        return {"k": self.k, "J": self.j, "max_abs_tau": self.max_abs_tau,
+        return {"k": self.k, "valid": True, "J": self.j, "max_abs_tau": self.max_abs_tau,
                 "q0": [float(v) for v in self.q0], "dq0": [float(v) for v in self.dq0]}
 
 
@@ -92,7 +92,8 @@ class OfflineExperiment:
         n = grid.n_ticks
         trace = None
         if keep_trace:
-            trace = Trace(grid.times(), np.empty((n + 1, 2)), np.empty((n + 1, 2)), np.empty((n + 1, 2)))
+            joints = self.sim.model.n_joints
+            trace = Trace(grid.times(), np.empty((n + 1, joints)), np.empty((n + 1, joints)), np.empty((n + 1, joints)))
         for j in range(n + 1):
             t = j * dt
             q, dq = self.sim.q.copy(), self.sim.dq.copy()

@@ -14,7 +14,7 @@ import numbers
 from dataclasses import dataclass
 from typing import Union
 
-ParamValue = Union[bool, int, float, str, list[float], list[int], list[str]]
+ParamValue = Union[bool, int, float, str, list[float], list[int], list[str], None]
 
 
 class ConfigError(ValueError):
@@ -60,13 +60,15 @@ class ParamSpec:
         converted: a string is never a number, a number never a string.
         """
         key = f"{where}: {self.name}"
+        if value is None and self.default is None:  # a parameter that may stay unset
+            return None  # type: ignore[return-value]
         if self.kind.endswith("[]"):
             element = self.kind[:-2]
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, array.array, _ndarray())):
                 raise ConfigError(f"{key} must be a list of {element}, got {_shown(value)}")
             items = list(value)  # type: ignore[call-overload]
-            if not items:
-                raise ConfigError(f"{key} must be a non-empty list of {element} (a ROS parameter file cannot type []) ")
+            if not items and self.default != []:  # [] only where it means "unset"
+                raise ConfigError(f"{key} must be a non-empty list of {element} (a ROS parameter file cannot type [])")
             if self.length is not None and len(items) != self.length:
                 raise ConfigError(f"{key} must have {self.length} elements, got {len(items)}")
             return [self._scalar(v, element, key) for v in items]  # type: ignore[return-value]
@@ -155,14 +157,52 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     _f("trial.dt_s", 0.001, "Sample period of the control loop (s)", 0.0, 0.1, low_open=True),
     # Its range (0, T) depends on trial.period_s: checked in etilc_ros.config.build_shared.
     _f("trial.t_eps_s", 0.6, "t_eps: end of the desired error trajectory, start of J_k (s); in (0, T)"),
+    ParamSpec("robot.model", "str", "two_link", "two_link: the paper's arm (robot.link_lengths_m, etilc_sim plant.*); "
+              "urdf: any serial arm of revolute joints from robot.urdf_path or robot.description",
+              choices=("two_link", "urdf")),
+    ParamSpec("robot.urdf_path", "str", "", "robot.model urdf: the URDF file; package://etilc_sim/data/... names one "
+              "shipped with etilc, a relative path is taken from the working directory"),
+    ParamSpec("robot.description", "str", "", "robot.model urdf: URDF text (a robot_description), used instead of "
+              "robot.urdf_path when not empty"),
+    ParamSpec("robot.base_link", "str", "", "robot.model urdf: the chain's first link, fixed to the ground"),
+    ParamSpec("robot.tip_link", "str", "", "robot.model urdf: the chain's last link; the payload sits in its frame"),
     _fa("robot.link_lengths_m", [1.0, 0.6], "Link lengths l1, l2 (m): kinematics known to every node",
         0.0, None, low_open=True),
-    _f("robot.gravity_mps2", 0.0, "Gravity along -y (m/s^2); the paper's example has none", 0.0, 100.0),
-    _fa("reference.amplitude_rad", [0.8, 0.5], "q_d,i = amplitude_i cos(rate_i t): amplitudes (rad)"),
+    _f("robot.gravity_mps2", 0.0, "Gravity (m/s^2): along -y for two_link (the paper's example has none), "
+       "along -z of robot.base_link for urdf", 0.0, 100.0),
+    _fa("reference.amplitude_rad", [0.8, 0.5], "q_d,i = offset_i + amplitude_i cos(rate_i t): amplitudes (rad)"),
     _fa("reference.angular_rate_radps", [1.0, 1.5707963267948966], "q_d,i angular rates (rad/s)"),
+    _fa("reference.offset_rad", [0.0, 0.0], "q_d,i offsets (rad)"),
     ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
               "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
+    ParamSpec("command.reliable", "bool", None, "Publish commands reliable (true) or best effort (false); unset: "
+              "reliable exactly when command.stamped is false, as forward_command_controller subscribes reliable"),
+    ParamSpec("state.topic", "str", "/joint_states", "Topic of the arm's sensor_msgs/JointState; joints are taken "
+              "by name, the message may carry more joints than joint_names"),
+    ParamSpec("arm.driver", "str", "sim", "sim: the launcher starts etilc_sim; external: a driver already on the "
+              "domain publishes state.topic and takes command.topic", choices=("sim", "external")),
+    ParamSpec("arm.reset", "str", "sim", "How the arm returns to a start pose between iterations: sim (the "
+              "simulator's reset service), trigger (the std_srvs/Trigger arm.reset_service), homing (the "
+              "controller drives the arm to arm.home_q_rad)", choices=("sim", "trigger", "homing")),
+    ParamSpec("arm.reset_service", "str", "", "std_srvs/Trigger service that homes the arm (arm.reset: trigger)"),
+    ParamSpec("arm.home_q_rad", "float[]", [], "Home pose of arm.reset: homing (rad), one per joint"),
+    _f("arm.homing.kp", 100.0, "Homing PD stiffness (N m/rad)", 0.0, None, low_open=True),
+    _f("arm.homing.kd", 20.0, "Homing PD damping (N m s/rad)", 0.0, None),
+    _f("arm.homing.max_effort_nm", 20.0, "Largest homing effort per joint (N m)", 0.0, None, low_open=True),
+    _f("arm.homing.tolerance_rad", 0.01, "Homing ends when every |q - home| is below this (rad)", 0.0, None,
+       low_open=True),
+    _f("arm.homing.tolerance_radps", 0.02, "... and every |dq| below this (rad/s)", 0.0, None, low_open=True),
+    _f("arm.homing.timeout_s", 10.0, "Homing that takes longer aborts the trial (s)", 0.0, None, low_open=True),
+    _fa("limits.effort_nm", [], "Effort limit per joint (N m): every command is clipped to it, a clip makes the "
+        "iteration invalid, and the simulator refuses efforts beyond it; unset: the URDF's limits, or [80, 12] for "
+        "the paper's arm (about 2.6x and 3x the joint peaks of its run)", 0.0, None, low_open=True),
+    _f("limits.effort_rate_nm_per_s", 1.0e5, "Largest change of a joint's effort between two commands, per second "
+       "of sample period (N m/s); a command beyond it is clipped too", 0.0, None, low_open=True),
+    ParamSpec("trial.max_bad_samples", "int", 20, "An iteration with a run of more than this many consecutive "
+              "samples without a state, or whose command left more than one sample after its state, is invalid: "
+              "its memory is not committed and it is run again", 0, 1000000),
+    ParamSpec("trial.max_retries", "int", 3, "Runs of an invalid iteration again before the trial aborts", 0, 1000),
     _f("abort.max_tau_nm", 1.0e4, "The controller commands zero and the trial aborts when |tau| exceeds "
        "this (N m)", 0.0, None, low_open=True),
 )
@@ -171,9 +211,13 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     _f("plant.p1", 3.4, "Constant parameter p1 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
     _f("plant.p2", 0.2, "Constant parameter p2 of eq. (48) (kg m^2)", 0.0, None),
     _f("plant.p3", 0.15, "Constant parameter p3 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
+    _fa("plant.armature_kgm2", [0.0, 0.0], "robot.model urdf: each drive's reflected rotor inertia, added to the "
+        "diagonal of M (kg m^2); a URDF has none", 0.0, None),
     _f("payload.mass0_kg", 0.0, "Payload mass at t = 0 (kg)", 0.0, None),
     _f("payload.rate_kgps", 0.3, "k1: payload mass rate (kg/s); 0 makes the payload constant", None, None),
     _f("payload.radius_m", 0.1, "R: vessel radius, I_p = m_p R^2 / 2 (m)", 0.0, None),
+    ParamSpec("payload.com_m", "float[]", [0.0, 0.0, 0.0], "robot.model urdf: the payload's centre in the tip link's "
+              "frame (m); a disc of radius R about the tip's z axis", length=3),
     _fa("initial_state.q_base_rad", [1.0, 0.8], "q_k(0) = q_base + q_spread r, r ~ U(0, 1) (rad)"),
     _fa("initial_state.q_spread_rad", [0.1, 0.1], "Spread of q_k(0) (rad)", 0.0, None),
     _fa("initial_state.dq_base_radps", [0.0, 0.0], "dq_k(0) = dq_base + dq_spread r (rad/s)"),

@@ -310,7 +310,8 @@ def test_a_key_without_a_value(tmp_path: Path) -> None:
 
 PARITY_OVERLAY = section("/**", "trial: {period_s: 2, dt_s: 1e-3, t_eps_s: 1}\nrobot: {link_lengths_m: [1, 0.8]}") + section(
     "etilc_sim", "initial_state: {q_base_rad: [1, 0]}\nwatchdog_timeout_s: 1\nmode: lockstep") + section(
-    "etilc_controller", "checkpoint_dir: '1e-3'\nptype: {learning_gain: [1, 1]}")
+    "etilc_controller", "checkpoint_dir: '1e-3'\nptype: {learning_gain: [1, 1]}") + section(
+    "/**", "robot:\n  description: |\n    <robot name='x'>\n      'quoted': yes\n    </robot>\n")
 
 
 def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
@@ -346,3 +347,4 @@ def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
     finally:
         rclpy.shutdown(context=context)
     assert config.controller.checkpoint_dir == "1e-3"
+    assert config.raw["/**"]["robot.description"] == "<robot name='x'>\n  'quoted': yes\n</robot>\n"

@@ -204,3 +204,8 @@ def test_run_time_sets_take_what_rclpy_passes() -> None:
         text = node.set_parameters([Parameter("reset.q_rad", value="1.0, 0.8")])[0]
         assert not text.successful and "DOUBLE_ARRAY" in text.reason  # rclpy checks the type first
         assert list(node.get_parameter("reset.q_rad").value) == [1.25, 0.5]  # unchanged
+
+
+def test_an_empty_list_where_it_means_unset() -> None:
+    spec = next(s for s in TABLES["/**"] if s.name == "limits.effort_nm")
+    assert spec.default == [] and spec.validate([], "/**") == []

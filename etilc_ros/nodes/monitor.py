@@ -52,12 +52,10 @@ class MonitorNode(Node):
         self.trial_started: float | None = None
         self.start_future = None
         self.done_seen: float | None = None  # the final report may arrive after "done"
-        self.stack_clients = [
-            self.create_client(Trigger, names.TRIAL_START),
-            self.create_client(Trigger, names.SIM_RESET),
-            self.create_client(Trigger, names.CONTROLLER_START),
-            self.create_client(Trigger, names.CONTROLLER_ABORT),
-        ]
+        services = [names.TRIAL_START, names.CONTROLLER_START, names.CONTROLLER_ABORT]
+        if config.shared.arm.reset == "sim":
+            services.append(names.SIM_RESET)
+        self.stack_clients = [self.create_client(Trigger, name) for name in services]
         self.create_subscription(DiagnosticStatus, names.ITERATION_REPORT, self.on_report, REPORT_QOS)
         self.create_subscription(DiagnosticStatus, names.TRIAL_STATUS, self.on_status, REPORT_QOS)
         self.create_timer(0.05, self.on_timer, clock=steady_clock())
@@ -69,8 +67,9 @@ class MonitorNode(Node):
             self.reason = reason
 
     def on_timer(self) -> None:
+        valid = sum(1 for it in self.iterations if it.get("valid", True))
         if self.done_seen is not None and (
-            len(self.iterations) >= self.config.trial.iterations or time.monotonic() - self.done_seen > 2.0
+            valid >= self.config.trial.iterations or time.monotonic() - self.done_seen > 2.0
         ):
             self.stop(EXIT_OK)
             return
@@ -116,10 +115,13 @@ class MonitorNode(Node):
         n = self.config.trial.iterations
         wall = time.monotonic() - (self.trial_started or self.started)
         loop = entry.get("loop", {})
-        late = loop.get("late", "?") if isinstance(loop, dict) else "?"
+        assert isinstance(loop, dict)
+        # the simulator counts late steps; with any arm the controller counts samples that got no state
+        timing = f"late {loop['late']}" if "late" in loop else f"missing {loop.get('missing', '?')}"
+        verdict = "" if entry.get("valid", True) else f"  INVALID, run again: {entry.get('reason', '')}"
         self.say(
             f"{int(entry['k']) + 1:>4}/{n}  J_{entry['k']} = {float(entry['J']):.6f} rad  "  # type: ignore[arg-type]
-            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  late {late}  wall {wall:7.2f} s"  # type: ignore[arg-type]
+            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  {timing}  wall {wall:7.2f} s{verdict}"  # type: ignore[arg-type]
         )
 
     def on_status(self, msg: DiagnosticStatus) -> None:
@@ -148,6 +150,10 @@ def spin_monitor(monitor: MonitorNode, nodes: Sequence[Node]) -> int:
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
     finally:
+        for node in nodes:
+            shutdown = getattr(node, "on_shutdown", None)
+            if shutdown is not None:
+                shutdown()  # the controller commands zero effort
         executor.shutdown()
         for node in [*nodes, monitor]:
             node.destroy_node()

@@ -41,7 +41,7 @@ from etilc_msgs_py.convert import RejectionCounter, node_diagnostics
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS
 from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter, recover_bag
 from etilc_ros.recording.core import BagRecorder
-from etilc_ros.recording.topics import DEEP_QUEUE, TopicSpec, offered_qos, parse_topics
+from etilc_ros.recording.topics import DEEP_QUEUE, LOOP_TYPES, TopicSpec, offered_qos, parse_topics
 
 READY_LINE = "etilc_recorder: recording"
 CLOSED_LINE = "etilc_recorder: closed"
@@ -116,7 +116,8 @@ class RecorderNode(Node):
         self.specs = specs
         self.recorder = BagRecorder(
             writer, split_topic=split_topic, split_grace_s=split_grace_s, max_part_s=max_part_s,
-            log=self.get_logger().error, threaded=threaded,
+            loop_topics={s.name for s in specs if s.type_name in LOOP_TYPES}, log=self.get_logger().error,
+            threaded=threaded,
         )
         try:
             self.recorder.start()
@@ -189,7 +190,7 @@ class RecorderNode(Node):
                 if topic not in self._declared:
                     self._declare(spec)
         if batch:
-            batch.sort(key=lambda item: (item[0], item[1]))
+            batch.sort()  # by receive time, then arrival order (unique: the data is never compared)
             self.recorder.put_batch([(topic, t, data, gap) for t, _, topic, data, gap in batch])
         else:
             self.recorder.poll()

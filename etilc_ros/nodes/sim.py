@@ -31,6 +31,7 @@ from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import (
+    BEYOND_LIMITS,
     STALE,
     UNEXPECTED,
     RejectedMessage,
@@ -67,6 +68,7 @@ class SimNode(Node):
         self.dt_ns = int(round(self.shared.grid.dt_s * 1e9))
         self.sim = ArmSimulation(self.config.arm, self.config.integrator, self.config.disturbance)
         self.rejections = RejectionCounter(log=self.get_logger().warning)
+        self.effort_limit = self.shared.limits.effort_nm  # the arm refuses (and counts) efforts beyond
         self.stats = LoopStatistics()
         self.trials = 0
 
@@ -85,14 +87,15 @@ class SimNode(Node):
 
         self.state_msg = JointState(name=self.joint_names)  # reused: one message object per topic
         self.clock_msg = Clock()
-        self.state_pub = self.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
+        arm = self.shared.arm
+        self.state_pub = self.create_publisher(JointState, arm.state_topic, LOOP_QOS)
         self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS) if self.lockstep else None
-        if self.shared.command_stamped:
-            self.create_subscription(JointState, self.shared.command_topic, self.on_command, LOOP_QOS)
+        if arm.command_stamped:
+            self.create_subscription(JointState, arm.command_topic, self.on_command, LOOP_QOS)
         else:
-            self.create_subscription(Float64MultiArray, self.shared.command_topic, self.on_forward_command, LOOP_QOS)
+            self.create_subscription(Float64MultiArray, arm.command_topic, self.on_forward_command, LOOP_QOS)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
             self.create_timer(REPUBLISH_S, self.on_republish_timer, clock=steady_clock())
@@ -107,7 +110,7 @@ class SimNode(Node):
         self.publish_state()
         self.get_logger().info(
             f"simulated arm ready: {self.config.mode}, dt {self.shared.grid.dt_s:g} s, "
-            f"command on {self.shared.command_topic} ({'stamped' if self.shared.command_stamped else 'unstamped'})"
+            f"command on {arm.command_topic} ({'stamped' if arm.command_stamped else 'unstamped'})"
         )
 
     # -- publishing ------------------------------------------------------------------------
@@ -159,6 +162,11 @@ class SimNode(Node):
         accepted fixes the trial's time origin, so the plant's time is the controller's.
         """
         now = time.monotonic()
+        for value, limit in zip(effort.tolist(), self.effort_limit):
+            if not abs(value) <= limit:
+                self.rejections.reject("command", RejectedMessage(
+                    BEYOND_LIMITS, f"effort {effort.tolist()} beyond limits.effort_nm {list(self.effort_limit)}"))
+                return
         if stamp_ns is not None:
             oldest = self.reset_stamp_ns if self.phase == HELD else self.stamp_ns
             if stamp_ns > self.stamp_ns:
