@@ -4,6 +4,7 @@ that ran through a stall, is reported invalid, not committed, and run again."""
 from __future__ import annotations
 
 import json
+import sys
 import subprocess
 import time
 from pathlib import Path
@@ -47,7 +48,8 @@ def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
 ) -> None:
     """A 1.5 s SIGSTOP of the controller in iteration 1: never beyond the limits, that iteration
     invalid and run again, and the valid J_k within 5 % of the offline (= lockstep) run."""
-    extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n")
+    extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n"
+                              "    trial:\n      max_retries: 10\n")
     summary = tmp_path / "summary.json"
     stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "realtime",
                                "--iterations", str(iterations), "--seed", "3", "--domain-id", str(domain_id),
@@ -79,3 +81,53 @@ def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
     reference = [offline.run_iteration().j for _ in range(iterations)]
     for it, want in zip(valid, reference):
         assert it["J"] == pytest.approx(want, rel=0.05), (it["J"], want)
+
+
+def test_a_second_state_publisher_aborts_the_trial_naming_the_topic(
+    procs: Procs, tmp_path: Path, domain_id: int
+) -> None:
+    summary = tmp_path / "summary.json"
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "20",
+                               "--domain-id", str(domain_id), "--json", str(summary)))
+    assert stack.stdout is not None
+    lines = []
+    for line in stack.stdout:
+        lines.append(line)
+        if line.strip().startswith("1/20"):
+            break
+    procs.start(sys.executable, "-m", "tests.ros.faults", "--topic", "/joint_states")
+    out, _ = stack.communicate(timeout=120)
+    out = "".join(lines) + out
+    assert stack.returncode == 3, out
+    assert "/joint_states has 2 publishers" in out and "/impostor" in out, out
+    data = json.loads(summary.read_text())
+    offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]))
+    for it in data["iterations"]:  # what was learned before the stranger came is the offline run's
+        assert it["J"] == pytest.approx(offline.run_iteration().j, rel=0, abs=1e-9)
+
+
+def test_a_second_stack_on_the_domain_is_refused_and_the_first_finishes(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    summary = tmp_path / "summary.json"
+    first = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "3",
+                               "--seed", "7", "--domain-id", str(domain_id), "--json", str(summary)))
+    assert first.stdout is not None
+    lines = []
+    for line in first.stdout:
+        lines.append(line)
+        if line.strip().startswith("1/3"):
+            break
+    started = time.monotonic()
+    second = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "1",
+                                  "--domain-id", str(domain_id)), env=ros_env, cwd=REPO, capture_output=True,
+                            text=True, timeout=60)
+    assert second.returncode == 1, second.stdout + second.stderr
+    assert time.monotonic() - started < 15.0
+    assert f"ERROR: ROS_DOMAIN_ID={domain_id} already has an etilc stack (" in second.stderr
+    assert "--domain-id" in second.stderr and "etilc_controller" in second.stderr
+    out, _ = first.communicate(timeout=120)
+    assert first.returncode == 0, "".join(lines) + out
+    offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7)
+    got = [it["J"] for it in json.loads(summary.read_text())["iterations"]]
+    assert got == pytest.approx([offline.run_iteration().j for _ in range(3)], rel=0, abs=1e-9)
