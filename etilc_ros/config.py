@@ -148,6 +148,7 @@ class TrialConfig:
     seed: int
     max_j_rad: float
     timeout_s: float
+    first_iteration: int = 0
 
 
 @dataclass(frozen=True)
@@ -373,6 +374,7 @@ def build_trial(values: dict[str, ParamValue]) -> TrialConfig:
         seed=int(values["seed"]),  # type: ignore[arg-type]
         max_j_rad=float(values["abort.max_j_rad"]),  # type: ignore[arg-type]
         timeout_s=float(values["timeout_s"]),  # type: ignore[arg-type]
+        first_iteration=int(values["first_iteration"]),  # type: ignore[arg-type]
     )
 
 

@@ -21,10 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-import yaml
 
-from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config
-from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
+from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config, write_node_parameter_file
+from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
 
 NODE_MODULES = {
     "etilc_sim": "etilc_ros.nodes.sim",
@@ -53,18 +52,6 @@ class LaunchOptions:
     quiet: bool = False
     checkpoint_dir: str | None = None
     rt_priority: int = DEFAULT_RT_PRIORITY
-
-
-def write_overlay(path: Path, config: ExperimentConfig, over: dict[str, dict[str, Any]]) -> None:
-    """The generated parameter file: the overrides, and `use_sim_time` in lockstep."""
-    lockstep = config.sim.mode == "lockstep"
-    doc: dict[str, Any] = {}
-    for section in ("etilc_sim", "etilc_controller", "etilc_trial_manager"):
-        values = dict(over.get(section, {}))
-        if section != "etilc_sim":
-            values["use_sim_time"] = lockstep
-        doc[section] = {"ros__parameters": values}
-    path.write_text(yaml.safe_dump(doc, sort_keys=True), encoding="utf-8")
 
 
 def ros_environment(config: ExperimentConfig, domain_id: int | None) -> dict[str, str]:
@@ -121,12 +108,13 @@ class Processes:
     def exited(self) -> dict[str, int]:
         return {name: p.returncode for name, p in self.children.items() if p.poll() is not None}
 
-    def stop(self, grace_s: float = 5.0) -> None:
-        """SIGINT, then SIGTERM, then SIGKILL, each by PID, until every child is gone."""
+    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
+        """SIGINT, then SIGTERM, then SIGKILL, each by PID, until every child is gone; returns
+        each child's exit status (None if it outlived even SIGKILL's wait)."""
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             alive = [p for p in self.children.values() if p.poll() is None]
             if not alive:
-                return
+                break
             for p in alive:
                 try:
                     os.kill(p.pid, sig)
@@ -138,24 +126,89 @@ class Processes:
                     p.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
+        return {name: p.poll() for name, p in self.children.items()}
+
+
+STATUS_NAMES = {EXIT_OK: "done", EXIT_ABORTED: "aborted", EXIT_ERROR: "failed", EXIT_INTERRUPTED: "interrupted",
+                EXIT_TERMINATED: "interrupted"}
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM reached the launcher; `status` is 130 or 143."""
+
+    def __init__(self, status: int, name: str) -> None:
+        super().__init__(name)
+        self.status = status
+
+
+def check_writable_file(path: str, what: str) -> Path:
+    """Refuse, before anything starts, a file that could not be written at the end."""
+    target = Path(path)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=target.parent, prefix=f".{target.name}.", suffix=".probe"):
+            pass
+    except OSError as err:
+        raise LaunchError(f"{what} {path} cannot be written: {err.strerror or err}") from err
+    if target.is_dir():
+        raise LaunchError(f"{what} {path} is a directory")
+    return target
+
+
+def check_checkpoint_dir(directory: Path, config: ExperimentConfig) -> int:
+    """The iteration a run with this checkpoint directory starts at (0 without a checkpoint).
+
+    The directory is created if needed and must be writable; a checkpoint there that is not one
+    of this law on this arm's grid is refused with one line naming the file and why.
+    """
+    from etilc_ros.config import make_law
+    from etilc_ros.laws import IterationMemory
+    from etilc_ros.laws.errors import MemoryFormatError
+
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=directory, prefix=".etilc-", suffix=".probe"):
+            pass
+    except OSError as err:
+        raise LaunchError(f"checkpoint_dir {directory} is not writable: {err.strerror or err}") from err
+    law = make_law(config.controller, config.shared)
+    path = directory / f"{law.name}_memory.npz"
+    if not path.exists():
+        return 0
+    try:
+        memory = IterationMemory.load(path)
+        memory.check_fits(law.name, law.memory_shapes())
+    except MemoryFormatError as err:
+        raise LaunchError(f"{path} is not a checkpoint of law {law.name} for this arm: {err}") from err
+    return memory.iteration
 
 
 def run(options: LaunchOptions) -> int:
-    """Start the stack, run the trial, write the summary; the exit status of `etilc launch`."""
+    """Start the stack, run the trial, write the summary; the exit status of `etilc launch`.
+
+    The JSON summary is written on every exit, with `status` (done, aborted, failed,
+    interrupted) and `reason`: 0 done, 3 aborted, 1 failed (a node or the recorder died or
+    stalled), 130 on SIGINT, 143 on SIGTERM.
+    """
     over: dict[str, dict[str, Any]] = command_line_overrides(
         law=options.law, iterations=options.iterations, seed=options.seed, mode=options.mode
     )
     run_dir = Path(tempfile.mkdtemp(prefix="etilc-launch-"))
-    checkpoints = Path(options.checkpoint_dir) if options.checkpoint_dir else run_dir / "checkpoints"
-    over["etilc_controller"].setdefault("checkpoint_dir", str(checkpoints.resolve()))
     config = load_config(options.config_paths, over)  # a bad value fails here, before any process
+    json_path = check_writable_file(options.json_path, "--json") if options.json_path else None
+    checkpoints = Path(options.checkpoint_dir or config.controller.checkpoint_dir or run_dir / "checkpoints").resolve()
+    first = check_checkpoint_dir(checkpoints, config)
+    over["etilc_controller"]["checkpoint_dir"] = str(checkpoints)
+    over["etilc_trial_manager"]["first_iteration"] = first
+    config = load_config(options.config_paths, over)
     env_extra = ros_environment(config, options.domain_id)
     os.environ.update(env_extra)
-    overlay = run_dir / "overrides.yaml"
-    write_overlay(overlay, config, over)
-    ros_args = ["--ros-args"]
-    for path in [*options.config_paths, str(overlay)]:
-        ros_args += ["--params-file", str(Path(path).resolve())]
+    mode = config.sim.mode
+    lockstep = mode == "lockstep"
+    # The nodes read one file of validated values, each of its declared type (not the user's files).
+    parameters = write_node_parameter_file(run_dir / "parameters.yaml", config, {
+        section: {"use_sim_time": lockstep} for section in ("etilc_controller", "etilc_trial_manager")})
+    ros_args = ["--ros-args", "--params-file", str(parameters)]
 
     others = etilc_nodes_on_domain()
     if others:
@@ -165,7 +218,6 @@ def run(options: LaunchOptions) -> int:
     from etilc_ros.nodes.monitor import MonitorNode, spin_monitor
 
     say = (lambda _msg: None) if options.quiet else (lambda msg: print(msg, flush=True))
-    mode = config.sim.mode
     arm = config.shared.arm
     with_sim = arm.driver == "sim"
     say(
@@ -173,6 +225,8 @@ def run(options: LaunchOptions) -> int:
         f"{mode}, {'in-process' if options.in_process else 'multi-process'}, "
         f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']}, logs in {run_dir}"
     )
+    if first:
+        say(f"resuming at iteration {first} from {checkpoints}")
     if not with_sim:
         reset = f"trigger {arm.reset_service}" if arm.reset == "trigger" else f"homing to {list(arm.homing.home_q_rad)}" \
             if arm.homing else arm.reset
@@ -187,9 +241,15 @@ def run(options: LaunchOptions) -> int:
         record_argv = [sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", options.record_dir]
         for topic in arm_topics(arm.state_topic, arm.command_topic, arm.command_stamped):
             record_argv += ["--topic", topic]
-    status = EXIT_ERROR
+    status, reason = EXIT_ERROR, ""
+    monitor: MonitorNode | None = None
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
 
+    def on_signal(number: int, _frame: object) -> None:
+        raise Interrupted(EXIT_INTERRUPTED if number == signal.SIGINT else EXIT_TERMINATED, signal.Signals(number).name)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if record_argv is not None:
             processes.start("etilc_recorder", record_argv + ros_args, {**os.environ}, run_dir)
@@ -201,7 +261,7 @@ def run(options: LaunchOptions) -> int:
             from etilc_ros.nodes.common import prepare_realtime, quiet_garbage_collector
 
             scheduling = prepare_realtime(rt_priority)  # the whole process holds the loop
-            rclpy.init(args=ros_args)
+            rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
             try:
                 nodes = ([SimNode()] if with_sim else []) + [ControllerNode(), TrialManagerNode()]
                 nodes[0].get_logger().info(scheduling)
@@ -216,26 +276,36 @@ def run(options: LaunchOptions) -> int:
                     continue  # the arm is a driver already on the domain
                 own = ["--rt-priority", str(rt_priority)] if name in REALTIME_NODES else []
                 processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
-            rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"])
+            rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if lockstep else 'false'}"],
+                       signal_handler_options=SignalHandlerOptions.NO)
             try:
                 monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
                 status = spin_monitor(monitor, [])
             finally:
                 rclpy.try_shutdown()
-    except KeyboardInterrupt:
-        say("interrupted: stopping the stack")
-        status = EXIT_INTERRUPTED
-        monitor = None  # type: ignore[assignment]
+        reason = monitor.reason
+    except Interrupted as stop:
+        say(f"interrupted ({stop}): stopping the stack")
+        status, reason = stop.status, f"interrupted by {stop}"
     finally:
-        processes.stop()
-    if status in (EXIT_OK, EXIT_ABORTED) and options.json_path and monitor is not None:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the clean stop short
+            signal.signal(sig, signal.SIG_IGN)
+        codes = processes.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    recorder_code = codes.get("etilc_recorder")
+    if recorder_code not in (None, 0) and status == EXIT_OK:
+        status, reason = EXIT_ERROR, f"etilc_recorder exited with status {recorder_code}: the bag may be incomplete"
+        say(f"ERROR: {reason}")
+    if json_path is not None:
         from etilc_ros.summary import summary, write_summary
 
         out = summary(config.controller.law, {**config.as_dict(), "mode": mode, "in_process": options.in_process},
-                      monitor.iterations, aborted=status == EXIT_ABORTED, reason=monitor.reason,
-                      checkpoint_dir=config.controller.checkpoint_dir)
-        say(f"summary: {write_summary(options.json_path, out)}")
-    if status not in (EXIT_OK, EXIT_INTERRUPTED):
+                      monitor.iterations if monitor is not None else [], status=STATUS_NAMES.get(status, "failed"),
+                      reason=reason, aborted=status == EXIT_ABORTED, first_iteration=first,
+                      checkpoint_dir=str(checkpoints))
+        say(f"summary: {write_summary(json_path, out)}")
+    if status not in (EXIT_OK, EXIT_INTERRUPTED, EXIT_TERMINATED):
         for name in processes.children:
             log = run_dir / f"{name}.log"
             if log.exists():

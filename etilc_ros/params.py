@@ -271,6 +271,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
 
 TRIAL_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("iterations", "int", 20, "Iterations N of the trial", 1, 100000),
+    ParamSpec("first_iteration", "int", 0, "Index k of the trial's first iteration: a run resumed from a checkpoint "
+              "of iterations 0..k-1 continues at k (etilc launch sets it from the checkpoint)", 0, 2**31 - 1),
     ParamSpec("seed", "int", 0, "Seed of the random initial states", 0, 2**31 - 1),
     _f("abort.max_j_rad", 50.0, "Abort when J_k exceeds this (rad)", 0.0, None, low_open=True),
     _f("timeout_s", 10.0, "Abort when a node does not answer within this (s)", 0.0, None, low_open=True),

@@ -1,5 +1,7 @@
 """The launcher's own node: waits for the stack, starts the trial, prints progress, collects
-the iteration reports for the JSON summary, and notices a node process that died."""
+the iteration reports for the JSON summary, and notices a node process that died, a trial
+manager or a recorder that went silent. With a recorder, a trial that ends (done or aborted)
+is finished only once the recorder confirms that its bag lists every report (`flush`)."""
 
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ if TYPE_CHECKING:
     from etilc_ros.launch import Processes
 
 STARTUP_TIMEOUT_S = 30.0
+RECORDER_SILENCE_S = 3.0  # the recorder beats every 0.5 s; silent this long, it stalled or died
+FLUSH_TIMEOUT_S = 15.0  # for the recorder to confirm the final report at the end
 
 
 class MonitorNode(Node):
@@ -34,10 +38,15 @@ class MonitorNode(Node):
         wait_for_recorder: bool = False,
     ) -> None:
         super().__init__("etilc_launcher")
-        from etilc_ros.nodes.recorder import READY_SERVICE
+        from etilc_ros.nodes.recorder import FLUSH_SERVICE, READY_SERVICE
 
         # With --record the trial starts only once the recorder has matched every publisher.
         self.recorder_client = self.create_client(Trigger, READY_SERVICE) if wait_for_recorder else None
+        self.flush_client = self.create_client(Trigger, FLUSH_SERVICE) if wait_for_recorder else None
+        self.recorder_heard: float | None = None
+        self.recorder_counts: dict[str, int] = {}  # the recorder's last flush answer
+        self.flushing: tuple[int, str, float] | None = None  # (status, reason, deadline) of a trial that ended
+        self.flush_future = None
         self.recorder_ready = not wait_for_recorder
         self.recorder_future = None
         self.recorder_said = ""
@@ -63,16 +72,67 @@ class MonitorNode(Node):
         self.create_timer(0.05, self.on_timer, clock=steady_clock())
 
     def stop(self, status: int, reason: str = "") -> None:
-        if not self.finished:
-            self.finished = True
-            self.exit_status = status
-            self.reason = reason
+        """End the run; a trial that ended with a recorder first waits for its confirmation."""
+        if self.finished or self.flushing is not None and status in (EXIT_OK, EXIT_ABORTED):
+            return
+        if self.flush_client is not None and self.recorder_ready and status in (EXIT_OK, EXIT_ABORTED):
+            self.flushing = (status, reason, time.monotonic() + FLUSH_TIMEOUT_S)
+            return
+        self.finished = True
+        self.exit_status = status
+        self.reason = reason
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
-        if any(s.name == names.TRIAL_MANAGER_NODE for s in msg.status):
-            self.trial_manager_heard = time.monotonic()
+        now = time.monotonic()
+        for s in msg.status:
+            if s.name == names.TRIAL_MANAGER_NODE:
+                self.trial_manager_heard = now
+            elif s.name == names.RECORDER_NODE:
+                self.recorder_heard = now
+
+    def poll_flush(self) -> None:
+        """The end of a recorded run: ask the recorder until its bag lists every report."""
+        from etilc_ros.nodes.recorder import parse_counts
+
+        assert self.flushing is not None and self.flush_client is not None
+        status, reason, deadline = self.flushing
+        if self.flush_future is not None and self.flush_future.done():
+            answer = self.flush_future.result()
+            self.flush_future = None
+            self.recorder_counts = parse_counts(answer.message)
+            if answer.success and self.recorder_counts.get("reports", -1) >= len(self.iterations):
+                self.flushing = None
+                self.finished, self.exit_status, self.reason = True, status, reason
+                return
+        if time.monotonic() > deadline:
+            self.flushing = None
+            self.finished, self.exit_status = True, EXIT_ERROR
+            self.reason = (f"{names.RECORDER_NODE} did not confirm {len(self.iterations)} reports in its bag within "
+                           f"{FLUSH_TIMEOUT_S:g} s (it holds {self.recorder_counts.get('reports', '?')})")
+            self.say(f"ERROR: {self.reason}")
+            return
+        if self.flush_future is None and self.flush_client.service_is_ready():
+            self.flush_future = self.flush_client.call_async(Trigger.Request())
+
+    def recorder_silent(self) -> bool:
+        if self.flush_client is None or not self.recorder_ready:
+            return False
+        heard = self.recorder_heard if self.recorder_heard is not None else self.trial_started
+        return heard is not None and time.monotonic() - heard > RECORDER_SILENCE_S
 
     def on_timer(self) -> None:
+        if self.finished:
+            return
+        if self.recorder_silent():
+            self.flushing = None
+            reason = (f"{names.RECORDER_NODE} stopped answering: nothing on {names.DIAGNOSTICS} for "
+                      f"{RECORDER_SILENCE_S:g} s (the bag would be incomplete)")
+            self.say(f"ERROR: {reason}")
+            self.stop(EXIT_ERROR, reason)
+            return
+        if self.flushing is not None:
+            self.poll_flush()
+            return
         valid = sum(1 for it in self.iterations if it.get("valid", True))
         if self.done_seen is not None and (
             valid >= self.config.trial.iterations or time.monotonic() - self.done_seen > 2.0
@@ -127,7 +187,7 @@ class MonitorNode(Node):
     def on_report(self, msg: DiagnosticStatus) -> None:
         entry = parse_report(status_values(msg))
         self.iterations.append(entry)
-        n = self.config.trial.iterations
+        n = self.config.trial.first_iteration + self.config.trial.iterations
         wall = time.monotonic() - (self.trial_started or self.started)
         loop = entry.get("loop", {})
         assert isinstance(loop, dict)

@@ -108,6 +108,7 @@ class TrialManagerNode(Node):
         self.state_deadline = 0.0
         self.names_seen: list[str] | None = None  # of the last state that lacked our joints
         self.retries = 0  # invalid runs of the current iteration
+        self.last_iteration = self.config.first_iteration + self.config.iterations  # runs k = first .. last - 1
 
         self.start_client = self.create_client(Trigger, names.CONTROLLER_START)
         self.abort_client = self.create_client(Trigger, names.CONTROLLER_ABORT)
@@ -196,7 +197,7 @@ class TrialManagerNode(Node):
         now = time.monotonic()
         watched = (names.SIM_NODE, names.CONTROLLER_NODE) if self.with_sim else (names.CONTROLLER_NODE,)
         self.health = {node: Health(heard=now, moved=now) for node in watched}
-        self.publish_status(OK, f"iteration {k + 1}/{self.config.iterations}: resetting ({self.arm.reset})")
+        self.publish_status(OK, f"iteration {k + 1}/{self.last_iteration}: resetting ({self.arm.reset})")
         if self.arm.reset == "sim":
             params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
                       Parameter("reset.iteration", value=k)]
@@ -247,7 +248,7 @@ class TrialManagerNode(Node):
             return
         assert self.iteration is not None
         self.iteration.running_since = time.monotonic()
-        self.publish_status(OK, f"iteration {self.iteration.k + 1}/{self.config.iterations}: running")
+        self.publish_status(OK, f"iteration {self.iteration.k + 1}/{self.last_iteration}: running")
 
     def finish_iteration(self) -> None:
         it = self.iteration
@@ -276,7 +277,7 @@ class TrialManagerNode(Node):
         if not j_k <= self.config.max_j_rad:
             self.abort(f"J_{it.k} = {j_k:.6g} rad exceeds abort.max_j_rad = {self.config.max_j_rad:g}")
             return
-        if it.k + 1 < self.config.iterations:
+        if it.k + 1 < self.last_iteration:
             self.begin_iteration(it.k + 1)
         else:
             self.state = "done"
@@ -308,7 +309,7 @@ class TrialManagerNode(Node):
         if self.waiting_for == "arm":
             self.waiting_for = ""
             self.drop_state_subscription()
-            self.begin_iteration(0)
+            self.begin_iteration(self.config.first_iteration)
             return
         assert self.iteration is not None and self.iteration.q0 is not None
         if np.allclose(sample.q, self.iteration.q0, rtol=0.0, atol=1e-12):
@@ -335,6 +336,10 @@ class TrialManagerNode(Node):
             values = status_values(msg)
             if values.get("status") == "aborted":
                 self.abort(f"{names.CONTROLLER_NODE}: {values.get('reason', msg.message)}")
+                return
+            if values.get("k") != str(self.iteration.k):
+                self.abort(f"{names.CONTROLLER_NODE} ran iteration {values.get('k')}, the trial is at iteration "
+                           f"{self.iteration.k}: its memory is not this trial's (first_iteration, checkpoint_dir)")
                 return
             self.iteration.result = values
             self.maybe_finish()
