@@ -56,12 +56,19 @@ def test_a_frozen_node_aborts_the_trial_and_is_named(
     stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "lockstep",
                                "--iterations", "20", "--domain-id", str(domain_id), "--json", str(summary)))
     frozen = child_pid(stack, module)
-    time.sleep(3.0)  # the trial is running
+    assert stack.stdout is not None
+    lines = []
+    for line in stack.stdout:  # the trial is running once the first iteration is reported
+        lines.append(line)
+        if line.strip().startswith("1/20"):
+            break
+    time.sleep(1.0)
     freeze(frozen)
     try:
         out, _ = stack.communicate(timeout=60)
     finally:
         resume(frozen)
+    out = "".join(lines) + out
     assert stack.returncode == 3, out
     assert f"trial aborted: {node} stopped answering" in out
     assert json.loads(summary.read_text())["aborted"] is True

@@ -57,3 +57,20 @@ def test_lockstep_reproduces_offline(
         loop = it["loop"]
         assert loop["ticks"] == 5000 and loop["late"] == 0 and loop["stale"] == 0
         assert 0.0 < loop["latency_p50_s"] <= loop["latency_p99_s"] <= loop["latency_max_s"]
+
+
+def test_the_panda_in_lockstep_reproduces_offline(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+    """7 joints from the URDF, gravity, a payload ramp at the flange: the same J_k as offline, 1e-9."""
+    short = tmp_path / "short.yaml"
+    short.write_text("/**:\n  ros__parameters:\n    trial: {period_s: 1.0, t_eps_s: 0.6}\n")
+    configs = [str(REPO / "config" / "panda.yaml"), str(short)]
+    experiment = OfflineExperiment(load_config(configs), seed=3)
+    want = [experiment.run_iteration().j for _ in range(2)]
+    summary = tmp_path / "summary.json"
+    argv = etilc("launch", "--config", configs[0], "--config", configs[1], "--mode", "lockstep", "--iterations", "2",
+                 "--seed", "3", "--domain-id", str(domain_id), "--json", str(summary))
+    done = subprocess.run(argv, env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    data = json.loads(summary.read_text())
+    assert [it["J"] for it in data["iterations"]] == pytest.approx(want, rel=0, abs=1e-9)
+    assert all(len(it["q0"]) == 7 for it in data["iterations"])

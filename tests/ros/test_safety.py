@@ -60,8 +60,8 @@ def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
     lines = []
     for line in stack.stdout:
         lines.append(line)
-        if line.strip().startswith(f"1/{iterations}"):
-            break
+        if line.strip().startswith(f"1/{iterations}") and "INVALID" not in line:
+            break  # iteration 0 is learned: iteration 1 runs now
     time.sleep(2.0)
     freeze(controller, 1.5)
     out, _ = stack.communicate(timeout=120)
