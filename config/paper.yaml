@@ -61,4 +61,4 @@ etilc_trial_manager:
 etilc_launcher:
   ros__parameters:
     domain_id: 42
-    localhost_only: true
+    discovery: localhost     # localhost | subnet | static (with static_peers): README, "Two hosts"

@@ -23,6 +23,20 @@ class UsageParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+NODE_CHOICES = ("sim", "controller", "trial_manager", "recorder")
+
+
+def node_list(text: str) -> tuple[str, ...]:
+    """`--nodes`: a comma list of NODE_CHOICES, or `none`."""
+    if text.strip() == "none":
+        return ()
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in NODE_CHOICES]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"must be 'none' or a comma list of {', '.join(NODE_CHOICES)}, got {text!r}")
+    return names
+
+
 def domain_id(text: str) -> int:
     """`--domain-id`: checked like the config key `etilc_launcher.domain_id` (ROS allows 0..232)."""
     spec = next(s for s in LAUNCHER_PARAMS if s.name == "domain_id")
@@ -83,6 +97,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     options = LaunchOptions(
         config_paths=args.config, mode=args.mode, iterations=args.iterations, seed=args.seed, law=args.law,
         in_process=args.in_process, json_path=args.json, record_dir=args.record, domain_id=args.domain_id,
+        nodes=args.nodes,
         rt_priority=args.rt_priority, checkpoint_dir=args.checkpoint_dir,
     )
     try:
@@ -102,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     _config_args(launch)
     launch.add_argument("--mode", choices=("realtime", "lockstep"), help="simulator mode (default: the config's)")
     launch.add_argument("--in-process", action="store_true", help="compose all nodes in one process")
+    launch.add_argument("--nodes", type=node_list, metavar="LIST",
+                        help="start only these of sim,controller,trial_manager,recorder (e.g. 'sim' on the arm's host, "
+                             "'controller,trial_manager' on the other); 'none': only start the trial and watch it")
     launch.add_argument("--record", metavar="DIR", help="record a rosbag2 bag of the run into DIR")
     launch.add_argument("--domain-id", type=domain_id, metavar="ID",
                         help="ROS_DOMAIN_ID, 0..232 (default: etilc_launcher.domain_id)")

@@ -154,7 +154,9 @@ class TrialConfig:
 @dataclass(frozen=True)
 class LauncherConfig:
     domain_id: int
-    localhost_only: bool
+    discovery: str = "localhost"
+    static_peers: tuple[str, ...] = ()
+    startup_timeout_s: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -379,7 +381,12 @@ def build_trial(values: dict[str, ParamValue]) -> TrialConfig:
 
 
 def build_launcher(values: dict[str, ParamValue]) -> LauncherConfig:
-    return LauncherConfig(domain_id=int(values["domain_id"]), localhost_only=bool(values["localhost_only"]))  # type: ignore[arg-type]
+    discovery = str(values["discovery"])
+    peers = tuple(str(p) for p in values["static_peers"] or ())  # type: ignore[union-attr]
+    if discovery == "static" and not peers:
+        raise ConfigError(f"{LAUNCHER}: discovery: static needs static_peers, the other hosts' addresses")
+    return LauncherConfig(domain_id=int(values["domain_id"]), discovery=discovery, static_peers=peers,  # type: ignore[arg-type]
+                          startup_timeout_s=float(values["startup_timeout_s"]))  # type: ignore[arg-type]
 
 
 def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None = None) -> LearningLaw:

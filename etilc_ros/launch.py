@@ -19,7 +19,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 
 from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config, write_node_parameter_file
@@ -52,12 +52,16 @@ class LaunchOptions:
     quiet: bool = False
     checkpoint_dir: str | None = None
     rt_priority: int = DEFAULT_RT_PRIORITY
+    nodes: tuple[str, ...] | None = None  # a subset of sim, controller, trial_manager, recorder; () = none
 
 
 def ros_environment(config: ExperimentConfig, domain_id: int | None) -> dict[str, str]:
-    env = {"ROS_DOMAIN_ID": str(config.launcher.domain_id if domain_id is None else domain_id)}
-    if config.launcher.localhost_only:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    """The ROS environment of every child: the domain and the discovery of `etilc_launcher`."""
+    launcher = config.launcher
+    env = {"ROS_DOMAIN_ID": str(launcher.domain_id if domain_id is None else domain_id)}
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET" if launcher.discovery == "subnet" else "LOCALHOST"
+    if launcher.discovery == "static":
+        env["ROS_STATIC_PEERS"] = ";".join(launcher.static_peers)
     return env
 
 
@@ -183,6 +187,60 @@ def check_checkpoint_dir(directory: Path, config: ExperimentConfig) -> int:
     return memory.iteration
 
 
+def select_nodes(options: LaunchOptions, with_sim: bool) -> tuple[str, ...]:
+    """The nodes this launcher starts: `--nodes`, else the whole stack (the simulator only when it
+    is the arm, the recorder with `--record`)."""
+    if options.nodes is None:
+        return tuple(n for n, on in (("sim", with_sim), ("controller", True), ("trial_manager", True),
+                                     ("recorder", options.record_dir is not None)) if on)
+    if "sim" in options.nodes and not with_sim:
+        raise LaunchError("--nodes sim: arm.driver is external, there is no simulator to start")
+    if "recorder" in options.nodes and options.record_dir is None:
+        raise LaunchError("--nodes recorder needs --record DIR")
+    if options.in_process:
+        raise LaunchError("--in-process composes the whole stack; it does not take --nodes")
+    return options.nodes
+
+
+def serve_arm_side(config: ExperimentConfig, processes: Processes, say: Callable[[str], None]) -> tuple[int, str]:
+    """The side that starts no trial (e.g. `--nodes sim` on the arm's host): wait until the other
+    side's controller and trial manager appear, then keep the nodes running until a signal or
+    until one of them exits."""
+    import rclpy
+
+    needed = {"etilc_controller", "etilc_trial_manager"}
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    try:
+        node = rclpy.create_node("etilc_domain_probe", context=context, start_parameter_services=False)
+        deadline = time.monotonic() + config.launcher.startup_timeout_s
+        missing = needed
+        while time.monotonic() < deadline:
+            missing = needed - set(node.get_node_names())
+            exited = processes.exited()
+            if exited or not missing:
+                break
+            time.sleep(0.2)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    if missing and not processes.exited():
+        reason = (f"the other side's {', '.join(sorted(missing))} did not appear within "
+                  f"{config.launcher.startup_timeout_s:g} s (etilc_launcher.startup_timeout_s): check discovery "
+                  f"({config.launcher.discovery}) and ROS_DOMAIN_ID")
+        say(f"ERROR: {reason}")
+        return EXIT_ERROR, reason
+    say("the other side is up: serving the arm (Ctrl-C to stop)")
+    while True:
+        exited = processes.exited()
+        if exited:
+            name, code = next(iter(exited.items()))
+            reason = f"{name} exited with status {code}"
+            say(f"ERROR: {reason}" if code else reason)
+            return (EXIT_ERROR if code else EXIT_OK), reason
+        time.sleep(0.2)
+
+
 def run(options: LaunchOptions) -> int:
     """Start the stack, run the trial, write the summary; the exit status of `etilc launch`.
 
@@ -210,7 +268,12 @@ def run(options: LaunchOptions) -> int:
         section: {"use_sim_time": lockstep} for section in ("etilc_controller", "etilc_trial_manager")})
     ros_args = ["--ros-args", "--params-file", str(parameters)]
 
-    others = etilc_nodes_on_domain()
+    arm = config.shared.arm
+    with_sim = arm.driver == "sim"
+    selected = select_nodes(options, with_sim)
+    watching = options.nodes is None or "trial_manager" in selected or not selected  # this side starts the trial
+    mine = {f"etilc_{n}" for n in selected} | ({"etilc_launcher"} if watching else set())
+    others = [n for n in etilc_nodes_on_domain() if n in mine or options.nodes is None]
     if others:
         raise LaunchError(f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']} already has an etilc stack ({', '.join(others)}): "
                           f"stop it, or start this one on another domain with --domain-id")
@@ -218,13 +281,14 @@ def run(options: LaunchOptions) -> int:
     from etilc_ros.nodes.monitor import MonitorNode, spin_monitor
 
     say = (lambda _msg: None) if options.quiet else (lambda msg: print(msg, flush=True))
-    arm = config.shared.arm
-    with_sim = arm.driver == "sim"
     say(
         f"etilc launch: law {config.controller.law}, {config.trial.iterations} iterations, seed {config.trial.seed}, "
         f"{mode}, {'in-process' if options.in_process else 'multi-process'}, "
         f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']}, logs in {run_dir}"
     )
+    if options.nodes is not None:
+        say(f"nodes here: {', '.join(selected) or 'none'} (discovery {config.launcher.discovery}); "
+            f"{'this side starts the trial' if watching else 'the trial is started on the other side'}")
     if first:
         say(f"resuming at iteration {first} from {checkpoints}")
     if not with_sim:
@@ -235,7 +299,7 @@ def run(options: LaunchOptions) -> int:
     rt_priority = options.rt_priority if mode == "realtime" else 0
     processes = Processes()
     record_argv = None
-    if options.record_dir is not None:
+    if "recorder" in selected:
         from etilc_ros.recording.topics import arm_topics
 
         record_argv = [sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", options.record_dir]
@@ -272,18 +336,23 @@ def run(options: LaunchOptions) -> int:
                 rclpy.try_shutdown()
         else:
             for name, module in NODE_MODULES.items():
-                if name == "etilc_sim" and not with_sim:
-                    continue  # the arm is a driver already on the domain
+                if name.removeprefix("etilc_") not in selected:
+                    continue  # an external driver, or a node of the other host
                 own = ["--rt-priority", str(rt_priority)] if name in REALTIME_NODES else []
                 processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
-            rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if lockstep else 'false'}"],
-                       signal_handler_options=SignalHandlerOptions.NO)
-            try:
-                monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
-                status = spin_monitor(monitor, [])
-            finally:
-                rclpy.try_shutdown()
-        reason = monitor.reason
+            if not watching:
+                status, reason = serve_arm_side(config, processes, say)
+            else:
+                rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if lockstep else 'false'}"],
+                           signal_handler_options=SignalHandlerOptions.NO)
+                try:
+                    monitor = MonitorNode(config, say=say, processes=processes,
+                                          wait_for_recorder=record_argv is not None)
+                    status = spin_monitor(monitor, [])
+                finally:
+                    rclpy.try_shutdown()
+        if monitor is not None:
+            reason = monitor.reason
     except Interrupted as stop:
         say(f"interrupted ({stop}): stopping the stack")
         status, reason = stop.status, f"interrupted by {stop}"

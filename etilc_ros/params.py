@@ -280,7 +280,12 @@ TRIAL_PARAMS: tuple[ParamSpec, ...] = (
 
 LAUNCHER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("domain_id", "int", 42, "ROS_DOMAIN_ID of a simulated trial", 0, 232),
-    ParamSpec("localhost_only", "bool", True, "Keep discovery on this host"),
+    ParamSpec("discovery", "str", "localhost", "How the stack's processes find each other: localhost (this host "
+              "only), subnet (multicast on the local network: two hosts), static (this host and "
+              "etilc_launcher.static_peers)", choices=("localhost", "subnet", "static")),
+    ParamSpec("static_peers", "str[]", [], "Addresses of the other hosts (discovery: static), as ROS_STATIC_PEERS"),
+    _f("startup_timeout_s", 30.0, "How long each side waits for the nodes it needs from the other (s)", 0.0, None,
+       low_open=True),
 )
 
 TABLES: dict[str, tuple[ParamSpec, ...]] = {

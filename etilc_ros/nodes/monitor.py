@@ -23,7 +23,6 @@ from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_OK
 if TYPE_CHECKING:
     from etilc_ros.launch import Processes
 
-STARTUP_TIMEOUT_S = 30.0
 RECORDER_SILENCE_S = 3.0  # the recorder beats every 0.5 s; silent this long, it stalled or died
 FLUSH_TIMEOUT_S = 15.0  # for the recorder to confirm the final report at the end
 
@@ -151,11 +150,12 @@ class MonitorNode(Node):
             if stack_ready and self.start_future is None:
                 self.start_future = self.stack_clients[0].call_async(Trigger.Request())
                 self.trial_started = time.monotonic()
-            elif time.monotonic() - self.started > STARTUP_TIMEOUT_S:
+            elif time.monotonic() - self.started > self.config.launcher.startup_timeout_s:
                 missing = [c.srv_name for c in self.stack_clients if not c.service_is_ready()]
                 if not self.recorder_ready:
                     missing.append(f"recorder: {self.recorder_said or 'no answer'}")
-                self.say(f"ERROR: the stack did not come up within {STARTUP_TIMEOUT_S:g} s (missing {missing})")
+                self.say(f"ERROR: the stack did not come up within {self.config.launcher.startup_timeout_s:g} s "
+                         f"(missing {missing})")
                 self.stop(EXIT_ERROR, f"startup timeout, missing {missing}")
         elif self.trial_manager_silent():
             reason = (f"{names.TRIAL_MANAGER_NODE} stopped answering: nothing on {names.DIAGNOSTICS} for "

@@ -52,7 +52,10 @@ from etilc_sim.simulation import ArmSimulation
 
 HELD, RUNNING = "held", "running"
 LOCKSTEP_START_NS = 1_000_000_000  # sim time of the first state (s = 1)
-REPUBLISH_S = 0.02  # lockstep: republish a held or unanswered state after this long (wall time)
+# Lockstep over a best-effort loop: a held state, or one whose command was lost, is published
+# again after a timeout that follows the measured round trip (4x its median, within these bounds).
+REPUBLISH_MIN_S, REPUBLISH_MAX_S = 0.004, 0.02
+REPUBLISH_CHECK_S = 0.002  # how often the timeout is checked (wall time)
 
 
 class SimNode(Node):
@@ -98,7 +101,8 @@ class SimNode(Node):
             self.create_subscription(Float64MultiArray, arm.command_topic, self.on_forward_command, LOOP_QOS)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
-            self.create_timer(REPUBLISH_S, self.on_republish_timer, clock=steady_clock())
+            self.republish_after_s = REPUBLISH_MAX_S  # until round trips are measured
+            self.create_timer(REPUBLISH_CHECK_S, self.on_republish_timer, clock=steady_clock())
         else:
             self.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
             self.stamp_ns = self.base_ns
@@ -227,8 +231,12 @@ class SimNode(Node):
     def on_republish_timer(self) -> None:
         """Lockstep over a best-effort loop: a held state, or one whose command was lost, is
         published again (same stamp); the controller answers a repeated state again."""
-        if self.phase == HELD or time.monotonic() - self.published_at[-1][1] > REPUBLISH_S:
+        waited = time.monotonic() - self.published_at[-1][1]
+        if waited > self.republish_after_s or (self.phase == HELD and waited > REPUBLISH_MAX_S):
             self.publish_state()
+            recent = self.stats.latencies_s[-200:]
+            if len(recent) >= 20:  # adapt to the link: loopback ~0.3 ms, another host more
+                self.republish_after_s = min(max(4.0 * float(np.median(recent)), REPUBLISH_MIN_S), REPUBLISH_MAX_S)
 
     def on_tick(self) -> None:
         self.tick(self.get_clock().now().nanoseconds)

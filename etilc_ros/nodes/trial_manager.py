@@ -108,6 +108,8 @@ class TrialManagerNode(Node):
         self.state_deadline = 0.0
         self.names_seen: list[str] | None = None  # of the last state that lacked our joints
         self.retries = 0  # invalid runs of the current iteration
+        # An iteration takes T of wall time only when the arm runs on the wall clock (not in lockstep)
+        self.wall_clock = not bool(self.get_parameter("use_sim_time").value)
         self.last_iteration = self.config.first_iteration + self.config.iterations  # runs k = first .. last - 1
 
         self.start_client = self.create_client(Trigger, names.CONTROLLER_START)
@@ -399,7 +401,8 @@ class TrialManagerNode(Node):
         timeout = self.config.timeout_s
         for node, health in self.health.items():
             if now - health.heard > timeout:
-                self.abort(f"{node} stopped answering: nothing on {names.DIAGNOSTICS} for {timeout:g} s")
+                self.abort(f"{node} stopped answering (the node, or the network to it): nothing on "
+                           f"{names.DIAGNOSTICS} for {timeout:g} s")
                 return
         for node, health in self.health.items():
             if now - health.moved > timeout:
@@ -409,7 +412,7 @@ class TrialManagerNode(Node):
                     self.abort(f"{node} stopped answering: no progress on {names.DIAGNOSTICS} for {timeout:g} s")
                 return
         it = self.iteration
-        if it is not None and it.running_since is not None and it.result is None:
+        if self.wall_clock and it is not None and it.running_since is not None and it.result is None:
             limit = self.shared.grid.period_s + (self.arm.homing.timeout_s if self.arm.homing else 0.0) + timeout
             if now - it.running_since > limit:
                 self.abort(f"iteration {it.k} did not end within {limit:g} s (T + timeout_s)")
