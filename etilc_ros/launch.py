@@ -137,14 +137,6 @@ STATUS_NAMES = {EXIT_OK: "done", EXIT_ABORTED: "aborted", EXIT_ERROR: "failed", 
                 EXIT_TERMINATED: "interrupted"}
 
 
-class Interrupted(Exception):
-    """SIGINT or SIGTERM reached the launcher; `status` is 130 or 143."""
-
-    def __init__(self, status: int, name: str) -> None:
-        super().__init__(name)
-        self.status = status
-
-
 def check_writable_file(path: str, what: str) -> Path:
     """Refuse, before anything starts, a file that could not be written at the end."""
     target = Path(path)
@@ -202,7 +194,8 @@ def select_nodes(options: LaunchOptions, with_sim: bool) -> tuple[str, ...]:
     return options.nodes
 
 
-def serve_arm_side(config: ExperimentConfig, processes: Processes, say: Callable[[str], None]) -> tuple[int, str]:
+def serve_arm_side(config: ExperimentConfig, processes: Processes, say: Callable[[str], None],
+                   stopping: Callable[[], bool]) -> tuple[int, str]:
     """The side that starts no trial (e.g. `--nodes sim` on the arm's host): wait until the other
     side's controller and trial manager appear, then keep the nodes running until a signal or
     until one of them exits."""
@@ -218,12 +211,14 @@ def serve_arm_side(config: ExperimentConfig, processes: Processes, say: Callable
         while time.monotonic() < deadline:
             missing = needed - set(node.get_node_names())
             exited = processes.exited()
-            if exited or not missing:
+            if exited or not missing or stopping():
                 break
             time.sleep(0.2)
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+    if stopping():
+        return EXIT_INTERRUPTED, "interrupted"
     if missing and not processes.exited():
         reason = (f"the other side's {', '.join(sorted(missing))} did not appear within "
                   f"{config.launcher.startup_timeout_s:g} s (etilc_launcher.startup_timeout_s): check discovery "
@@ -231,7 +226,7 @@ def serve_arm_side(config: ExperimentConfig, processes: Processes, say: Callable
         say(f"ERROR: {reason}")
         return EXIT_ERROR, reason
     say("the other side is up: serving the arm (Ctrl-C to stop)")
-    while True:
+    while not stopping():
         exited = processes.exited()
         if exited:
             name, code = next(iter(exited.items()))
@@ -239,6 +234,7 @@ def serve_arm_side(config: ExperimentConfig, processes: Processes, say: Callable
             say(f"ERROR: {reason}" if code else reason)
             return (EXIT_ERROR if code else EXIT_OK), reason
         time.sleep(0.2)
+    return EXIT_INTERRUPTED, "interrupted"
 
 
 def run(options: LaunchOptions) -> int:
@@ -310,8 +306,14 @@ def run(options: LaunchOptions) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    signals: list[int] = []
+
     def on_signal(number: int, _frame: object) -> None:
-        raise Interrupted(EXIT_INTERRUPTED if number == signal.SIGINT else EXIT_TERMINATED, signal.Signals(number).name)
+        """Ask every loop to stop (raising here would land inside an rclpy callback)."""
+        if not signals:
+            signals.append(number)
+            if monitor is not None:
+                monitor.interrupt(number)
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -331,6 +333,8 @@ def run(options: LaunchOptions) -> int:
                 nodes[0].get_logger().info(scheduling)
                 quiet_garbage_collector()
                 monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
+                if signals:
+                    monitor.interrupt(signals[0])
                 status = spin_monitor(monitor, nodes)
             finally:
                 rclpy.try_shutdown()
@@ -341,21 +345,24 @@ def run(options: LaunchOptions) -> int:
                 own = ["--rt-priority", str(rt_priority)] if name in REALTIME_NODES else []
                 processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
             if not watching:
-                status, reason = serve_arm_side(config, processes, say)
+                status, reason = serve_arm_side(config, processes, say, lambda: bool(signals))
             else:
                 rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if lockstep else 'false'}"],
                            signal_handler_options=SignalHandlerOptions.NO)
                 try:
                     monitor = MonitorNode(config, say=say, processes=processes,
                                           wait_for_recorder=record_argv is not None)
+                    if signals:
+                        monitor.interrupt(signals[0])
                     status = spin_monitor(monitor, [])
                 finally:
                     rclpy.try_shutdown()
         if monitor is not None:
             reason = monitor.reason
-    except Interrupted as stop:
-        say(f"interrupted ({stop}): stopping the stack")
-        status, reason = stop.status, f"interrupted by {stop}"
+        if signals:
+            name = signal.Signals(signals[0]).name
+            say(f"interrupted ({name}): stopping the stack")
+            status, reason = (EXIT_INTERRUPTED if signals[0] == signal.SIGINT else EXIT_TERMINATED), f"interrupted by {name}"
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the clean stop short
             signal.signal(sig, signal.SIG_IGN)

@@ -5,6 +5,7 @@ is finished only once the recorder confirms that its bag lists every report (`fl
 
 from __future__ import annotations
 
+import signal
 import time
 from typing import TYPE_CHECKING, Callable, Sequence
 
@@ -18,7 +19,7 @@ from etilc_msgs_py.qos import DIAGNOSTICS_QOS, REPORT_QOS
 from etilc_ros.config import ExperimentConfig
 from etilc_ros.nodes.common import make_executor, steady_clock
 from etilc_ros.nodes.trial_manager import parse_report
-from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_OK
+from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
 
 if TYPE_CHECKING:
     from etilc_ros.launch import Processes
@@ -80,6 +81,13 @@ class MonitorNode(Node):
         self.finished = True
         self.exit_status = status
         self.reason = reason
+
+    def interrupt(self, signum: int) -> None:
+        """SIGINT or SIGTERM: end now (the recorder closes its bag on its own signal)."""
+        self.flushing = None
+        if not self.finished:
+            self.finished, self.exit_status = True, EXIT_INTERRUPTED
+            self.reason = f"interrupted by {signal.Signals(signum).name}"
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         now = time.monotonic()
