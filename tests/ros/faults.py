@@ -24,6 +24,18 @@ def child_pid(parent: subprocess.Popen[str], module: str, timeout_s: float = 60.
     raise AssertionError(f"no child process runs {module}")
 
 
+def read_until(proc: subprocess.Popen[str], prefix: str, *, skip: str | None = None) -> list[str]:
+    """Lines of `proc`'s stdout up to the first that starts with `prefix` (and does not contain
+    `skip`): e.g. a progress line, to inject a fault once the trial runs."""
+    assert proc.stdout is not None
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.strip().startswith(prefix) and (skip is None or skip not in line):
+            return lines
+    raise AssertionError("no line starting with " + repr(prefix) + ":\n" + "".join(lines))
+
+
 def freeze(pid: int, seconds: float | None = None) -> None:
     """SIGSTOP `pid`; with `seconds`, SIGCONT it after that long."""
     os.kill(pid, signal.SIGSTOP)

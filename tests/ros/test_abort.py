@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from tests.ros.conftest import REPO, Procs, etilc
-from tests.ros.faults import child_pid, freeze, resume
+from tests.ros.faults import child_pid, freeze, read_until, resume
 
 
 def overlay(tmp_path: Path, text: str) -> str:
@@ -56,12 +56,7 @@ def test_a_frozen_node_aborts_the_trial_and_is_named(
     stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "lockstep",
                                "--iterations", "20", "--domain-id", str(domain_id), "--json", str(summary)))
     frozen = child_pid(stack, module)
-    assert stack.stdout is not None
-    lines = []
-    for line in stack.stdout:  # the trial is running once the first iteration is reported
-        lines.append(line)
-        if line.strip().startswith("1/20"):
-            break
+    lines = read_until(stack, "1/20")
     time.sleep(1.0)
     freeze(frozen)
     try:

@@ -15,22 +15,12 @@ import pytest
 from etilc_ros.config import load_config
 from etilc_ros.experiment import OfflineExperiment
 from tests.ros.conftest import REPO, Procs, etilc
-from tests.ros.faults import child_pid, freeze, resume
+from tests.ros.faults import child_pid, freeze, read_until, resume
 
 
 def launch_args(domain_id: int, iterations: int, *more: str) -> list[str]:
     return etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", str(iterations),
                  "--seed", "7", "--domain-id", str(domain_id), *more)
-
-
-def read_until(proc: subprocess.Popen[str], prefix: str) -> list[str]:
-    assert proc.stdout is not None
-    lines = []
-    for line in proc.stdout:
-        lines.append(line)
-        if line.strip().startswith(prefix):
-            return lines
-    raise AssertionError("".join(lines))
 
 
 def test_three_and_three_resumed_iterations_are_six(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:

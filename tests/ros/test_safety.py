@@ -14,7 +14,7 @@ import pytest
 from etilc_ros.config import load_config
 from etilc_ros.experiment import OfflineExperiment
 from tests.ros.conftest import REPO, Procs, etilc
-from tests.ros.faults import child_pid, freeze
+from tests.ros.faults import child_pid, freeze, read_until
 
 
 def overlay(tmp_path: Path, text: str) -> str:
@@ -56,12 +56,7 @@ def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
                                "--json", str(summary)))
     controller = child_pid(stack, "etilc_ros.nodes.controller")
     # wait for iteration 0's line, then stall the controller in the middle of iteration 1
-    assert stack.stdout is not None
-    lines = []
-    for line in stack.stdout:
-        lines.append(line)
-        if line.strip().startswith(f"1/{iterations}") and "INVALID" not in line:
-            break  # iteration 0 is learned: iteration 1 runs now
+    lines = read_until(stack, f"1/{iterations}", skip="INVALID")
     time.sleep(2.0)
     freeze(controller, 1.5)
     out, _ = stack.communicate(timeout=120)
@@ -89,12 +84,7 @@ def test_a_second_state_publisher_aborts_the_trial_naming_the_topic(
     summary = tmp_path / "summary.json"
     stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "20",
                                "--domain-id", str(domain_id), "--json", str(summary)))
-    assert stack.stdout is not None
-    lines = []
-    for line in stack.stdout:
-        lines.append(line)
-        if line.strip().startswith("1/20"):
-            break
+    lines = read_until(stack, "1/20")
     procs.start(sys.executable, "-m", "tests.ros.faults", "--topic", "/joint_states")
     out, _ = stack.communicate(timeout=120)
     out = "".join(lines) + out
@@ -112,12 +102,7 @@ def test_a_second_stack_on_the_domain_is_refused_and_the_first_finishes(
     summary = tmp_path / "summary.json"
     first = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "3",
                                "--seed", "7", "--domain-id", str(domain_id), "--json", str(summary)))
-    assert first.stdout is not None
-    lines = []
-    for line in first.stdout:
-        lines.append(line)
-        if line.strip().startswith("1/3"):
-            break
+    lines = read_until(first, "1/3")
     started = time.monotonic()
     second = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", "1",
                                   "--domain-id", str(domain_id)), env=ros_env, cwd=REPO, capture_output=True,

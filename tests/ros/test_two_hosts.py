@@ -15,6 +15,7 @@ import pytest
 
 from etilc_ros.config import load_config
 from etilc_ros.experiment import OfflineExperiment
+from tests.ros.faults import read_until
 from tests.ros.conftest import REPO, Procs
 from tests.ros.netns import TwoHosts, missing_tools
 
@@ -108,12 +109,7 @@ def test_a_cut_link_ends_the_trial_naming_the_network_and_the_arm_holds_zero(
     learner = procs.start(*hosts.python(hosts.learner, "-m", "etilc_ros.cli", "launch", *cfg, "--mode", "realtime",
                                         "--nodes", "controller,trial_manager", "--iterations", "5", "--domain-id",
                                         str(domain_id), "--json", str(summary)))
-    assert learner.stdout is not None
-    lines = []
-    for line in learner.stdout:
-        lines.append(line)
-        if line.strip().startswith("1/5"):
-            break
+    lines = read_until(learner, "1/5")
     time.sleep(1.0)
     hosts.cut()
     cut_at = time.monotonic()
