@@ -62,9 +62,15 @@ def _config_args(parser: argparse.ArgumentParser) -> None:
 def cmd_offline(args: argparse.Namespace) -> int:
     from etilc_ros.config import command_line_overrides, load_config
     from etilc_ros.experiment import DivergenceError, OfflineExperiment
-    from etilc_ros.summary import summary, write_summary
+    from etilc_ros.summary import SummaryError, check_writable, summary, write_summary
 
     config = load_config(args.config, command_line_overrides(law=args.law, iterations=args.iterations, seed=args.seed))
+    try:
+        if args.json:
+            check_writable(args.json)
+    except SummaryError as err:
+        print(f"ERROR: {err}", file=sys.stderr)
+        return EXIT_ERROR
     experiment = OfflineExperiment(config)
     n = config.trial.iterations
     law = config.controller.law
@@ -72,7 +78,7 @@ def cmd_offline(args: argparse.Namespace) -> int:
     print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'wall (s)':>8}")
     rows: list[dict[str, object]] = []
     start = time.monotonic()
-    status = 0
+    status, reason = 0, ""
     try:
         for _ in range(n):
             result = experiment.run_iteration()
@@ -81,9 +87,13 @@ def cmd_offline(args: argparse.Namespace) -> int:
                   flush=True)
     except DivergenceError as err:
         print(f"ERROR: {err}; stopping after {len(rows)} completed iterations", file=sys.stderr)
-        status = EXIT_DIVERGED
+        status, reason = EXIT_DIVERGED, str(err)
+    except KeyboardInterrupt:
+        print(f"interrupted after {len(rows)} completed iterations", file=sys.stderr)
+        status, reason = EXIT_INTERRUPTED, "interrupted by SIGINT"
     if args.json:
-        out = summary(law, config.as_dict(), rows, diverged=status == EXIT_DIVERGED)
+        names = {0: "done", EXIT_DIVERGED: "diverged", EXIT_INTERRUPTED: "interrupted"}
+        out = summary(law, config.as_dict(), rows, status=names[status], reason=reason, diverged=status == EXIT_DIVERGED)
         print(f"summary: {write_summary(args.json, out)}")
     if rows and status == 0:
         first, last = rows[0]["J"], rows[-1]["J"]

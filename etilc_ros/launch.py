@@ -23,6 +23,7 @@ from typing import Any, Callable, Sequence
 
 
 from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config, write_node_parameter_file
+from etilc_ros.summary import SummaryError, check_writable
 from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
 
 NODE_MODULES = {
@@ -137,20 +138,6 @@ STATUS_NAMES = {EXIT_OK: "done", EXIT_ABORTED: "aborted", EXIT_ERROR: "failed", 
                 EXIT_TERMINATED: "interrupted"}
 
 
-def check_writable_file(path: str, what: str) -> Path:
-    """Refuse, before anything starts, a file that could not be written at the end."""
-    target = Path(path)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=target.parent, prefix=f".{target.name}.", suffix=".probe"):
-            pass
-    except OSError as err:
-        raise LaunchError(f"{what} {path} cannot be written: {err.strerror or err}") from err
-    if target.is_dir():
-        raise LaunchError(f"{what} {path} is a directory")
-    return target
-
-
 def check_checkpoint_dir(directory: Path, config: ExperimentConfig) -> int:
     """The iteration a run with this checkpoint directory starts at (0 without a checkpoint).
 
@@ -249,7 +236,10 @@ def run(options: LaunchOptions) -> int:
     )
     run_dir = Path(tempfile.mkdtemp(prefix="etilc-launch-"))
     config = load_config(options.config_paths, over)  # a bad value fails here, before any process
-    json_path = check_writable_file(options.json_path, "--json") if options.json_path else None
+    try:
+        json_path = check_writable(options.json_path) if options.json_path else None
+    except SummaryError as err:
+        raise LaunchError(str(err)) from err
     checkpoints = Path(options.checkpoint_dir or config.controller.checkpoint_dir or run_dir / "checkpoints").resolve()
     first = check_checkpoint_dir(checkpoints, config)
     over["etilc_controller"]["checkpoint_dir"] = str(checkpoints)

@@ -35,6 +35,7 @@ def test_offline_writes_the_json_summary(tmp_path: Path, capsys: pytest.CaptureF
         assert len(row["q0"]) == 2 and len(row["dq0"]) == 2
     assert rows[0]["J"] == pytest.approx(0.07454147370538328, rel=1e-9)
     assert summary.get("diverged") is False
+    assert summary["status"] == "done" and summary["reason"] == ""
     assert [p.name for p in out.parent.iterdir()] == ["offline.json"]  # written atomically
 
 
@@ -63,7 +64,16 @@ def test_diverging_run_exits_non_zero_without_nan(tmp_path: Path, capsys: pytest
     assert "nan" not in text.lower() and "infinity" not in text.lower()
     summary = json.loads(out.read_text(encoding="utf-8"))
     assert summary["diverged"] is True
+    assert summary["status"] == "diverged" and " diverged at t = " in summary["reason"]
     assert 0 < len(summary["iterations"]) < 6
+
+
+def test_an_unwritable_summary_is_refused_before_the_run(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["offline", "--config", PAPER, "--iterations", "1", "--json", "/proc/1/offline.json"]) == 1
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ERROR: --json /proc/1/offline.json cannot be written: ")
+    assert "etilc offline:" not in captured.out  # nothing ran
 
 
 @pytest.mark.parametrize(

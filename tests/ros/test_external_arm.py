@@ -10,12 +10,16 @@ real-arm section says, in realtime.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
 
 from tests.ros.conftest import REPO, Procs, etilc
+from tests.ros.faults import read_until
 from tests.ros.test_mock_arm import MockProcess
 
 OVERLAY = str(REPO / "config" / "ros2_control.yaml")
@@ -139,3 +143,20 @@ def test_trigger_without_a_service_is_a_config_error(tmp_path: Path, ros_env: di
     assert done.returncode == 1
     assert done.stderr.strip().splitlines()[-1] == (
         "ERROR: /**: arm.reset: trigger needs arm.reset_service, the std_srvs/Trigger that homes the arm")
+
+
+def test_ctrl_c_mid_iteration_leaves_the_arm_at_zero_effort(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    """SIGINT to the launcher while the controller commands the arm: its shutdown commands zero."""
+    arm = MockProcess(procs, *DRIVER_PRIORITY)
+    arm.wait_started()
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", OVERLAY, "--iterations", "5",
+                               "--domain-id", str(domain_id)))
+    lines = read_until(stack, "1/5")
+    time.sleep(2.0)  # iteration 1 runs: tens of N m on the arm
+    os.kill(stack.pid, signal.SIGINT)
+    out, _ = stack.communicate(timeout=60)
+    assert stack.returncode == 130, "".join(lines) + out
+    status, counts = arm.stop()
+    assert status == 0 and counts["final_effort"] == [0.0, 0.0]

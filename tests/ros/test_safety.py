@@ -9,6 +9,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from etilc_ros.config import load_config
@@ -27,9 +28,10 @@ def test_clipped_iterations_are_invalid_rerun_then_abort(tmp_path: Path, ros_env
     extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [5.0, 5.0]\n"
                               "    trial:\n      max_retries: 1\n")
     summary = tmp_path / "summary.json"
+    bag = tmp_path / "bag"
     done = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "lockstep",
                                 "--iterations", "3", "--domain-id", str(domain_id), "--json", str(summary),
-                                "--checkpoint-dir", str(tmp_path / "ck")),
+                                "--checkpoint-dir", str(tmp_path / "ck"), "--record", str(bag)),
                           env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=180)
     assert done.returncode == 3, done.stdout + done.stderr
     assert done.stdout.count("INVALID, run again") == 2
@@ -40,6 +42,10 @@ def test_clipped_iterations_are_invalid_rerun_then_abort(tmp_path: Path, ros_env
         assert it["max_abs_tau"] > 5.0  # what the law asked for; the arm got at most 5 (the simulator checks)
     assert "iteration 0 was invalid 2 times (trial.max_retries = 1)" in data["reason"]
     assert not (tmp_path / "ck" / "etilc_memory.npz").exists()  # nothing invalid was committed
+    from etilc_ros.report import read_bag
+
+    commanded = np.concatenate([it.tau for it in read_bag(bag, ["joint1", "joint2"]).iterations])
+    assert commanded.size > 1000 and np.max(np.abs(commanded)) <= 5.0  # what was sent never passed the limits
 
 
 @pytest.mark.parametrize("iterations", [3])
