@@ -129,3 +129,26 @@ def test_a_cut_link_ends_the_trial_naming_the_network_and_the_arm_holds_zero(
     env = {**net_env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
     seen = subprocess.run(hosts.python(hosts.arm, "-c", probe), env=env, capture_output=True, text=True, timeout=60)
     assert seen.stdout.strip().splitlines()[-1] == "[0.0, 0.0]", seen.stdout + seen.stderr
+
+
+def test_a_link_too_slow_for_1khz_ends_the_trial_naming_it_before_any_torque_limit(
+    hosts: TwoHosts, procs: Procs, net_env: dict[str, str], tmp_path: Path, domain_id: int
+) -> None:
+    """500 µs each way: no command can arrive within its sample. Every iteration is invalid (never
+    learned from), and after trial.max_retries the trial ends naming the link."""
+    if subprocess.run(["which", "iptables-legacy"], capture_output=True).returncode != 0:
+        pytest.skip("iptables-legacy (iptables) is not installed")
+    pytest.importorskip("netfilterqueue", reason="the delayer needs NetfilterQueue (pip) and libnetfilter-queue")
+    cfg = configs(tmp_path, "/**:\n  ros__parameters:\n    trial: {max_retries: 1}\n")
+    hosts.delay(procs, 500.0)
+    start_arm_side(procs, hosts, cfg, domain_id, "realtime")
+    summary = tmp_path / "summary.json"
+    done = run_learning_side(hosts, cfg, domain_id, "realtime", 3, summary, net_env)
+    assert done.returncode == 3, done.stdout + done.stderr
+    data = json.loads(summary.read_text())
+    assert "a link too slow for the sample rate" in data["reason"], data["reason"]
+    assert "max_tau" not in data["reason"]
+    assert [it["valid"] for it in data["iterations"]] == [False, False]
+    for it in data["iterations"]:
+        loop = it["loop"]
+        assert loop["late"] > 0.9 * loop["ticks"]  # the arm's side: hardly a command in time
