@@ -16,16 +16,24 @@ import yaml
 
 from etilc_ros.laws import (
     CosineReference,
+    LAW_NAMES,
     EtilcGains,
     EtilcLaw,
+    IterationDomainLaw,
     LearningLaw,
+    PDGains,
+    PDTypeGains,
+    PDTypeLaw,
     PTypeGains,
     PTypeLaw,
+    QFilteredGains,
+    QFilteredLaw,
     RectifiedGains,
     RectifiedLaw,
     RobustGains,
     RobustLaw,
     SamplingConfig,
+    TimeDomainLaw,
     TrialGrid,
 )
 from etilc_ros.params import (
@@ -73,6 +81,8 @@ class ControllerConfig:
     ptype: PTypeGains
     rectified: RectifiedGains
     robust: RobustGains
+    pdtype: PDTypeGains
+    qfiltered: QFilteredGains
     checkpoint_dir: str
 
 
@@ -184,6 +194,9 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
         t_eps_s=shared.t_eps_s, lam=f("gains.lambda"), gamma1=f("gains.gamma1"), gamma2=f("gains.gamma2"),
         gamma3=f("gains.gamma3"), mu=f("gains.mu"), eta_bar=f("gains.eta_bar"), sampling=sampling,
     )
+    # PD feedback and learning gains of the baselines pdtype and qfiltered
+    pd = lambda prefix: PDGains(kp=_n(values, f"{prefix}_p", n, CONTROLLER), kd=_n(values, f"{prefix}_d", n, CONTROLLER))  # noqa: E731
+    feedback = PDGains(kp=_n(values, "feedback.kp", n, CONTROLLER), kd=_n(values, "feedback.kd", n, CONTROLLER))
     return ControllerConfig(
         law=str(values["law"]),
         gains=gains,
@@ -194,6 +207,9 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
             reference_velocity=str(values["rectified.reference_velocity"]), sampling=sampling,
         ),
         robust=RobustGains(gamma4=f("robust.gamma4"), nu=f("robust.nu"), d_bar=f("robust.d_bar")),
+        pdtype=PDTypeGains(feedback=feedback, learning=pd("pdtype.learning")),
+        qfiltered=QFilteredGains(feedback=feedback, learning=pd("qfiltered.learning"), cutoff_hz=f("qfiltered.cutoff_hz"),
+                                 order=int(values["qfiltered.order"])),  # type: ignore[arg-type]
         checkpoint_dir=str(values["checkpoint_dir"]),
     )
 
@@ -223,7 +239,19 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
         return RectifiedLaw(model=shared.geometry, gains=controller.rectified, **common)
     if name == "robust":
         return RobustLaw(model=shared.geometry, gains=controller.gains, robust=controller.robust, **common)
-    raise ConfigError(f"{CONTROLLER}: law must be one of etilc, ptype, rectified, robust, got {name!r}")
+    if name == "iteration_domain":
+        return IterationDomainLaw(model=shared.geometry, gains=controller.gains, **common)
+    if name == "time_domain":
+        return TimeDomainLaw(model=shared.geometry, gains=controller.gains, **common)
+    n = len(shared.joint_names)
+    try:
+        if name == "pdtype":
+            return PDTypeLaw(n_joints=n, gains=controller.pdtype, **common)
+        if name == "qfiltered":
+            return QFilteredLaw(n_joints=n, gains=controller.qfiltered, **common)
+    except ValueError as err:
+        raise ConfigError(f"{CONTROLLER}: {err}") from err
+    raise ConfigError(f"{CONTROLLER}: law must be one of {', '.join(LAW_NAMES)}, got {name!r}")
 
 
 def command_line_overrides(

@@ -101,6 +101,23 @@ def _fa(name: str, default: list[float], description: str, low: float | None = N
 
 
 SHARED = "/**"
+# The learning laws (etilc_ros.laws.LAW_NAMES) and the controller keys each reads; every other
+# controller key is common (law, checkpoint_dir), every other section is read by every run.
+LAW_CHOICES = ("etilc", "ptype", "rectified", "robust", "iteration_domain", "time_domain", "pdtype", "qfiltered")
+_SAMPLING = ("sampling.mode", "sampling.inertia_bound_kgm2")
+_ETILC = ("gains.lambda", "gains.gamma1", "gains.gamma2", "gains.gamma3", "gains.eta_bar", *_SAMPLING)
+LAW_KEYS: dict[str, tuple[str, ...]] = {
+    "etilc": (*_ETILC, "gains.mu"),
+    "robust": (*_ETILC, "gains.mu", "robust.gamma4", "robust.nu", "robust.d_bar"),
+    "iteration_domain": _ETILC,
+    "time_domain": _ETILC,
+    "ptype": ("ptype.learning_gain",),
+    "rectified": ("gains.lambda", "rectified.gamma4", "rectified.gamma5", "rectified.theta_bar",
+                  "rectified.reference_velocity", *_SAMPLING),
+    "pdtype": ("feedback.kp", "feedback.kd", "pdtype.learning_p", "pdtype.learning_d"),
+    "qfiltered": ("feedback.kp", "feedback.kd", "qfiltered.learning_p", "qfiltered.learning_d",
+                  "qfiltered.cutoff_hz", "qfiltered.order"),
+}
 SIM = "etilc_sim"
 CONTROLLER = "etilc_controller"
 TRIAL = "etilc_trial_manager"
@@ -154,7 +171,9 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("law", "str", "etilc", "Learning law", choices=("etilc", "ptype", "rectified", "robust")),
+    ParamSpec("law", "str", "etilc", "Learning law: the paper's etilc (13)-(15), ptype (50), rectified (51)-(55), "
+              "robust (57)-(60); Remark 3's iteration_domain (19) and time_domain (20); the classical "
+              "baselines pdtype and qfiltered", choices=LAW_CHOICES),
     _f("gains.lambda", 5.0, "lambda of eq. (7)", 0.0, None, low_open=True),
     _f("gains.gamma1", 5.0, "gamma1 of eq. (13)", 0.0, None, low_open=True),
     _f("gains.gamma2", 2.0, "gamma2 of eq. (14)", 0.0, None, low_open=True),
@@ -168,6 +187,16 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        low_open=True),
     ParamSpec("rectified.reference_velocity", "str", "literal", "literal: W_r at (dq_r, ddq_r) as eq. (51) "
               "is printed; filtered: at the Slotine-Li reference velocity", choices=("literal", "filtered")),
+    _fa("feedback.kp", [100.0, 20.0], "Kp: PD feedback of pdtype and qfiltered, diagonal (N m/rad)", 0.0, None),
+    _fa("feedback.kd", [20.0, 4.0], "Kd: PD feedback of pdtype and qfiltered, diagonal (N m s/rad)", 0.0, None),
+    _fa("pdtype.learning_p", [10.0, 2.0], "Lp: u_{k+1} = u_k + Lp e_k + Ld de_k, diagonal (N m/rad)", 0.0, None),
+    _fa("pdtype.learning_d", [2.0, 0.4], "Ld of pdtype, diagonal (N m s/rad)", 0.0, None),
+    _fa("qfiltered.learning_p", [20.0, 4.0], "Lp: u_{k+1} = Q[u_k + Lp e_k + Ld de_k], diagonal (N m/rad)",
+        0.0, None),
+    _fa("qfiltered.learning_d", [4.0, 0.8], "Ld of qfiltered, diagonal (N m s/rad)", 0.0, None),
+    _f("qfiltered.cutoff_hz", 3.0, "Cut-off of the zero-phase Butterworth Q filter (Hz), below the Nyquist rate",
+       0.0, None, low_open=True),
+    ParamSpec("qfiltered.order", "int", 2, "Order of the Butterworth Q filter (run forward and backward)", 1, 8),
     _f("robust.gamma4", 2.0, "gamma4 of eq. (60) (not given by the paper)", 0.0, None, low_open=True),
     _f("robust.nu", 0.05, "nu: boundary layer of eq. (57) (not given by the paper)", 0.0, None, low_open=True),
     _f("robust.d_bar", 5.0, "Saturation bound of eq. (60) (N m, not given by the paper)", 0.0, None,

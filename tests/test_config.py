@@ -8,7 +8,18 @@ from pathlib import Path
 import pytest
 
 from etilc_ros.config import load_config, make_law
-from etilc_ros.laws import EtilcGains, EtilcLaw, PTypeLaw, RectifiedLaw, RobustLaw
+from etilc_ros.laws import (
+    LAW_NAMES,
+    EtilcGains,
+    EtilcLaw,
+    IterationDomainLaw,
+    PDTypeLaw,
+    PTypeLaw,
+    QFilteredLaw,
+    RectifiedLaw,
+    RobustLaw,
+    TimeDomainLaw,
+)
 from etilc_ros.params import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -74,7 +85,10 @@ def test_overlays_of_the_repo() -> None:
 
 
 @pytest.mark.parametrize(
-    ("name", "law_type"), [("etilc", EtilcLaw), ("ptype", PTypeLaw), ("rectified", RectifiedLaw), ("robust", RobustLaw)]
+    ("name", "law_type"),
+    [("etilc", EtilcLaw), ("ptype", PTypeLaw), ("rectified", RectifiedLaw), ("robust", RobustLaw),
+     ("iteration_domain", IterationDomainLaw), ("time_domain", TimeDomainLaw), ("pdtype", PDTypeLaw),
+     ("qfiltered", QFilteredLaw)],
 )
 def test_make_law(name: str, law_type: type) -> None:
     config = load_config([PAPER])
@@ -84,7 +98,8 @@ def test_make_law(name: str, law_type: type) -> None:
 
 def test_make_law_rejects_an_unknown_law() -> None:
     config = load_config([PAPER])
-    with pytest.raises(ConfigError, match=r"law must be one of etilc, ptype, rectified, robust, got 'pid'"):
+    expected = r"law must be one of etilc, ptype, rectified, robust, iteration_domain, time_domain, pdtype, qfiltered, got 'pid'"
+    with pytest.raises(ConfigError, match=expected):
         make_law(config.controller, config.shared, "pid")
 
 
@@ -241,3 +256,13 @@ def test_missing_file(tmp_path: Path) -> None:
 
 def test_config_error_is_a_value_error() -> None:
     assert issubclass(ConfigError, ValueError)
+
+
+def test_the_law_choices_and_the_keys_of_each_law_agree_with_the_tables() -> None:
+    from etilc_ros.params import CONTROLLER_PARAMS, LAW_CHOICES, LAW_KEYS
+
+    assert LAW_CHOICES == LAW_NAMES and set(LAW_KEYS) == set(LAW_NAMES)
+    names = {spec.name for spec in CONTROLLER_PARAMS}
+    assert all(set(keys) <= names for keys in LAW_KEYS.values())
+    used = set().union(*LAW_KEYS.values())
+    assert names - used == {"law", "checkpoint_dir"}  # every other controller key belongs to some law

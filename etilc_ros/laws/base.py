@@ -66,6 +66,8 @@ class LearningLaw(ABC):
     """Base of the four laws; subclasses define the memory signals and the per-sample law."""
 
     name: ClassVar[str]
+    #: True when the law has the error `s` of (7) (or its analogue), whose integral (41) it reports.
+    tracks_s: ClassVar[bool] = False
 
     def __init__(self, *, reference: CosineReference, grid: TrialGrid, n_joints: int) -> None:
         if reference.n_joints != n_joints:
@@ -83,6 +85,7 @@ class LearningLaw(ABC):
         self._current: dict[str, np.ndarray] = {}
         self._active = False
         self._last_j = -1
+        self._s_sq_integral = 0.0
 
     # -- what a law defines ----------------------------------------------------------------
     @abstractmethod
@@ -121,6 +124,7 @@ class LearningLaw(ABC):
         # A sample the loop misses keeps what the last iteration learned there.
         self._current = {k: v.copy() for k, v in self.memory.signals.items()}
         self._last_j = -1
+        self._s_sq_integral = 0.0
         self._begin(q0, dq0)
         self._active = True
 
@@ -154,6 +158,21 @@ class LearningLaw(ABC):
         """Drop what the running iteration learned; the memory stays that of iteration k - 1."""
         self._current = {}
         self._active = False
+
+    # -- what the convergence proof tracks -----------------------------------------------------
+    @property
+    def s_sq_integral(self) -> float | None:
+        """Sum over the held samples of `s^T s dt`, the integral of (41), for the iteration running
+        or last completed; None for a law without `s`."""
+        return self._s_sq_integral if self.tracks_s else None
+
+    def _accumulate_s(self, j: int, s: Vector, dt: float) -> None:
+        """Add sample j's `s^T s dt` (samples 0..N-1, each held over dt; t = T is never held)."""
+        if j < self.grid.n_ticks:
+            total = 0.0
+            for v in s.tolist():
+                total += v * v
+            self._s_sq_integral += total * dt
 
     def load_memory(self, memory: IterationMemory) -> None:
         """Resume from a saved memory (checks it belongs to this law and grid)."""

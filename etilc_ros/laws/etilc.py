@@ -55,6 +55,7 @@ class EtilcLaw(LearningLaw):
     """The paper's scheme, eqs. (13)-(16); memory `theta` (n_theta) and `eta` (n_eta)."""
 
     name = "etilc"
+    tracks_s = True
 
     def __init__(
         self, *, model: RegressorModel, reference: CosineReference, grid: TrialGrid, gains: EtilcGains
@@ -126,6 +127,7 @@ class EtilcLaw(LearningLaw):
         w = terms.w
         gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
         s_bar = g.sampling.sampled_error(terms.s, gain, dt)
+        self._accumulate_s(j, terms.s, dt)
         eta = self._eta_previous[j] - g.gamma3 * (w.T @ s_bar)
         tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta
         self._current["eta"][j] = eta

@@ -58,6 +58,7 @@ class RectifiedLaw(LearningLaw):
     """Memory `theta`: the lumped parameter estimate on the sample grid."""
 
     name = "rectified"
+    tracks_s = True  # s_r, the error of Comparison B
 
     def __init__(
         self, *, model: LumpedRegressorModel, reference: CosineReference, grid: TrialGrid, gains: RectifiedGains
@@ -108,6 +109,7 @@ class RectifiedLaw(LearningLaw):
         w_r = self.model.lumped_regressor(q, dq, dqr, ddqr)
         gain = self._gamma4_identity + g.gamma5 * (w_r @ w_r.T)
         s_bar = g.sampling.sampled_error(s_r, gain, dt)
+        self._accumulate_s(j, s_r, dt)
         theta = self._theta_previous[j] - g.gamma5 * (w_r.T @ s_bar)
         self._current["theta"][j] = theta
         return -g.gamma4 * s_bar + w_r @ theta

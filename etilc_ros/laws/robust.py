@@ -62,6 +62,7 @@ class RobustLaw(EtilcLaw):
         gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
         gain.flat[:: self.n_joints + 1] += d_memory / r.nu  # + diag(d^_{k-1} / nu)
         s_bar = g.sampling.sampled_error(terms.s, gain, dt)
+        self._accumulate_s(j, terms.s, dt)
         eta = self._eta_previous[j] - g.gamma3 * (w.T @ s_bar)
         d_hat = d_memory + r.gamma4 * np.abs(s_bar)
         tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta - d_hat * saturate(s_bar / r.nu, 1.0)

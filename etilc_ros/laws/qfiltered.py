@@ -1,0 +1,91 @@
+"""Baseline: Q-filtered ILC on the previous iteration's error, with PD feedback.
+
+    tau_k(t)   = u_k(t) + Kp e_k(t) + Kd de_k(t)                     (PD feedback)
+    u_{k+1}    = Q [u_k + Lp e_k + Ld de_k],  u_0 = 0                (learning, filtered)
+
+the standard design of Bristow, Tharayil, Alleyne (IEEE Control Systems Magazine 26(3),
+2006, eq. (6) and section "Q-filter"): Q is a zero-phase low-pass filter, a Butterworth
+filter of order `order` and cut-off `cutoff_hz` run forward and backward over the whole
+trial (`scipy.signal.sosfiltfilt`, squared magnitude, no phase). Q trades the asymptotic
+error for robustness: it stops learning above the cut-off, where the model is uncertain and
+the non-repeating part of the error lives.
+
+The update is applied when the iteration ends (it needs the whole trial). A sample the loop
+missed keeps the feedforward it had, as in every other law.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from etilc_ros.laws.base import LearningLaw, TrialGrid
+from etilc_ros.laws.errors import LawError
+from etilc_ros.laws.feedback import PDGains
+from etilc_ros.laws.reference import CosineReference
+from etilc_sim.model import Vector
+
+
+@dataclass(frozen=True)
+class QFilteredGains:
+    """PD feedback, PD learning gains and the Q filter (Butterworth order, cut-off in Hz)."""
+
+    feedback: PDGains
+    learning: PDGains
+    cutoff_hz: float = 5.0
+    order: int = 2
+
+
+def q_filter_sections(cutoff_hz: float, order: int, dt_s: float) -> np.ndarray:
+    """Second-order sections of the Butterworth low-pass used forward and backward as Q."""
+    nyquist = 0.5 / dt_s
+    if not 0.0 < cutoff_hz < nyquist:
+        raise LawError(f"qfiltered.cutoff_hz must be in (0, {nyquist:g}) Hz (the Nyquist rate), got {cutoff_hz:g}")
+    if not 1 <= order <= 8:
+        raise LawError(f"qfiltered.order must be in [1, 8], got {order}")
+    return butter(order, cutoff_hz, btype="low", fs=1.0 / dt_s, output="sos")
+
+
+def apply_q_filter(sections: np.ndarray, signal: np.ndarray) -> np.ndarray:
+    """Q applied along the time axis (axis 0) of `signal`, zero phase."""
+    return sosfiltfilt(sections, signal, axis=0)
+
+
+class QFilteredLaw(LearningLaw):
+    """Memory `u_ff`: the feedforward of the next iteration on the sample grid."""
+
+    name = "qfiltered"
+
+    def __init__(self, *, n_joints: int, reference: CosineReference, grid: TrialGrid, gains: QFilteredGains) -> None:
+        self.gains = gains
+        self._kp, self._kd = gains.feedback.arrays(n_joints, "feedback")
+        self._lp, self._ld = gains.learning.arrays(n_joints, f"{self.name}.learning")
+        self._sections = q_filter_sections(gains.cutoff_hz, gains.order, grid.dt_s)
+        super().__init__(reference=reference, grid=grid, n_joints=n_joints)
+        self._reached = np.zeros(grid.n_samples, dtype=bool)
+
+    def signal_sizes(self) -> dict[str, int]:
+        return {"u_ff": self.n_joints}
+
+    def _begin(self, q0: Vector, dq0: Vector) -> None:
+        self._feedforward = self.memory.signals["u_ff"]  # u_k on the grid
+        self._reached = np.zeros(self.grid.n_samples, dtype=bool)
+
+    def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
+        qd, dqd, _ = self._reference_on_grid
+        e = qd[j] - q
+        de = dqd[j] - dq
+        u = self._feedforward[j]
+        self._current["u_ff"][j] = u + self._lp * e + self._ld * de  # u_k + L e_k, filtered at the end
+        self._reached[j] = True
+        return u + self._kp * e + self._kd * de
+
+    def end_iteration(self) -> None:
+        """Apply Q to `u_k + L e_k` over the trial, then commit it as u_{k+1}."""
+        if self.active:
+            unfiltered = self._current["u_ff"]
+            filtered = apply_q_filter(self._sections, unfiltered)
+            self._current["u_ff"] = np.where(self._reached[:, None], filtered, unfiltered)
+        super().end_iteration()
