@@ -10,7 +10,7 @@ import sys
 import time
 from typing import Sequence
 
-from etilc_ros.params import ConfigError
+from etilc_ros.params import LAW_CHOICES, ConfigError
 
 from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED
 
@@ -18,7 +18,7 @@ from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED
 def _config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", action="append", required=True, metavar="YAML",
                         help="ROS 2 parameter file; repeat to overlay (later files win)")
-    parser.add_argument("--law", choices=("etilc", "ptype", "rectified", "robust"), help="override the config's law")
+    parser.add_argument("--law", choices=LAW_CHOICES, help="override the config's law")
     parser.add_argument("--iterations", type=int, help="iterations N (default: the config's)")
     parser.add_argument("--seed", type=int, help="seed of the random initial states (default: the config's)")
     parser.add_argument("--json", metavar="PATH", help="write the JSON summary here")
@@ -34,7 +34,7 @@ def cmd_offline(args: argparse.Namespace) -> int:
     n = config.trial.iterations
     law = config.controller.law
     print(f"etilc offline: law {law}, {n} iterations, seed {config.trial.seed}, dt {config.shared.grid.dt_s:g} s")
-    print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'wall (s)':>8}")
+    print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'int s^T s dt':>12}  {'wall (s)':>8}")
     rows: list[dict[str, object]] = []
     start = time.monotonic()
     status = 0
@@ -42,8 +42,10 @@ def cmd_offline(args: argparse.Namespace) -> int:
         for _ in range(n):
             result = experiment.run_iteration()
             rows.append(result.as_dict())
-            print(f"{result.k:>4}  {result.j:>12.6f}  {result.max_abs_tau:>14.3f}  {time.monotonic() - start:>8.2f}",
-                  flush=True)
+            s_sq = result.proof.s_sq_integral
+            s_text = "-" if s_sq is None else f"{s_sq:.4e}"
+            print(f"{result.k:>4}  {result.j:>12.6f}  {result.max_abs_tau:>14.3f}  {s_text:>12}  "
+                  f"{time.monotonic() - start:>8.2f}", flush=True)
     except DivergenceError as err:
         print(f"ERROR: {err}; stopping after {len(rows)} completed iterations", file=sys.stderr)
         status = EXIT_DIVERGED

@@ -15,7 +15,7 @@ import numpy as np
 
 from etilc_ros.config import ExperimentConfig, make_law
 from etilc_ros.laws import LearningLaw
-from etilc_ros.metrics import IterationMetrics
+from etilc_ros.metrics import IterationMetrics, ProofFigures, proof_figures
 from etilc_sim.model import Vector
 from etilc_sim.simulation import ArmSimulation
 
@@ -49,10 +49,11 @@ class IterationResult:
     q0: Vector
     dq0: Vector
     trace: Trace | None = field(default=None, repr=False)
+    proof: ProofFigures = field(default_factory=ProofFigures)
 
     def as_dict(self) -> dict[str, object]:
         return {"k": self.k, "J": self.j, "max_abs_tau": self.max_abs_tau,
-                "q0": [float(v) for v in self.q0], "dq0": [float(v) for v in self.dq0]}
+                "q0": [float(v) for v in self.q0], "dq0": [float(v) for v in self.dq0], **self.proof.as_dict()}
 
 
 def check_finite(k: int, t: float, x: Vector, tau: Vector) -> None:
@@ -104,7 +105,7 @@ class OfflineExperiment:
             if j < n:
                 self.sim.step(tau)
         self.law.end_iteration()
-        return IterationResult(k, self.metrics.j_k, self.metrics.max_abs_tau, q0, dq0, trace)
+        return IterationResult(k, self.metrics.j_k, self.metrics.max_abs_tau, q0, dq0, trace, proof_figures(self.law))
 
     def run(
         self, iterations: int, on_iteration: Callable[[IterationResult], None] | None = None

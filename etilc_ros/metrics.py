@@ -1,4 +1,5 @@
-"""Per-iteration figures computed from what the controller sees: J_k and max |tau|.
+"""Per-iteration figures computed from what the controller sees: J_k and max |tau|, and what
+the convergence proof tracks.
 
 J_k = max over t in [t_eps, T] of sum_i |q~_i(t)| (section VI, after fig. 15).
 """
@@ -10,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from etilc_ros.laws.base import LearningLaw
 from etilc_ros.laws.reference import CosineReference
 from etilc_sim.model import Vector
 
@@ -45,6 +47,43 @@ class IterationMetrics:
     @property
     def finite(self) -> bool:
         return math.isfinite(self.j_k) and math.isfinite(self.max_abs_tau)
+
+
+@dataclass(frozen=True)
+class ProofFigures:
+    """What the proof of Theorem 1 tracks, for one iteration k:
+
+    - `s_sq_integral`: the integral of s_k^T s_k over [0, T] (rad^2/s), the quantity that (41)
+      sends to zero; summed over the held samples, `sum_{j<N} s(t_j)^T s(t_j) dt`;
+    - `theta_norm`, `eta_norm`: `max_t |theta_k(t)|` and `max_t |eta_k(t)|` (Euclidean norm on
+      the sample grid), which the proof shows bounded (section V, part C).
+
+    None where the law has no such signal (ptype, pdtype, qfiltered have no s, theta, eta;
+    rectified has s_r and its lumped theta, no eta).
+    """
+
+    s_sq_integral: float | None = None
+    theta_norm: float | None = None
+    eta_norm: float | None = None
+
+    def as_dict(self) -> dict[str, float | None]:
+        return {"s_sq_integral": self.s_sq_integral, "theta_norm": self.theta_norm, "eta_norm": self.eta_norm}
+
+
+def sup_norm(signal: np.ndarray) -> float:
+    """`max_j |x(t_j)|` of a signal on the grid, shape (n_samples, dim)."""
+    return float(np.max(np.sqrt(np.sum(signal * signal, axis=1))))
+
+
+def proof_figures(law: LearningLaw) -> ProofFigures:
+    """The figures of the iteration the law last completed (call after `end_iteration`)."""
+    signals = law.memory.signals
+    theta, eta = signals.get("theta"), signals.get("eta")
+    return ProofFigures(
+        s_sq_integral=law.s_sq_integral,
+        theta_norm=None if theta is None else sup_norm(theta),
+        eta_norm=None if eta is None else sup_norm(eta),
+    )
 
 
 @dataclass

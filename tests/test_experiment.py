@@ -158,7 +158,7 @@ def test_trace_and_results() -> None:
     after = trace.times >= 0.6 - 1e-12
     assert result.j == pytest.approx(float(np.max(np.sum(np.abs(trace.q - qd), axis=1)[after])), rel=1e-15)
     d = result.as_dict()
-    assert set(d) == {"k", "J", "max_abs_tau", "q0", "dq0"} and d["k"] == 2
+    assert set(d) == {"k", "J", "max_abs_tau", "q0", "dq0", "s_sq_integral", "theta_norm", "eta_norm"} and d["k"] == 2
 
 
 def test_initial_states_follow_seed_and_iteration() -> None:
