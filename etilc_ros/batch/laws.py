@@ -1,0 +1,433 @@
+"""The learning laws for a batch of trials: the per-sample law on arrays with a batch axis.
+
+Each class mirrors its single-trial law in `etilc_ros.laws` formula by formula (the equation
+numbers are in those modules). The memory of iteration k is one array per law with the batch
+axis second, `(n_samples, B, ...)`; a gain that differs between trials is an array over B,
+the others 0-d arrays. Per sample, `torque(j, x, c2, s2)` takes the states `x` (4, B) and
+`cos q2`, `sin q2` and returns the torques of both joints, each of shape (B,).
+
+Numpy's cost per call, not the arithmetic, dominates arrays of a few dozen trials: the
+regressors of (49) and (55) are written into one array per sample, `R` (B, 2, n), so every
+product with them (W W^T, Phi^T s, Phi theta + W eta) is one batched matrix product, and the
+laws write the torque and the tracking error into per-iteration traces as they compute them.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Sequence
+
+import numpy as np
+
+from etilc_ros.config import ExperimentConfig
+from etilc_ros.laws import desired_error_trajectory, quintic_blend
+from etilc_ros.laws.qfiltered import apply_q_filter, q_filter_sections
+
+ONE, HALF = np.array(1.0), np.array(0.5)
+
+
+def per_trial(values: Sequence[float]) -> np.ndarray:
+    """A 0-d array when every trial has the same value, else the values (B,). (A 0-d array, not a
+    Python float: numpy converts a float in every call, which costs more than the arithmetic.)"""
+    if all(v == values[0] for v in values):
+        return np.array(float(values[0]))
+    return np.asarray(values, dtype=float)
+
+
+def column(value: np.ndarray) -> np.ndarray:
+    """A per-trial array as a column (B, 1), to broadcast against (B, n); a 0-d array stays one."""
+    return value[:, None] if value.ndim == 1 else value
+
+
+def rows(value: np.ndarray, n_trials: int) -> np.ndarray:
+    """A per-trial value for both joints, (2, B); a 0-d array stays one."""
+    return np.broadcast_to(value, (2, n_trials)).copy() if value.ndim == 1 else value
+
+
+def _sup_norm(signal: np.ndarray) -> np.ndarray:
+    """max over samples of the Euclidean norm, per trial: (n_samples, B, dim) -> (B,)."""
+    return np.max(np.sqrt(np.sum(signal * signal, axis=2)), axis=0)
+
+
+def _solve_sampled(a00: np.ndarray, a01: np.ndarray, a11: np.ndarray, s1: np.ndarray, s2: np.ndarray,
+                   out: np.ndarray) -> None:
+    """`s_bar = A^-1 s` for the symmetric `A = I + (dt / m_lb) K` by Cramer's rule (etilc_ros.laws.sampling),
+    into out (B, 2)."""
+    sub, mul = np.subtract, np.multiply
+    det = sub(mul(a00, a11), mul(a01, a01))
+    np.divide(sub(mul(a11, s1), mul(a01, s2)), det, out=out[:, 0])
+    np.divide(sub(mul(a00, s2), mul(a01, s1)), det, out=out[:, 1])
+
+
+class BatchLaw(ABC):
+    """Lifecycle of `etilc_ros.laws.base.LearningLaw`, for B trials that never skip a sample."""
+
+    name: str
+    tracks_s = False
+    #: the axis of the joints in the torque trace, (n_samples, B, 2) or (n_samples, 2, B)
+    tau_joint_axis = 2
+
+    def __init__(self, configs: Sequence[ExperimentConfig]) -> None:
+        shared = configs[0].shared
+        self.n_trials = len(configs)
+        self.grid = shared.grid
+        self.dt = shared.grid.dt_s
+        self.n_ticks = shared.grid.n_ticks
+        self.times = shared.grid.times()
+        self.qd, self.dqd, self.ddqd = shared.reference.sample(self.times)
+        self.reference = shared.reference
+        self.geometry = shared.geometry
+        self.s_sq_integral: np.ndarray | None = None
+
+    def start_traces(self) -> None:
+        """Per iteration: `error` (n_samples, 2, B), q minus the law's reference (q_d itself from t_eps on,
+        exactly), and `tau`, the torques; both written by the per-sample law."""
+        n, b = self.grid.n_samples, self.n_trials
+        self.error = np.empty((n, 2, b))
+        self.tau = np.empty((n, b, 2) if self.tau_joint_axis == 2 else (n, 2, b))
+
+    def figures(self, j_eps: int) -> tuple[np.ndarray, np.ndarray]:
+        """J_k (max over t_j >= t_eps of |q~1| + |q~2|, etilc_ros.metrics) and max |tau| per trial; NaN is kept."""
+        error = np.abs(self.error[j_eps:])
+        return np.max(error[:, 0] + error[:, 1], axis=0), np.max(np.abs(self.tau), axis=(0, self.tau_joint_axis))
+
+    @abstractmethod
+    def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
+        """Measured initial states (2, B) of iteration k."""
+
+    @abstractmethod
+    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The torques (B,) of both joints at sample j."""
+
+    @abstractmethod
+    def end_iteration(self) -> None:
+        """Commit the memory of iteration k."""
+
+    def norms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """`max_t |theta_k(t)|` and `max_t |eta_k(t)|` per trial (None where the law has no such signal)."""
+        return None, None
+
+    def _integrate_s(self, s: np.ndarray) -> np.ndarray:
+        """sum_{j<N} s^T s dt from the trace of s (n_samples, 2, B): samples 0..N-1 are held, t = T is not."""
+        held = s[:-1]
+        return np.sum(held[:, 0] * held[:, 0] + held[:, 1] * held[:, 1], axis=0) * self.dt
+
+
+class BatchEtilc(BatchLaw):
+    """etilc (13)-(15), robust (57)-(60), iteration_domain (19) and time_domain (20).
+
+    Memory: `[theta | eta]` (n_samples, B, 7) and for robust `d_hat` (n_samples, B, 2).
+    """
+
+    tracks_s = True
+
+    def __init__(self, configs: Sequence[ExperimentConfig], name: str) -> None:
+        super().__init__(configs)
+        self.name = name
+        n, b = self.grid.n_samples, self.n_trials
+        gains = [c.controller.gains for c in configs]
+        self.t_eps = configs[0].shared.t_eps_s
+        self.literal = gains[0].sampling.mode == "literal"
+        lam = per_trial([g.lam for g in gains])
+        self.lam = rows(lam, b)
+        gamma1 = per_trial([g.gamma1 for g in gains])
+        gamma2 = per_trial([g.gamma2 for g in gains])
+        gamma3 = per_trial([g.gamma3 for g in gains])
+        self.gamma1_col = column(gamma1)
+        self.gamma3_col = column(gamma3)
+        self.c = per_trial([self.dt / g.sampling.inertia_bound_kgm2 for g in gains])
+        mu = np.array([g.mu for g in gains])
+        self.theta_decay = column(per_trial(list(np.exp(-mu / (1.0 - mu) * self.dt))))
+        self.theta_rate = column(per_trial([g.gamma2 / g.mu for g in gains]))
+        self.time_rate = column(per_trial([self.dt * g.gamma2 for g in gains]))
+        self.eta_bar = np.array([g.eta_bar for g in gains])[None, :, None]
+        # A = I + c K = (1 + c gamma1) I + R diag(c weights) R^T: gamma3 on W's columns, gamma2 on Phi's for (19)
+        every = np.ones(b)
+        weights = np.zeros((b, 1, 7))
+        if name == "iteration_domain":
+            weights[:, 0, :3] = (every * gamma2)[:, None]
+        weights[:, 0, 3:] = (every * gamma3)[:, None]
+        self.weights_c = weights * (every * self.c)[:, None, None]
+        self.diagonal = ONE + self.c * gamma1
+        if name == "iteration_domain":
+            self.update_gain = weights[:, 0, :]  # theta by (19), eta by (15)
+        self.robust = name == "robust"
+        if self.robust:
+            robust = [c.controller.robust for c in configs]
+            self.nu_col = column(per_trial([r.nu for r in robust]))
+            self.c_over_nu = self.c / per_trial([r.nu for r in robust])
+            self.gamma4 = column(per_trial([r.gamma4 for r in robust]))
+            self.d_bar = np.array([r.d_bar for r in robust])[None, :, None]
+            self.memory_d = np.zeros((n, b, 2))
+        self.memory = np.zeros((n, b, 7))
+        self.R = np.zeros((b, 2, 7))
+        self.RT = self.R.transpose(0, 2, 1)
+        self.s_bar = np.zeros((b, 2))
+        geo = self.geometry
+        self.l1, self.l2, self.g = geo.l1_m, geo.l2_m, geo.gravity_mps2
+        self.ll, self.two_l1l2, self.l1l2, self.l2l2 = (
+            np.array(v) for v in (self.l1 ** 2 + self.l2 ** 2, 2.0 * self.l1 * self.l2, self.l1 * self.l2, self.l2 ** 2))
+
+    def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
+        qd0, dqd0 = self.qd[0], self.dqd[0]
+        parts = [desired_error_trajectory(q0[:, i] - qd0, dq0[:, i] - dqd0, self.t_eps).sample(self.times)
+                 for i in range(self.n_trials)]
+        e_d, de_d, dde_d = (np.stack([p[m] for p in parts], axis=2) for m in range(3))  # (n, 2, B)
+        # q_d + q~d, dq_d + dq~d, ddq_d + ddq~d of every trial, one (2, B) array per sample
+        self._p = list(self.qd[:, :, None] + e_d)
+        self._v = list(self.dqd[:, :, None] + de_d)
+        self._a = list(self.ddqd[:, :, None] + dde_d)
+        memory = self.memory
+        self.theta_previous = memory[:, :, :3]
+        self.eta_previous = np.minimum(np.maximum(memory[:, :, 3:], -self.eta_bar), self.eta_bar)
+        if self.name == "iteration_domain":
+            self.previous = np.concatenate([self.theta_previous, self.eta_previous], axis=2)
+        if self.robust:
+            self.d_previous = np.minimum(np.maximum(self.memory_d, -self.d_bar), self.d_bar)
+            self.current_d = self.memory_d.copy()
+        self.current = memory.copy()
+        self.theta = memory[-1, :, :3].copy()  # theta_k(0) = theta_{k-1}(T)
+        self.start_traces()
+        self.s_trace = np.empty((self.grid.n_samples, 2, self.n_trials))
+        self.s_sq_integral = None
+
+    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lam, R, sub, add, mul = self.lam, self.R, np.subtract, np.add, np.multiply
+        v_j = self._v[j]
+        velocity = x[2:4]
+        # (7) and the q_z of (9), both joints at once (2, B); z = q - (q_d + q~d)
+        dz = sub(velocity, v_j)
+        lz = mul(lam, sub(x[0:2], self._p[j], out=self.error[j]))
+        s = add(dz, lz, out=self.s_trace[j])
+        db = sub(v_j, lz)
+        acc = sub(self._a[j], mul(lam, dz))
+        xi = mul(HALF, add(db, velocity))
+        a1, a2, db1, db2, xi1, xi2, v1, v2 = acc[0], acc[1], db[0], db[1], xi[0], xi[1], velocity[0], velocity[1]
+        # Phi (columns 0-2) and W (columns 3-6) of (49), as TwoLinkGeometry.regressors
+        l1l2, l2l2 = self.l1l2, self.l2l2
+        cor1 = mul(s2, add(mul(v2, db1), mul(add(v1, v2), db2)))
+        cor2 = mul(s2, mul(v1, db1))
+        w1 = add(self.ll, mul(self.two_l1l2, c2))
+        w2 = add(l2l2, mul(l1l2, c2))
+        R[:, 0, 0:3:2] = acc.T
+        a12 = add(a1, a2, out=R[:, 1, 2])
+        R[:, :, 4] = a12[:, None]
+        sub(mul(add(add(a1, a1), a2), c2), cor1, out=R[:, 0, 1])
+        add(mul(a1, c2), cor2, out=R[:, 1, 1])
+        sub(add(mul(w1, a1), mul(w2, a2)), mul(l1l2, cor1), out=R[:, 0, 3])
+        add(add(mul(w2, a1), mul(l2l2, a2)), mul(l1l2, cor2), out=R[:, 1, 3])
+        add(mul(w1, xi1), mul(w2, xi2), out=R[:, 0, 5])
+        add(mul(w2, xi1), mul(l2l2, xi2), out=R[:, 1, 5])
+        R[:, :, 6] = add(xi1, xi2)[:, None]
+        if self.g != 0.0:
+            self._add_gravity(x)
+        # the sampled error s_bar (etilc_ros.laws.sampling)
+        s_bar = self.s_bar
+        if self.literal:
+            s_bar[:] = s.T
+        else:
+            k = mul(R, self.weights_c) @ self.RT
+            a00, a11 = add(k[:, 0, 0], self.diagonal), add(k[:, 1, 1], self.diagonal)
+            if self.robust:  # + c diag(d_hat_{k-1} / nu), the boundary layer's slope
+                d_prev = self.d_previous[j]
+                a00 = add(a00, mul(self.c_over_nu, d_prev[:, 0]))
+                a11 = add(a11, mul(self.c_over_nu, d_prev[:, 1]))
+            _solve_sampled(a00, k[:, 0, 1], a11, s[0], s[1], s_bar)
+        projected = (s_bar[:, None, :] @ R)[:, 0, :]  # [Phi^T s_bar | W^T s_bar]
+        current = self.current[j]
+        if self.name == "iteration_domain":
+            sub(self.previous[j], mul(self.update_gain, projected), out=current)  # (19) and (15)
+        else:
+            current[:, :3] = self.theta
+            sub(self.eta_previous[j], mul(self.gamma3_col, projected[:, 3:]), out=current[:, 3:])  # (15)
+        if self.robust:
+            tau = sub((R @ current[:, :, None])[:, :, 0], mul(self.gamma1_col, s_bar))
+            d_hat = add(self.d_previous[j], mul(self.gamma4, np.abs(s_bar)), out=self.current_d[j])  # (60)
+            tau = sub(tau, mul(d_hat, np.minimum(np.maximum(s_bar / self.nu_col, -1.0), 1.0)), out=self.tau[j])  # (57)
+        else:
+            tau = sub((R @ current[:, :, None])[:, :, 0], mul(self.gamma1_col, s_bar), out=self.tau[j])  # (13)
+        if self.name == "time_domain":
+            self.theta = sub(self.theta, mul(self.time_rate, projected[:, :3]))  # (20) over the held sample
+        elif self.name != "iteration_domain":
+            equilibrium = sub(self.theta_previous[j], mul(self.theta_rate, projected[:, :3]))  # (14), exact
+            self.theta = add(equilibrium, mul(self.theta_decay, sub(self.theta, equilibrium)))
+        return tau[:, 0], tau[:, 1]
+
+    def _add_gravity(self, x: np.ndarray) -> None:
+        """The g columns of Phi and W (TwoLinkGeometry.regressors with gravity_mps2 > 0)."""
+        R, g, l1, l2 = self.R, self.g, self.l1, self.l2
+        c1, c12 = np.cos(x[0]), np.cos(x[0] + x[1])
+        gc1, gc12 = (g / l1) * c1, (g / l1) * c12
+        R[:, 0, 0] += gc1
+        R[:, 0, 1] += gc12
+        R[:, 0, 2] -= gc1
+        R[:, 1, 1] += gc12
+        R[:, 0, 3] += g * (l1 * c1 + l2 * c12)
+        R[:, 1, 3] += g * l2 * c12
+
+    def end_iteration(self) -> None:
+        self.memory = self.current
+        if self.robust:
+            self.memory_d = self.current_d
+        self.s_sq_integral = self._integrate_s(self.s_trace)
+
+    def norms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        return _sup_norm(self.memory[:, :, :3]), _sup_norm(self.memory[:, :, 3:])
+
+
+class BatchFeedforward(BatchLaw):
+    """ptype (50), pdtype and qfiltered: a learned torque plus a feedback on the current error.
+
+    Memory (n_samples, 2, B): the last trial's torque (ptype) or the next feedforward u_{k+1}.
+    With `error = q - q_d = -e`, `u + K e` is computed as `u - K error` (the same floating-point result).
+    """
+
+    tau_joint_axis = 1
+
+    def __init__(self, configs: Sequence[ExperimentConfig], name: str) -> None:
+        super().__init__(configs)
+        self.name = name
+        n, b = self.grid.n_samples, self.n_trials
+
+        def gains(values: list[tuple[float, ...]]) -> np.ndarray:
+            array = np.asarray(values, dtype=float).T  # (2, B)
+            return array[:, :1] if np.all(array == array[:, :1]) else array
+
+        controllers = [c.controller for c in configs]
+        if name == "ptype":
+            self.gamma = gains([c.ptype.learning_gain for c in controllers])
+        else:
+            laws = [c.pdtype if name == "pdtype" else c.qfiltered for c in controllers]
+            self.kp = gains([g.feedback.kp for g in laws])
+            self.kd = gains([g.feedback.kd for g in laws])
+            self.lp = gains([g.learning.kp for g in laws])
+            self.ld = gains([g.learning.kd for g in laws])
+        if name == "qfiltered":
+            filters: dict[tuple[float, int], list[int]] = {}
+            for i, c in enumerate(controllers):
+                filters.setdefault((c.qfiltered.cutoff_hz, c.qfiltered.order), []).append(i)
+            self.filters = [(q_filter_sections(cutoff, order, self.dt), trials)
+                            for (cutoff, order), trials in filters.items()]
+        self.memory = np.zeros((n, 2, b))
+        self._qd = list(self.qd[:, :, None])
+        self._dqd = list(self.dqd[:, :, None])
+
+    def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
+        self.current = self.memory.copy()
+        self.start_traces()
+
+    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sub, mul = np.subtract, np.multiply
+        error = sub(x[0:2], self._qd[j], out=self.error[j])  # q - q_d = -e
+        u = self.memory[j]
+        if self.name == "ptype":
+            tau = sub(u, mul(self.gamma, error), out=self.current[j])  # (50)
+            self.tau[j] = tau
+        else:
+            rate_error = sub(x[2:4], self._dqd[j])  # dq - dq_d = -de
+            sub(sub(u, mul(self.lp, error)), mul(self.ld, rate_error), out=self.current[j])  # u + Lp e + Ld de
+            tau = sub(sub(u, mul(self.kp, error)), mul(self.kd, rate_error), out=self.tau[j])  # u + Kp e + Kd de
+        return tau[0], tau[1]
+
+    def end_iteration(self) -> None:
+        if self.name == "qfiltered":
+            for sections, trials in self.filters:
+                self.current[:, :, trials] = apply_q_filter(sections, self.current[:, :, trials])
+        self.memory = self.current
+
+
+class BatchRectified(BatchLaw):
+    """Comparison B, (51)-(55); memory `theta` (n_samples, B, 3); W_r with the g/l1 columns of `gravity_mps2`."""
+
+    tracks_s = True
+
+    def __init__(self, configs: Sequence[ExperimentConfig], gravity_mps2: float) -> None:
+        super().__init__(configs)
+        self.name = "rectified"
+        n, b = self.grid.n_samples, self.n_trials
+        gains = [c.controller.rectified for c in configs]
+        self.t_eps = gains[0].t_eps_s
+        self.filtered = gains[0].reference_velocity == "filtered"
+        self.literal = gains[0].sampling.mode == "literal"
+        self.lam = rows(per_trial([g.lam for g in gains]), b)
+        self.gamma4 = per_trial([g.gamma4 for g in gains])
+        self.gamma4_col = column(self.gamma4)
+        self.gamma5 = per_trial([g.gamma5 for g in gains])
+        self.gamma5_col = column(self.gamma5)
+        self.c = per_trial([self.dt / g.sampling.inertia_bound_kgm2 for g in gains])
+        self.theta_bar = np.array([g.theta_bar for g in gains])[None, :, None]
+        self.memory = np.zeros((n, b, 3))
+        self.R = np.zeros((b, 2, 3))
+        self.RT = self.R.transpose(0, 2, 1)
+        self.s_bar = np.zeros((b, 2))
+        self.l1, self.g = self.geometry.l1_m, gravity_mps2
+
+    def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
+        t_eps = self.t_eps
+        rectifying = self.times < t_eps  # (53)-(54): the blend on [0, t_eps), q_d after
+        qd_e, dqd_e, ddqd_e = self.reference.evaluate(t_eps)
+        blends = [quintic_blend(q0[:, i], dq0[:, i], t_eps, qd_e, dqd_e, ddqd_e).sample(self.times)
+                  for i in range(self.n_trials)]
+        parts = []
+        for m, ref in enumerate((self.qd, self.dqd, self.ddqd)):
+            blend = np.stack([b[m] for b in blends], axis=2)  # (n, 2, B)
+            parts.append(list(np.where(rectifying[:, None, None], blend, ref[:, :, None])))
+        self._qr, self._dqr, self._ddqr = parts
+        self.theta_previous = np.minimum(np.maximum(self.memory, -self.theta_bar), self.theta_bar)
+        self.current = self.memory.copy()
+        self.start_traces()
+        self.s_trace = np.empty((self.grid.n_samples, 2, self.n_trials))
+        self.s_sq_integral = None
+
+    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lam, R, sub, add, mul = self.lam, self.R, np.subtract, np.add, np.multiply
+        e = sub(x[0:2], self._qr[j], out=self.error[j])
+        de = sub(x[2:4], self._dqr[j])
+        s = add(de, mul(lam, e), out=self.s_trace[j])
+        db, acc = self._dqr[j], self._ddqr[j]
+        if self.filtered:  # the Slotine-Li reference velocity
+            db, acc = sub(db, mul(lam, e)), sub(acc, mul(lam, de))
+        a1, a2, db1, db2, v1, v2 = acc[0], acc[1], db[0], db[1], x[2], x[3]
+        # W_r of (55), as TwoLinkGeometry.lumped_regressor
+        R[:, 0, 0] = a1
+        a12 = add(a1, a2, out=R[:, 0, 1])
+        R[:, 1, 1] = a12
+        sub(sub(add(mul(mul(2.0, a1), c2), mul(a2, c2)), mul(mul(v2, db1), s2)), mul(mul(add(v1, v2), db2), s2),
+            out=R[:, 0, 2])
+        add(mul(mul(v1, db1), s2), mul(a1, c2), out=R[:, 1, 2])
+        if self.g != 0.0:
+            gl = self.g / self.l1
+            c1, c12 = np.cos(x[0]), np.cos(x[0] + x[1])
+            R[:, 0, 0] += gl * c1
+            R[:, 0, 2] += gl * c12
+            R[:, 1, 2] += gl * c12
+        s_bar = self.s_bar
+        if self.literal:
+            s_bar[:] = s.T
+        else:
+            k = R @ self.RT
+            gamma5, gamma4, c = self.gamma5, self.gamma4, self.c
+            _solve_sampled(c * (k[:, 0, 0] * gamma5 + gamma4) + ONE, c * (k[:, 0, 1] * gamma5),
+                           c * (k[:, 1, 1] * gamma5 + gamma4) + ONE, s[0], s[1], s_bar)
+        theta = sub(self.theta_previous[j], mul(self.gamma5_col, (s_bar[:, None, :] @ R)[:, 0, :]),
+                    out=self.current[j])  # (52)
+        tau = sub((R @ theta[:, :, None])[:, :, 0], mul(self.gamma4_col, s_bar), out=self.tau[j])  # (51)
+        return tau[:, 0], tau[:, 1]
+
+    def end_iteration(self) -> None:
+        self.memory = self.current
+        self.s_sq_integral = self._integrate_s(self.s_trace)
+
+    def norms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        return _sup_norm(self.memory), None
+
+
+def make_batch_law(name: str, configs: Sequence[ExperimentConfig], rectified_gravity_mps2: float) -> BatchLaw:
+    """The vectorized form of law `name` for trials with these configs (the law's gains may differ)."""
+    if name in ("etilc", "robust", "iteration_domain", "time_domain"):
+        return BatchEtilc(configs, name)
+    if name in ("ptype", "pdtype", "qfiltered"):
+        return BatchFeedforward(configs, name)
+    if name == "rectified":
+        return BatchRectified(configs, rectified_gravity_mps2)
+    raise ValueError(f"no vectorized form of law {name!r}")
