@@ -1,4 +1,4 @@
-"""`etilc offline | launch | report`: the command line.
+"""`etilc offline | launch | report | sweep`: the command line.
 
 Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2.
 """
@@ -92,8 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="SCHED_FIFO priority of the simulator and controller processes (0: normal; default 40)")
     launch.set_defaults(func=cmd_launch)
     from etilc_ros.report import register as register_report
+    from etilc_ros.sweep import register as register_sweep
 
     register_report(sub)
+    register_sweep(sub)
     return parser
 
 

@@ -169,10 +169,11 @@ class BatchEtilc(BatchLaw):
             np.array(v) for v in (self.l1 ** 2 + self.l2 ** 2, 2.0 * self.l1 * self.l2, self.l1 * self.l2, self.l2 ** 2))
 
     def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
-        qd0, dqd0 = self.qd[0], self.dqd[0]
-        parts = [desired_error_trajectory(q0[:, i] - qd0, dq0[:, i] - dqd0, self.t_eps).sample(self.times)
-                 for i in range(self.n_trials)]
-        e_d, de_d, dde_d = (np.stack([p[m] for p in parts], axis=2) for m in range(3))  # (n, 2, B)
+        shape = (self.grid.n_samples, 2, self.n_trials)
+        # (4)-(6) for every joint of every trial at once: the quintic is elementwise (joint-major order)
+        e0, de0 = q0 - self.qd[0][:, None], dq0 - self.dqd[0][:, None]
+        e_d, de_d, dde_d = (part.reshape(shape) for part in
+                            desired_error_trajectory(e0.ravel(), de0.ravel(), self.t_eps).sample(self.times))
         # q_d + q~d, dq_d + dq~d, ddq_d + ddq~d of every trial, one (2, B) array per sample
         self._p = list(self.qd[:, :, None] + e_d)
         self._v = list(self.dqd[:, :, None] + de_d)
@@ -186,33 +187,37 @@ class BatchEtilc(BatchLaw):
             self.d_previous = np.minimum(np.maximum(self.memory_d, -self.d_bar), self.d_bar)
             self.current_d = self.memory_d.copy()
         self.current = memory.copy()
-        self.theta = memory[-1, :, :3].copy()  # theta_k(0) = theta_{k-1}(T)
+        self.current[0, :, :3] = memory[-1, :, :3]  # theta_k(0) = theta_{k-1}(T)
         self.start_traces()
         self.s_trace = np.empty((self.grid.n_samples, 2, self.n_trials))
         self.s_sq_integral = None
+        self._hot = (self.lam, self.R, self.RT, self.s_bar, self.error, self.s_trace, self._p, self._v, self._a,
+                     self.ll, self.two_l1l2, self.l1l2, self.l2l2, self.weights_c, self.diagonal, self.current,
+                     self.gamma1_col, self.gamma3_col, self.theta_previous, self.theta_rate, self.theta_decay)
 
     def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lam, R, sub, add, mul = self.lam, self.R, np.subtract, np.add, np.multiply
-        v_j = self._v[j]
+        sub, add, mul = np.subtract, np.add, np.multiply
+        (lam, R, RT, s_bar, error, s_trace, p, v, a, ll, two_l1l2, l1l2, l2l2, weights_c, diagonal, current_all,
+         gamma1, gamma3, theta_previous, theta_rate, theta_decay) = self._hot
+        v_j = v[j]
         velocity = x[2:4]
         # (7) and the q_z of (9), both joints at once (2, B); z = q - (q_d + q~d)
         dz = sub(velocity, v_j)
-        lz = mul(lam, sub(x[0:2], self._p[j], out=self.error[j]))
-        s = add(dz, lz, out=self.s_trace[j])
+        lz = mul(lam, sub(x[0:2], p[j], out=error[j]))
+        s = add(dz, lz, out=s_trace[j])
         db = sub(v_j, lz)
-        acc = sub(self._a[j], mul(lam, dz))
+        acc = sub(a[j], mul(lam, dz))
         xi = mul(HALF, add(db, velocity))
         a1, a2, db1, db2, xi1, xi2, v1, v2 = acc[0], acc[1], db[0], db[1], xi[0], xi[1], velocity[0], velocity[1]
         # Phi (columns 0-2) and W (columns 3-6) of (49), as TwoLinkGeometry.regressors
-        l1l2, l2l2 = self.l1l2, self.l2l2
         cor1 = mul(s2, add(mul(v2, db1), mul(add(v1, v2), db2)))
         cor2 = mul(s2, mul(v1, db1))
-        w1 = add(self.ll, mul(self.two_l1l2, c2))
+        w1 = add(ll, mul(two_l1l2, c2))
         w2 = add(l2l2, mul(l1l2, c2))
         R[:, 0, 0:3:2] = acc.T
         a12 = add(a1, a2, out=R[:, 1, 2])
         R[:, :, 4] = a12[:, None]
-        sub(mul(add(add(a1, a1), a2), c2), cor1, out=R[:, 0, 1])
+        sub(mul(add(a1, a12), c2), cor1, out=R[:, 0, 1])
         add(mul(a1, c2), cor2, out=R[:, 1, 1])
         sub(add(mul(w1, a1), mul(w2, a2)), mul(l1l2, cor1), out=R[:, 0, 3])
         add(add(mul(w2, a1), mul(l2l2, a2)), mul(l1l2, cor2), out=R[:, 1, 3])
@@ -222,35 +227,35 @@ class BatchEtilc(BatchLaw):
         if self.g != 0.0:
             self._add_gravity(x)
         # the sampled error s_bar (etilc_ros.laws.sampling)
-        s_bar = self.s_bar
         if self.literal:
             s_bar[:] = s.T
         else:
-            k = mul(R, self.weights_c) @ self.RT
-            a00, a11 = add(k[:, 0, 0], self.diagonal), add(k[:, 1, 1], self.diagonal)
+            k = mul(R, weights_c) @ RT
+            a00, a11 = add(k[:, 0, 0], diagonal), add(k[:, 1, 1], diagonal)
             if self.robust:  # + c diag(d_hat_{k-1} / nu), the boundary layer's slope
                 d_prev = self.d_previous[j]
                 a00 = add(a00, mul(self.c_over_nu, d_prev[:, 0]))
                 a11 = add(a11, mul(self.c_over_nu, d_prev[:, 1]))
             _solve_sampled(a00, k[:, 0, 1], a11, s[0], s[1], s_bar)
         projected = (s_bar[:, None, :] @ R)[:, 0, :]  # [Phi^T s_bar | W^T s_bar]
-        current = self.current[j]
+        current = current_all[j]  # theta_k(t_j) is there already (written by the last sample's step of (14))
         if self.name == "iteration_domain":
             sub(self.previous[j], mul(self.update_gain, projected), out=current)  # (19) and (15)
         else:
-            current[:, :3] = self.theta
-            sub(self.eta_previous[j], mul(self.gamma3_col, projected[:, 3:]), out=current[:, 3:])  # (15)
+            sub(self.eta_previous[j], mul(gamma3, projected[:, 3:]), out=current[:, 3:])  # (15)
         if self.robust:
-            tau = sub((R @ current[:, :, None])[:, :, 0], mul(self.gamma1_col, s_bar))
+            tau = sub((R @ current[:, :, None])[:, :, 0], mul(gamma1, s_bar))
             d_hat = add(self.d_previous[j], mul(self.gamma4, np.abs(s_bar)), out=self.current_d[j])  # (60)
             tau = sub(tau, mul(d_hat, np.minimum(np.maximum(s_bar / self.nu_col, -1.0), 1.0)), out=self.tau[j])  # (57)
         else:
-            tau = sub((R @ current[:, :, None])[:, :, 0], mul(self.gamma1_col, s_bar), out=self.tau[j])  # (13)
-        if self.name == "time_domain":
-            self.theta = sub(self.theta, mul(self.time_rate, projected[:, :3]))  # (20) over the held sample
-        elif self.name != "iteration_domain":
-            equilibrium = sub(self.theta_previous[j], mul(self.theta_rate, projected[:, :3]))  # (14), exact
-            self.theta = add(equilibrium, mul(self.theta_decay, sub(self.theta, equilibrium)))
+            tau = sub((R @ current[:, :, None])[:, :, 0], mul(gamma1, s_bar), out=self.tau[j])  # (13)
+        if j < self.n_ticks and self.name != "iteration_domain":  # theta_k(t_{j+1}); t = T is not held
+            theta, theta_next = current[:, :3], current_all[j + 1, :, :3]
+            if self.name == "time_domain":
+                sub(theta, mul(self.time_rate, projected[:, :3]), out=theta_next)  # (20) over the held sample
+            else:
+                equilibrium = sub(theta_previous[j], mul(theta_rate, projected[:, :3]))  # (14), exact
+                add(equilibrium, mul(theta_decay, sub(theta, equilibrium)), out=theta_next)
         return tau[:, 0], tau[:, 1]
 
     def _add_gravity(self, x: np.ndarray) -> None:
@@ -366,12 +371,12 @@ class BatchRectified(BatchLaw):
         t_eps = self.t_eps
         rectifying = self.times < t_eps  # (53)-(54): the blend on [0, t_eps), q_d after
         qd_e, dqd_e, ddqd_e = self.reference.evaluate(t_eps)
-        blends = [quintic_blend(q0[:, i], dq0[:, i], t_eps, qd_e, dqd_e, ddqd_e).sample(self.times)
-                  for i in range(self.n_trials)]
+        b = self.n_trials
+        ends = [np.repeat(v, b) for v in (qd_e, dqd_e, ddqd_e)]  # joint-major, like q0.ravel()
+        blends = quintic_blend(q0.ravel(), dq0.ravel(), t_eps, *ends).sample(self.times)
         parts = []
-        for m, ref in enumerate((self.qd, self.dqd, self.ddqd)):
-            blend = np.stack([b[m] for b in blends], axis=2)  # (n, 2, B)
-            parts.append(list(np.where(rectifying[:, None, None], blend, ref[:, :, None])))
+        for blend, ref in zip(blends, (self.qd, self.dqd, self.ddqd)):
+            parts.append(list(np.where(rectifying[:, None, None], blend.reshape(-1, 2, b), ref[:, :, None])))
         self._qr, self._dqr, self._ddqr = parts
         self.theta_previous = np.minimum(np.maximum(self.memory, -self.theta_bar), self.theta_bar)
         self.current = self.memory.copy()

@@ -1,0 +1,490 @@
+"""`etilc sweep`: the cartesian product of `--set` values times the seeds, run vectorized.
+
+    etilc sweep --config FILE... --set KEY=V1,V2,... [--set ...] --seeds A-B --iterations N
+                [--law L] --json OUT [--out DIR]
+
+Everything is checked before anything runs: each key against the parameter tables, each value
+against its key's range (`ParamSpec.validate`), the seed range, the law against the keys it
+takes, and every combination as a whole config. Trials that share all but numeric gains and
+the seed run as one batch (`etilc_ros.batch`): one numpy pass per sample advances all of them.
+
+JSON: `{"runs": [{"set": {"gains.gamma3": 20.0}, "seed": 5, "law": "etilc", "J": [...],
+"max_abs_tau": [...], "s_sq_integral": [...], "theta_norm": [...], "eta_norm": [...],
+"diverged": false}, ...], ...}`; `J` lists the completed iterations (a diverged trial stops at
+the iteration before). `--out DIR`: `J.png` (median and range over seeds of J_k per setting,
+log scale) and `summary.md` (the same as a table).
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence, TextIO
+
+import numpy as np
+import yaml
+
+from etilc_ros.batch import BatchExperiment
+from etilc_ros.batch.experiment import batch_signature
+from etilc_ros.config import ExperimentConfig, load_config, make_law
+from etilc_ros.params import CONTROLLER, LAW_KEYS, TABLES, TRIAL, ConfigError, ParamSpec, ParamValue
+from etilc_ros.summary import write_summary
+
+MAX_BATCH = 128  # trials per vectorized pass (memory grows with it: ~1 MB per trial)
+# keys an offline run never reads (the nodes, the launcher and the ROS transport do)
+ONLINE_ONLY = {"command.stamped", "command.topic", "abort.max_tau_nm", "joint_names", "mode", "watchdog_timeout_s",
+               "checkpoint_dir", "abort.max_j_rad", "timeout_s", "domain_id", "localhost_only"}
+ONLINE_PREFIXES = ("reset.",)
+
+
+class SweepError(ValueError):
+    """A sweep that cannot run as asked: a bad key, value, seed range or law."""
+
+
+# -- parsing and checking -------------------------------------------------------------------
+@dataclass(frozen=True)
+class SweptKey:
+    """One `--set KEY=V1,V2,...`: the key's section and spec, and its validated values."""
+
+    section: str
+    spec: ParamSpec
+    values: tuple[ParamValue, ...]
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+def find_key(name: str) -> tuple[str, ParamSpec]:
+    """The section and spec of a parameter name (names are unique across the tables)."""
+    for section, table in TABLES.items():
+        for spec in table:
+            if spec.name == name:
+                return section, spec
+    known = [spec.name for table in TABLES.values() for spec in table]
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f"; did you mean {close[0]}?" if close else ""
+    raise SweepError(f"--set: unknown key {name!r}{hint}")
+
+
+def split_values(text: str) -> list[str]:
+    """`a,b,[1,2]` -> `['a', 'b', '[1,2]']`: commas inside brackets belong to a list value."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += {"[": 1, "]": -1}.get(ch, 0)
+        if ch == "," and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return [p.strip() for p in parts]
+
+
+def parse_set(text: str, joints: int) -> SweptKey:
+    """`KEY=V1,V2,...`; each value is read as YAML and checked against the key's range. A number
+    given for a per-joint list key sets every joint."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise SweepError(f"--set {text!r}: expected KEY=V1,V2,...")
+    if key in ("seed", "iterations"):
+        raise SweepError(f"--set {key}: use --seeds A-B and --iterations N")
+    section, spec = find_key(key)
+    if key in ONLINE_ONLY or key.startswith(ONLINE_PREFIXES):
+        raise SweepError(f"--set {key}: an offline run does not read it (it is for the ROS nodes)")
+    texts = split_values(raw)
+    if not raw.strip() or any(not t for t in texts):
+        raise SweepError(f"--set {key}: empty value in {raw!r}")
+    values = []
+    for item in texts:
+        try:
+            value = yaml.safe_load(item)
+        except yaml.YAMLError as err:
+            raise SweepError(f"--set {key}: {item!r} is not a value ({err.__class__.__name__})") from err
+        if spec.kind.endswith("[]") and not isinstance(value, list):
+            value = [value] * joints
+        try:
+            values.append(spec.validate(value, f"--set {section}"))
+        except ConfigError as err:
+            raise SweepError(str(err)) from err
+    if len(set(map(repr, values))) != len(values):
+        raise SweepError(f"--set {key}: a value is repeated in {raw!r}")
+    return SweptKey(section, spec, tuple(values))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """`A-B` (both included) or `A`."""
+    first, sep, last = text.strip().partition("-")
+    try:
+        a = int(first)
+        b = int(last) if sep else a
+    except ValueError:
+        raise SweepError(f"--seeds {text!r}: expected A-B, two integers") from None
+    if b < a:
+        raise SweepError(f"--seeds {text}: the range is empty ({b} < {a})")
+    seed_spec = next(s for s in TABLES[TRIAL] if s.name == "seed")
+    for seed in (a, b):
+        try:
+            seed_spec.validate(seed, "--seeds")
+        except ConfigError as err:
+            raise SweepError(str(err)) from err
+    return list(range(a, b + 1))
+
+
+def law_takes(law: str, key: SweptKey) -> bool:
+    """Whether `law` reads the key (every key outside the controller's law gains is read by all)."""
+    if key.section != CONTROLLER or key.name == "law":
+        return True
+    law_specific = set().union(*LAW_KEYS.values())
+    return key.name not in law_specific or key.name in LAW_KEYS[law]
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One combination of the swept values, e.g. `{"gains.gamma3": 20.0}`."""
+
+    values: tuple[tuple[str, ParamValue], ...]
+
+    def as_dict(self) -> dict[str, ParamValue]:
+        return dict(self.values)
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={_text(v)}" for k, v in self.values) or "(config)"
+
+
+def _text(value: ParamValue) -> str:
+    if isinstance(value, list):
+        return "[" + ", ".join(_text(v) for v in value) + "]"  # type: ignore[arg-type]
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+@dataclass
+class SweepPlan:
+    """Every trial of the sweep, checked and configured."""
+
+    config_paths: list[str]
+    keys: list[SweptKey]
+    seeds: list[int]
+    iterations: int
+    settings: list[Setting]
+    configs: dict[Setting, ExperimentConfig]
+    laws: dict[Setting, str]
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.settings) * len(self.seeds)
+
+
+def plan_sweep(config_paths: Sequence[str], sets: Sequence[str], seeds: str, iterations: int,
+               law: str | None = None) -> SweepPlan:
+    """Check every input and build the config of every setting; raise SweepError (or ConfigError)
+    naming what is wrong, before anything runs."""
+    base = load_config(config_paths)
+    joints = len(base.shared.joint_names)
+    keys = [parse_set(text, joints) for text in sets]
+    names = [k.name for k in keys]
+    for name in names:
+        if names.count(name) > 1:
+            raise SweepError(f"--set {name} is given twice")
+    if law is not None and "law" in names:
+        raise SweepError("--law and --set law=... both choose the law: give one")
+    seed_list = parse_seeds(seeds)
+    iteration_spec = next(s for s in TABLES[TRIAL] if s.name == "iterations")
+    try:
+        n_iterations = int(iteration_spec.validate(iterations, "--iterations"))  # type: ignore[arg-type]
+    except ConfigError as err:
+        raise SweepError(str(err)) from err
+    settings = [Setting(tuple(zip(names, combo))) for combo in itertools.product(*(k.values for k in keys))]
+    configs: dict[Setting, ExperimentConfig] = {}
+    laws: dict[Setting, str] = {}
+    for setting in settings:
+        values = setting.as_dict()
+        run_law = str(values.get("law", law or base.controller.law))
+        for key in keys:
+            if not law_takes(run_law, key):
+                takes = ", ".join(LAW_KEYS[run_law])
+                raise SweepError(f"law {run_law} does not take the swept key {key.name} (it takes {takes})")
+        overrides: dict[str, dict[str, object]] = {}
+        for key in keys:
+            overrides.setdefault(key.section, {})[key.name] = values[key.name]
+        overrides.setdefault(CONTROLLER, {})["law"] = run_law
+        try:
+            config = load_config(config_paths, overrides)
+            make_law(config.controller, config.shared)  # the law's own checks (e.g. the Q filter's cut-off)
+        except ConfigError as err:
+            raise SweepError(f"setting {setting.label}: {err}") from err
+        configs[setting] = config
+        laws[setting] = run_law
+    return SweepPlan(list(config_paths), keys, seed_list, n_iterations, settings, configs, laws)
+
+
+# -- running --------------------------------------------------------------------------------
+@dataclass
+class Trial:
+    setting: Setting
+    seed: int
+    law: str
+    j: list[float] = field(default_factory=list)
+    max_abs_tau: list[float] = field(default_factory=list)
+    s_sq_integral: list[float] | None = None
+    theta_norm: list[float] | None = None
+    eta_norm: list[float] | None = None
+    diverged: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"set": self.setting.as_dict(), "seed": self.seed, "law": self.law, "J": self.j,
+                "max_abs_tau": self.max_abs_tau, "s_sq_integral": self.s_sq_integral, "theta_norm": self.theta_norm,
+                "eta_norm": self.eta_norm, "diverged": self.diverged}
+
+
+def batches(plan: SweepPlan) -> list[list[Trial]]:
+    """Trials grouped so that each group runs as one vectorized pass (at most MAX_BATCH trials)."""
+    groups: dict[tuple[object, ...], list[Trial]] = {}
+    for setting in plan.settings:
+        for seed in plan.seeds:
+            law = plan.laws[setting]
+            groups.setdefault(batch_signature(plan.configs[setting], law), []).append(Trial(setting, seed, law))
+    out = []
+    for trials in groups.values():
+        out += [trials[i:i + MAX_BATCH] for i in range(0, len(trials), MAX_BATCH)]
+    return out
+
+
+class Progress:
+    """A progress bar on a terminal (rewritten in place), one line per iteration elsewhere."""
+
+    def __init__(self, total: int, stream: TextIO | None = None, width: int = 30) -> None:
+        self.total = max(total, 1)
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.start = time.monotonic()
+        self.done = 0
+
+    def update(self, done: int, label: str, line: bool = False) -> None:
+        self.done = done
+        frac = min(done / self.total, 1.0)
+        filled = int(round(frac * self.width))
+        text = (f"sweep [{'#' * filled}{'.' * (self.width - filled)}] {100 * frac:5.1f}%  {label}  "
+                f"{time.monotonic() - self.start:7.1f} s")
+        if self.tty:
+            self.stream.write("\r" + text)
+            self.stream.flush()
+        elif line:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _values(array: np.ndarray | None, i: int) -> float | None:
+    return None if array is None else float(array[i])
+
+
+def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
+    """Run every trial of the plan, batch by batch; the trials in the order of the plan."""
+    groups = batches(plan)
+    n = next(iter(plan.configs.values())).shared.grid.n_samples
+    samples_per_batch = [plan.iterations * n for _ in groups]
+    done = 0
+    for b, trials in enumerate(groups):
+        configs = [plan.configs[t.setting] for t in trials]
+        experiment = BatchExperiment(configs, [t.seed for t in trials], trials[0].law)
+        label = f"batch {b + 1}/{len(groups)} ({trials[0].law}, {len(trials)} trials)"
+        for k in range(plan.iterations):
+            base = done + k * n
+            text = f"{label}  iteration {k + 1}/{plan.iterations}"
+
+            def report(j: int, total: int, base: int = base, text: str = text) -> None:
+                if progress is not None:
+                    progress.update(base + j, text)
+
+            result = experiment.run_iteration(report)
+            for i, trial in enumerate(trials):
+                if trial.diverged:
+                    continue
+                if result.diverged[i]:
+                    trial.diverged = True
+                    continue
+                trial.j.append(float(result.j[i]))
+                trial.max_abs_tau.append(float(result.max_abs_tau[i]))
+                for name, array in (("s_sq_integral", result.s_sq_integral), ("theta_norm", result.theta_norm),
+                                    ("eta_norm", result.eta_norm)):
+                    value = _values(array, i)
+                    if value is not None:
+                        if getattr(trial, name) is None:
+                            setattr(trial, name, [])
+                        getattr(trial, name).append(value)
+            if progress is not None:
+                progress.update(base + n, f"{label}  iteration {k + 1}/{plan.iterations}", line=True)
+        done += samples_per_batch[b]
+    if progress is not None:
+        progress.close()
+    order = {(s, seed): i for i, (s, seed) in enumerate(itertools.product(plan.settings, plan.seeds))}
+    return sorted((t for group in groups for t in group), key=lambda t: order[(t.setting, t.seed)])
+
+
+# -- output ---------------------------------------------------------------------------------
+@dataclass
+class SettingSummary:
+    """Median and range over the seeds of one setting."""
+
+    setting: Setting
+    law: str
+    seeds: int
+    diverged: int
+    median: list[float]
+    low: list[float]
+    high: list[float]
+    peak_tau: float  # median over seeds of max over iterations of max |tau|
+
+    @property
+    def last(self) -> int:
+        return len(self.median) - 1
+
+
+def summarize(plan: SweepPlan, trials: Sequence[Trial]) -> list[SettingSummary]:
+    out = []
+    for setting in plan.settings:
+        group = [t for t in trials if t.setting == setting]
+        complete = [t for t in group if not t.diverged]
+        if complete:
+            j = np.array([t.j for t in complete])
+            median, low, high = np.median(j, axis=0), j.min(axis=0), j.max(axis=0)
+            peak = float(np.median([max(t.max_abs_tau) for t in complete]))
+        else:
+            median = low = high = np.array([])
+            peak = math.nan
+        out.append(SettingSummary(setting, plan.laws[setting], len(group), len(group) - len(complete),
+                                  median.tolist(), low.tolist(), high.tolist(), peak))
+    return out
+
+
+def sweep_json(plan: SweepPlan, trials: Sequence[Trial], wall_s: float) -> dict[str, Any]:
+    return {
+        "config": plan.config_paths,
+        "iterations": plan.iterations,
+        "seeds": plan.seeds,
+        "sets": {k.name: list(k.values) for k in plan.keys},
+        "vectorized": True,
+        "wall_s": wall_s,
+        "runs": [t.as_dict() for t in trials],
+    }
+
+
+def markdown_table(plan: SweepPlan, summaries: Sequence[SettingSummary]) -> str:
+    n = plan.iterations - 1
+    lines = [
+        f"Sweep over {', '.join(k.name for k in plan.keys) or 'seeds only'}: seeds {plan.seeds[0]}-{plan.seeds[-1]}, "
+        f"{plan.iterations} iterations, config {', '.join(plan.config_paths)}.",
+        "J in rad: median over the seeds that did not diverge [least, largest]; max |tau| in N m: median over "
+        "seeds of the largest over the iterations.",
+        "",
+        f"| setting | law | J_0 | J_{n} | least median J_k (k) | J_{n} / J_0 | max abs tau | diverged |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summaries:
+        if not s.median:
+            lines.append(f"| {s.setting.label} | {s.law} | - | - | - | - | - | {s.diverged}/{s.seeds} |")
+            continue
+        best = int(np.argmin(s.median))
+        last = f"{s.median[-1]:.4g} [{s.low[-1]:.4g}, {s.high[-1]:.4g}]"
+        full = len(s.median) == plan.iterations
+        lines.append(
+            f"| {s.setting.label} | {s.law} | {s.median[0]:.4g} | {last if full else '-'} | "
+            f"{s.median[best]:.4g} ({best}) | {s.median[-1] / s.median[0]:.3g} | {s.peak_tau:.4g} | "
+            f"{s.diverged}/{s.seeds} |")
+    return "\n".join(lines) + "\n"
+
+
+def j_figure(path: Path, plan: SweepPlan, summaries: Sequence[SettingSummary], title: str | None = None) -> Path:
+    """J_k per setting: the median over seeds (line) and its range (band), log scale."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    fig = Figure(figsize=(7.0, 4.2), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for s in summaries:
+        if not s.median:
+            continue
+        k = np.arange(len(s.median))
+        (line,) = ax.semilogy(k, s.median, "o-", markersize=3, linewidth=1.2, label=s.setting.label)
+        ax.fill_between(k, s.low, s.high, color=line.get_color(), alpha=0.2, linewidth=0)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("iteration k")
+    ax.set_ylabel("J_k (rad)")
+    seeds = f"seeds {plan.seeds[0]}-{plan.seeds[-1]}" if len(plan.seeds) > 1 else f"seed {plan.seeds[0]}"
+    ax.set_title(title or f"J_k: median and range over {seeds}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
+    return path
+
+
+def write_outputs(out_dir: Path, plan: SweepPlan, trials: Sequence[Trial]) -> tuple[Path, Path]:
+    summaries = summarize(plan, trials)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figure = j_figure(out_dir / "J.png", plan, summaries)
+    table = out_dir / "summary.md"
+    table.write_text(markdown_table(plan, summaries) + "\n![J_k per setting](J.png)\n", encoding="utf-8")
+    return figure, table
+
+
+# -- command line ---------------------------------------------------------------------------
+def cmd_sweep(args: Any, clock: Callable[[], float] = time.monotonic) -> int:
+    stdout, stderr = sys.stdout, sys.stderr
+    try:
+        plan = plan_sweep(args.config, args.set or [], args.seeds, args.iterations, args.law)
+    except SweepError as err:
+        raise ConfigError(str(err)) from err
+    groups = batches(plan)
+    print(f"etilc sweep: {len(plan.settings)} settings x {len(plan.seeds)} seeds = {plan.n_trials} trials, "
+          f"{plan.iterations} iterations, {len(groups)} vectorized batch{'es' if len(groups) != 1 else ''}",
+          file=stdout, flush=True)
+    n = next(iter(plan.configs.values())).shared.grid.n_samples
+    start = clock()
+    trials = run_sweep(plan, Progress(len(groups) * plan.iterations * n, stderr))
+    wall = clock() - start
+    path = write_summary(args.json, sweep_json(plan, trials, wall))
+    print(markdown_table(plan, summarize(plan, trials)), file=stdout)
+    print(f"wall {wall:.2f} s; json: {path}", file=stdout)
+    if args.out:
+        figure, table = write_outputs(Path(args.out), plan, trials)
+        print(f"figure: {figure}\ntable: {table}", file=stdout)
+    return 0
+
+
+def register(sub: Any) -> None:
+    from etilc_ros.params import LAW_CHOICES
+
+    parser = sub.add_parser("sweep", help="run a grid of settings x seeds offline, vectorized")
+    parser.add_argument("--config", action="append", required=True, metavar="YAML",
+                        help="ROS 2 parameter file; repeat to overlay (later files win)")
+    parser.add_argument("--set", action="append", metavar="KEY=V1,V2,...",
+                        help="a parameter and its values (YAML, e.g. gains.gamma3=2,20 or feedback.kp=[100,20],[200,40]); "
+                             "repeat for a cartesian product")
+    parser.add_argument("--seeds", required=True, metavar="A-B", help="seeds of the random initial states, A to B")
+    parser.add_argument("--iterations", type=int, required=True, metavar="N", help="iterations per trial")
+    parser.add_argument("--law", choices=LAW_CHOICES, help="override the config's law")
+    parser.add_argument("--json", required=True, metavar="OUT", help="write every run's J_k, max|tau|, ... here")
+    parser.add_argument("--out", metavar="DIR", help="also write DIR/J.png and DIR/summary.md")
+    parser.set_defaults(func=cmd_sweep)
+
+
+def load_runs(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The runs of a sweep's JSON."""
+    return list(json.loads(Path(path).read_text(encoding="utf-8"))["runs"])

@@ -1,0 +1,117 @@
+"""`etilc sweep`: the grid, the JSON, the figure and table, the progress bar, and bad input before anything runs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from etilc_ros.cli import main
+from etilc_ros.config import load_config
+from etilc_ros.experiment import OfflineExperiment
+from etilc_ros.sweep import SweepError, batches, parse_set, parse_seeds, plan_sweep, split_values
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER = str(REPO / "config" / "paper.yaml")
+
+
+def test_each_run_is_the_single_offline_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """2 values of gamma3 x seeds 0-1 x 3 iterations: every run's J_k is the `etilc offline` run's to 1e-9."""
+    out = tmp_path / "sweep.json"
+    assert main(["sweep", "--config", PAPER, "--set", "gains.gamma3=2,20", "--seeds", "0-1", "--iterations", "3",
+                 "--json", str(out), "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert "2 settings x 2 seeds = 4 trials, 3 iterations, 1 vectorized batch" in captured.out
+    assert "sweep [" in captured.err and "100.0%" in captured.err  # the progress bar, on stderr
+    sweep = json.loads(out.read_text(encoding="utf-8"))
+    runs = sweep["runs"]
+    assert [(r["set"], r["seed"]) for r in runs] == [({"gains.gamma3": 2.0}, 0), ({"gains.gamma3": 2.0}, 1),
+                                                    ({"gains.gamma3": 20.0}, 0), ({"gains.gamma3": 20.0}, 1)]
+    assert sweep["vectorized"] is True and sweep["iterations"] == 3 and sweep["seeds"] == [0, 1]
+    # one of them through the command line itself
+    overlay = tmp_path / "gamma3.yaml"
+    overlay.write_text("etilc_controller:\n  ros__parameters:\n    gains: {gamma3: 20.0}\n", encoding="utf-8")
+    single_json = tmp_path / "single.json"
+    assert main(["offline", "--config", PAPER, "--config", str(overlay), "--seed", "1", "--iterations", "3",
+                 "--json", str(single_json)]) == 0
+    rows = json.loads(single_json.read_text(encoding="utf-8"))["iterations"]
+    assert runs[3]["J"] == pytest.approx([r["J"] for r in rows], rel=0, abs=1e-9)
+    assert runs[3]["max_abs_tau"] == pytest.approx([r["max_abs_tau"] for r in rows], rel=1e-9)
+    assert runs[3]["s_sq_integral"] == pytest.approx([r["s_sq_integral"] for r in rows], rel=1e-9)
+    for run in runs[:3]:
+        config = load_config([PAPER], {"etilc_controller": dict(run["set"])})
+        single = OfflineExperiment(config, seed=run["seed"]).run(3)
+        assert run["J"] == pytest.approx([r.j for r in single], rel=0, abs=1e-9)
+        assert run["theta_norm"] == pytest.approx([r.proof.theta_norm for r in single], rel=1e-9)
+        assert run["diverged"] is False and run["law"] == "etilc"
+    # the gains differ: so do the runs
+    assert runs[2]["J"][-1] < 0.5 * runs[0]["J"][-1]
+    png = (tmp_path / "out" / "J.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (tmp_path / "out" / "summary.md").read_text(encoding="utf-8")
+    assert "| gains.gamma3=2 | etilc | 0.07454 |" in table and "| gains.gamma3=20 | etilc |" in table
+    assert "0/2 |" in table
+
+
+def test_a_sweep_over_laws_runs_one_batch_per_law(tmp_path: Path) -> None:
+    plan = plan_sweep([PAPER], ["law=ptype,pdtype", "trial.period_s=1,1.5"], "0-2", 1)
+    assert len(plan.settings) == 4 and plan.n_trials == 12
+    groups = batches(plan)
+    assert sorted((g[0].law, len(g)) for g in groups) == [("pdtype", 3), ("pdtype", 3), ("ptype", 3), ("ptype", 3)]
+    assert {plan.laws[s] for s in plan.settings} == {"ptype", "pdtype"}
+
+
+def test_values_and_seeds() -> None:
+    assert split_values("1, 2,[3,4], [5, 6]") == ["1", "2", "[3,4]", "[5, 6]"]
+    key = parse_set("feedback.kp=50,[100,20]", joints=2)
+    assert key.section == "etilc_controller" and key.values == ([50.0, 50.0], [100.0, 20.0])  # a number: every joint
+    assert parse_set("sampling.mode=literal,implicit", 2).values == ("literal", "implicit")
+    assert parse_set("trial.t_eps_s=0.5", 2).section == "/**"
+    assert parse_seeds("3-5") == [3, 4, 5] and parse_seeds("7") == [7]
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--set", "gains.gama3=1,2"], "ERROR: --set: unknown key 'gains.gama3'; did you mean gains.gamma3?"),
+    (["--set", "gains.mu=0.5,2"], "ERROR: --set etilc_controller: gains.mu must be in (0, 1), got 2"),
+    (["--set", "gains.gamma3=2,-1"], "ERROR: --set etilc_controller: gains.gamma3 must be in (0, inf), got -1"),
+    (["--set", "gains.gamma3="], "ERROR: --set gains.gamma3: empty value in ''"),
+    (["--set", "gains.gamma3=2,2"], "ERROR: --set gains.gamma3: a value is repeated in '2,2'"),
+    (["--seeds", "5-3"], "ERROR: --seeds 5-3: the range is empty (3 < 5)"),
+    (["--seeds", "a-b"], "ERROR: --seeds 'a-b': expected A-B, two integers"),
+    (["--law", "pdtype", "--set", "gains.gamma3=2,20"],
+     "ERROR: law pdtype does not take the swept key gains.gamma3 (it takes feedback.kp, feedback.kd, "
+     "pdtype.learning_p, pdtype.learning_d)"),
+    (["--set", "law=etilc,qfiltered", "--set", "gains.gamma3=2"], "ERROR: law qfiltered does not take the swept key"),
+    (["--set", "mode=lockstep"], "ERROR: --set mode: an offline run does not read it (it is for the ROS nodes)"),
+    (["--set", "seed=1,2"], "ERROR: --set seed: use --seeds A-B and --iterations N"),
+    (["--set", "trial.t_eps_s=0.5,6"],
+     "ERROR: setting trial.t_eps_s=6: /**: trial.t_eps_s must be in (0, trial.period_s=5), got 6"),
+    (["--law", "qfiltered", "--set", "qfiltered.cutoff_hz=3,600"],
+     "ERROR: setting qfiltered.cutoff_hz=600: etilc_controller: qfiltered.cutoff_hz must be in (0, 500) Hz"),
+    (["--iterations", "0"], "ERROR: --iterations: iterations must be in [1, 100000], got 0"),
+])
+def test_bad_input_is_one_line_before_anything_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str],
+                                                    message: str) -> None:
+    out = tmp_path / "sweep.json"
+    args = {"--seeds": "0-1", "--iterations": "2"}
+    rest: list[str] = []
+    for i in range(0, len(argv), 2):
+        if argv[i] in args:
+            args[argv[i]] = argv[i + 1]
+        else:
+            rest += argv[i:i + 2]
+    status = main(["sweep", "--config", PAPER, *rest, "--seeds", args["--seeds"], "--iterations", args["--iterations"],
+                   "--json", str(out)])
+    captured = capsys.readouterr()
+    assert status == 1
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message), captured.err
+    assert "sweep [" not in captured.err and captured.out == "" and not out.exists()
+
+
+def test_plan_errors_are_sweep_errors() -> None:
+    with pytest.raises(SweepError, match=r"--set gains.gamma3 is given twice"):
+        plan_sweep([PAPER], ["gains.gamma3=1", "gains.gamma3=2"], "0", 1)
+    with pytest.raises(SweepError, match=r"--law and --set law=\.\.\. both choose the law"):
+        plan_sweep([PAPER], ["law=etilc"], "0", 1, law="ptype")
