@@ -66,7 +66,12 @@ def _stages(arm: TwoLinkArm, integrator: IntegratorConfig, n_ticks: int) -> list
 
 
 class BatchArm:
-    """B copies of one arm, each with its own state and disturbance phases."""
+    """B copies of one arm, each with its own state and disturbance phases.
+
+    The RK4 stage inputs live in four buffers of shape (6, B), rows `q1, q2, dq1, dq2, ddq1, ddq2`:
+    each stage writes its accelerations into rows 4-5 of its own buffer, so rows 2-5 are the
+    stage's derivative of `[q, dq]` without a copy. `x` (rows 0-3 of the first) is the state.
+    """
 
     def __init__(
         self, arm: TwoLinkArm, integrator: IntegratorConfig, disturbance: SinusoidalDisturbance, n_trials: int,
@@ -76,7 +81,8 @@ class BatchArm:
         self.integrator = integrator
         self.disturbance = disturbance
         self.n_trials = n_trials
-        self.x = np.zeros((4, n_trials))
+        self._buffers = [np.zeros((6, n_trials)) for _ in range(4)]
+        self.x = self._buffers[0][0:4]
         self._payload_rate = arm.payload.rate_kgps != 0.0
         self._gravity = arm.geometry.gravity_mps2 != 0.0
         self._disturbed = disturbance.active
@@ -84,17 +90,17 @@ class BatchArm:
         self._phases = np.zeros((2, n_trials))
         h = integrator.dt_s / integrator.substeps
         self._stages = _stages(arm, integrator, n_ticks)  # the same in every iteration
-        self._d = [np.empty((4, n_trials)) for _ in range(4)]  # the four RK4 derivatives
         self._rk4 = tuple(np.array(v) for v in (h, 0.5 * h, h / 6.0, 2.0))
 
     def reset(self, q0: np.ndarray, dq0: np.ndarray, phases: np.ndarray) -> None:
         """States (2, B) and disturbance phases (2, B) at t = 0."""
-        self.x = np.concatenate([q0, dq0]).astype(float)
+        self.x[0:2] = q0
+        self.x[2:4] = dq0
         self._phases = np.asarray(phases, dtype=float)
 
-    def _derivative(self, x: np.ndarray, c: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray, out: np.ndarray,
-                    c2: np.ndarray, s2: np.ndarray) -> None:
-        """`out = [dq1, dq2, ddq1, ddq2]` of eq. (48) at the state x (4, B), torque u held; c2, s2 of x[1]."""
+    def _accelerations(self, x: np.ndarray, c: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray,
+                       c2: np.ndarray, s2: np.ndarray) -> None:
+        """Rows 4-5 of the stage buffer x (6, B): ddq of eq. (48) at its rows 0-3, torque u held; c2, s2 of x[1]."""
         add, sub, mul = np.add, np.subtract, np.multiply
         k0, k1, s0, inv_m22, f3, hh, g1, g2 = c
         linear = add(k0, mul(k1, c2))
@@ -112,9 +118,8 @@ class BatchArm:
             g12 = mul(g2, np.cos(add(x[0], x[1])))
             b1 = sub(b1, add(mul(g1, np.cos(x[0])), g12))
             b2 = sub(b2, g12)
-        out[0:2] = x[2:4]
-        ddq1 = np.divide(sub(b1, mul(r, b2)), add(s0, mul(c2, schur1)), out=out[2])
-        sub(mul(b2, inv_m22), mul(r, ddq1), out=out[3])
+        ddq1 = np.divide(sub(b1, mul(r, b2)), add(s0, mul(c2, schur1)), out=x[4])
+        sub(mul(b2, inv_m22), mul(r, ddq1), out=x[5])
 
     def step(self, j: int, tau1: np.ndarray, tau2: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> None:
         """Hold the torque of sample j over one period; `c2, s2` = cos, sin of the current q2."""
@@ -123,22 +128,19 @@ class BatchArm:
             t = j * self.integrator.dt_s
             d = self._amplitude * np.sin(2.0 * np.pi * self.disturbance.frequency_hz * t + self._phases)
             tau1, tau2 = tau1 + d[0], tau2 + d[1]
-        d1, d2, d3, d4 = self._d
-        derivative = self._derivative
+        s1, s2b, s3, s4 = self._buffers
+        accelerations = self._accelerations
         cos, sin, add, mul = np.cos, np.sin, np.add, np.multiply
         x = self.x
         for i, (c_start, c_half, c_end) in enumerate(self._stages[j]):
             if i > 0:
                 c2, s2 = cos(x[1]), sin(x[1])
-            derivative(x, c_start, tau1, tau2, d1, c2, s2)
-            x2 = add(x, mul(half, d1))
-            q2 = x2[1]
-            derivative(x2, c_half, tau1, tau2, d2, cos(q2), sin(q2))
-            x3 = add(x, mul(half, d2))
-            q2 = x3[1]
-            derivative(x3, c_half, tau1, tau2, d3, cos(q2), sin(q2))
-            x4 = add(x, mul(h, d3))
-            q2 = x4[1]
-            derivative(x4, c_end, tau1, tau2, d4, cos(q2), sin(q2))
-            x = add(x, mul(sixth, add(add(d1, d4), mul(two, add(d2, d3)))))
-        self.x = x
+            accelerations(s1, c_start, tau1, tau2, c2, s2)
+            q2 = add(x, mul(half, s1[2:6]), out=s2b[0:4])[1]
+            accelerations(s2b, c_half, tau1, tau2, cos(q2), sin(q2))
+            q2 = add(x, mul(half, s2b[2:6]), out=s3[0:4])[1]
+            accelerations(s3, c_half, tau1, tau2, cos(q2), sin(q2))
+            q2 = add(x, mul(h, s3[2:6]), out=s4[0:4])[1]
+            accelerations(s4, c_end, tau1, tau2, cos(q2), sin(q2))
+            increment = mul(sixth, add(add(s1[2:6], s4[2:6]), mul(two, add(s2b[2:6], s3[2:6]))))
+            add(x, increment, out=x)
