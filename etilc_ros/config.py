@@ -7,6 +7,7 @@ build the same `ExperimentConfig` sections from their declared parameters.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,7 @@ from etilc_ros.laws import (
     TimeDomainLaw,
     TrialGrid,
 )
+from etilc_ros.laws.rectified import PRINTED_GRAVITY_MPS2
 from etilc_ros.params import (
     CONTROLLER,
     LAUNCHER,
@@ -205,6 +207,7 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
             t_eps_s=shared.t_eps_s, lam=f("gains.lambda"), gamma4=f("rectified.gamma4"),
             gamma5=f("rectified.gamma5"), theta_bar=f("rectified.theta_bar"),
             reference_velocity=str(values["rectified.reference_velocity"]), sampling=sampling,
+            gravity_columns=str(values["rectified.gravity_columns"]),
         ),
         robust=RobustGains(gamma4=f("robust.gamma4"), nu=f("robust.nu"), d_bar=f("robust.d_bar")),
         pdtype=PDTypeGains(feedback=feedback, learning=pd("pdtype.learning")),
@@ -236,7 +239,7 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
     if name == "ptype":
         return PTypeLaw(n_joints=len(shared.joint_names), gains=controller.ptype, **common)
     if name == "rectified":
-        return RectifiedLaw(model=shared.geometry, gains=controller.rectified, **common)
+        return RectifiedLaw(model=rectified_geometry(controller, shared), gains=controller.rectified, **common)
     if name == "robust":
         return RobustLaw(model=shared.geometry, gains=controller.gains, robust=controller.robust, **common)
     if name == "iteration_domain":
@@ -252,6 +255,14 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
     except ValueError as err:
         raise ConfigError(f"{CONTROLLER}: {err}") from err
     raise ConfigError(f"{CONTROLLER}: law must be one of {', '.join(LAW_NAMES)}, got {name!r}")
+
+
+def rectified_geometry(controller: ControllerConfig, shared: SharedConfig) -> TwoLinkGeometry:
+    """The geometry whose lumped regressor (55) Comparison B uses: the arm's, or with (55)'s g/l1 columns
+    at g = 9.81 m/s^2 as printed (`rectified.gravity_columns: printed`)."""
+    if controller.rectified.gravity_columns == "printed":
+        return dataclasses.replace(shared.geometry, gravity_mps2=PRINTED_GRAVITY_MPS2)
+    return shared.geometry
 
 
 def command_line_overrides(

@@ -113,7 +113,7 @@ LAW_KEYS: dict[str, tuple[str, ...]] = {
     "time_domain": _ETILC,
     "ptype": ("ptype.learning_gain",),
     "rectified": ("gains.lambda", "rectified.gamma4", "rectified.gamma5", "rectified.theta_bar",
-                  "rectified.reference_velocity", *_SAMPLING),
+                  "rectified.reference_velocity", "rectified.gravity_columns", *_SAMPLING),
     "pdtype": ("feedback.kp", "feedback.kd", "pdtype.learning_p", "pdtype.learning_d"),
     "qfiltered": ("feedback.kp", "feedback.kd", "qfiltered.learning_p", "qfiltered.learning_d",
                   "qfiltered.cutoff_hz", "qfiltered.order"),
@@ -187,6 +187,9 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        low_open=True),
     ParamSpec("rectified.reference_velocity", "str", "literal", "literal: W_r at (dq_r, ddq_r) as eq. (51) "
               "is printed; filtered: at the Slotine-Li reference velocity", choices=("literal", "filtered")),
+    ParamSpec("rectified.gravity_columns", "str", "plant", "g/l1 columns of W_r (55): plant: with the plant's "
+              "robot.gravity_mps2 (none for the gravity-free (48)); printed: g = 9.81 m/s^2 as (55) is printed",
+              choices=("plant", "printed")),
     _fa("feedback.kp", [100.0, 20.0], "Kp: PD feedback of pdtype and qfiltered, diagonal (N m/rad)", 0.0, None),
     _fa("feedback.kd", [20.0, 4.0], "Kd: PD feedback of pdtype and qfiltered, diagonal (N m s/rad)", 0.0, None),
     _fa("pdtype.learning_p", [10.0, 2.0], "Lp: u_{k+1} = u_k + Lp e_k + Ld de_k, diagonal (N m/rad)", 0.0, None),

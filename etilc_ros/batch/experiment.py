@@ -16,7 +16,7 @@ import numpy as np
 from etilc_ros.batch.errors import BatchError
 from etilc_ros.batch.laws import BatchLaw, make_batch_law
 from etilc_ros.batch.plant import BatchArm
-from etilc_ros.config import ExperimentConfig
+from etilc_ros.config import ExperimentConfig, rectified_geometry
 from etilc_ros.experiment import DIVERGENCE_LIMIT
 
 #: the laws with a vectorized form (all of them)
@@ -49,8 +49,7 @@ def batch_signature(config: ExperimentConfig, law: str) -> tuple[object, ...]:
 class BatchExperiment:
     """Iterations of `law` for trials `(configs[i], seeds[i])`, all in one vectorized pass."""
 
-    def __init__(self, configs: Sequence[ExperimentConfig], seeds: Sequence[int], law: str | None = None,
-                 rectified_gravity: float | None = None) -> None:
+    def __init__(self, configs: Sequence[ExperimentConfig], seeds: Sequence[int], law: str | None = None) -> None:
         if not configs or len(configs) != len(seeds):
             raise BatchError(f"need one seed per config, got {len(configs)} configs and {len(seeds)} seeds")
         name = law or configs[0].controller.law
@@ -68,7 +67,7 @@ class BatchExperiment:
         grid = first.shared.grid
         self.n_ticks = grid.n_ticks
         self.plant = BatchArm(first.sim.arm, first.sim.integrator, first.sim.disturbance, self.n_trials, self.n_ticks)
-        g = first.shared.geometry.gravity_mps2 if rectified_gravity is None else rectified_gravity
+        g = rectified_geometry(first.controller, first.shared).gravity_mps2  # W_r's g/l1 columns (55)
         self.law: BatchLaw = make_batch_law(name, self.configs, g)
         times = grid.times()
         self.j_eps = int(np.argmax(times >= first.shared.t_eps_s - 1e-12))  # J_k counts from t_eps (metrics.py)

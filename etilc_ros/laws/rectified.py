@@ -7,7 +7,9 @@
 
 q^r_k is the a2 = 0 quintic from `(q_k(0), dq_k(0))` to `(q_d, dq_d, ddq_d)(t_eps)`. The paper
 writes `W_r s_rk` in (52); by dimension it is `W_r^T s_rk`. `W_r` (55) is the regressor of a
-constant-parameter arm; its gravity terms vanish with the example's `g = 0`.
+constant-parameter arm with gravity; on the gravity-free plant (48) its g/l1 columns are left out
+(`gravity_columns = "plant"`: the g of the plant, 0 for (48)) or kept as printed, with
+g = 9.81 m/s^2 (`"printed"`), which decides whether Comparison B converges (docs/deviations.md).
 
 `reference_velocity = "literal"` evaluates W_r at `(dq_r, ddq_r)` as (51) is printed;
 `"filtered"` at the Slotine-Li reference `(dq_r - lambda e, ddq_r - lambda de)`, `e = q - q_r`,
@@ -46,12 +48,18 @@ class RectifiedGains:
     theta_bar: float = 30.0
     reference_velocity: str = "literal"
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    gravity_columns: str = "plant"
 
     def __post_init__(self) -> None:
         if self.reference_velocity not in ("literal", "filtered"):
             raise LawError(
                 f"rectified.reference_velocity must be 'literal' or 'filtered', got {self.reference_velocity!r}"
             )
+        if self.gravity_columns not in ("plant", "printed"):
+            raise LawError(f"rectified.gravity_columns must be 'plant' or 'printed', got {self.gravity_columns!r}")
+
+
+PRINTED_GRAVITY_MPS2 = 9.81  # the g of (55)'s g/l1 columns when they are kept as printed
 
 
 class RectifiedLaw(LearningLaw):
