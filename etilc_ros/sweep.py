@@ -3,6 +3,7 @@
     etilc sweep --config FILE... --set KEY=V1,V2,... [--set ...] --seeds A-B --iterations N
                 [--law L] --json OUT [--out DIR]
 
+`--set overlay=FILE,none,...` sweeps whole parameter files (applied after the --config files).
 Everything is checked before anything runs: each key against the parameter tables, each value
 against its key's range (`ParamSpec.validate`), the seed range, the law against the keys it
 takes, and every combination as a whole config. Trials that share all but numeric gains and
@@ -33,7 +34,7 @@ import yaml
 
 from etilc_ros.batch import BatchExperiment
 from etilc_ros.batch.experiment import batch_signature
-from etilc_ros.config import ExperimentConfig, load_config, make_law
+from etilc_ros.config import ExperimentConfig, load_config, make_law, read_parameter_file
 from etilc_ros.params import CONTROLLER, LAW_KEYS, TABLES, TRIAL, ConfigError, ParamSpec, ParamValue
 from etilc_ros.summary import write_summary
 
@@ -86,15 +87,35 @@ def split_values(text: str) -> list[str]:
     return [p.strip() for p in parts]
 
 
+OVERLAY = ParamSpec("overlay", "str", "none", "A parameter file applied after --config (none: no file)")
+
+
+def parse_overlays(raw: str) -> SweptKey:
+    """`overlay=FILE,none,...`: whole parameter files as the values of one swept dimension."""
+    values: list[ParamValue] = []
+    for item in split_values(raw):
+        if not item:
+            raise SweepError(f"--set overlay: empty value in {raw!r}")
+        if item != "none":
+            try:
+                read_parameter_file(item)
+            except ConfigError as err:
+                raise SweepError(f"--set overlay: {err}") from err
+        values.append(item)
+    return SweptKey("overlay", OVERLAY, tuple(values))
+
+
 def parse_set(text: str, joints: int) -> SweptKey:
     """`KEY=V1,V2,...`; each value is read as YAML and checked against the key's range. A number
-    given for a per-joint list key sets every joint."""
+    given for a per-joint list key sets every joint. `overlay=FILE,...` sweeps parameter files."""
     key, sep, raw = text.partition("=")
     key = key.strip()
     if not sep or not key:
         raise SweepError(f"--set {text!r}: expected KEY=V1,V2,...")
     if key in ("seed", "iterations"):
         raise SweepError(f"--set {key}: use --seeds A-B and --iterations N")
+    if key == "overlay":
+        return parse_overlays(raw)
     section, spec = find_key(key)
     if key in ONLINE_ONLY or key.startswith(ONLINE_PREFIXES):
         raise SweepError(f"--set {key}: an offline run does not read it (it is for the ROS nodes)")
@@ -140,7 +161,7 @@ def parse_seeds(text: str) -> list[int]:
 def law_takes(law: str, key: SweptKey) -> bool:
     """Whether `law` reads the key (every key outside the controller's law gains is read by all)."""
     if key.section != CONTROLLER or key.name == "law":
-        return True
+        return True  # (an overlay file is read by every law)
     law_specific = set().union(*LAW_KEYS.values())
     return key.name not in law_specific or key.name in LAW_KEYS[law]
 
@@ -207,16 +228,23 @@ def plan_sweep(config_paths: Sequence[str], sets: Sequence[str], seeds: str, ite
     for setting in settings:
         values = setting.as_dict()
         run_law = str(values.get("law", law or base.controller.law))
+        overlay = values.get("overlay", "none")
+        if "law" not in values and law is None and overlay != "none":
+            run_law = load_config([*config_paths, str(overlay)]).controller.law
         for key in keys:
             if not law_takes(run_law, key):
                 takes = ", ".join(LAW_KEYS[run_law])
                 raise SweepError(f"law {run_law} does not take the swept key {key.name} (it takes {takes})")
         overrides: dict[str, dict[str, object]] = {}
+        paths = list(config_paths)
         for key in keys:
-            overrides.setdefault(key.section, {})[key.name] = values[key.name]
+            if key.name == "overlay":
+                paths += [] if values["overlay"] == "none" else [str(values["overlay"])]
+            else:
+                overrides.setdefault(key.section, {})[key.name] = values[key.name]
         overrides.setdefault(CONTROLLER, {})["law"] = run_law
         try:
-            config = load_config(config_paths, overrides)
+            config = load_config(paths, overrides)
             make_law(config.controller, config.shared)  # the law's own checks (e.g. the Q filter's cut-off)
         except ConfigError as err:
             raise SweepError(f"setting {setting.label}: {err}") from err
@@ -413,7 +441,8 @@ def j_figure(path: Path, plan: SweepPlan, summaries: Sequence[SettingSummary], t
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    fig = Figure(figsize=(7.0, 4.2), dpi=110)
+    many = len(summaries) > 4
+    fig = Figure(figsize=(7.0, 4.2 + (0.22 * ((len(summaries) + 1) // 2) if many else 0.0)), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     for s in summaries:
@@ -428,7 +457,10 @@ def j_figure(path: Path, plan: SweepPlan, summaries: Sequence[SettingSummary], t
     seeds = f"seeds {plan.seeds[0]}-{plan.seeds[-1]}" if len(plan.seeds) > 1 else f"seed {plan.seeds[0]}"
     ax.set_title(title or f"J_k: median and range over {seeds}")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize=7)
+    if many:  # below the axes, out of the curves' way
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=7, frameon=False)
+    else:
+        ax.legend(loc="best", fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, format="png")
@@ -475,8 +507,8 @@ def register(sub: Any) -> None:
     parser.add_argument("--config", action="append", required=True, metavar="YAML",
                         help="ROS 2 parameter file; repeat to overlay (later files win)")
     parser.add_argument("--set", action="append", metavar="KEY=V1,V2,...",
-                        help="a parameter and its values (YAML, e.g. gains.gamma3=2,20 or feedback.kp=[100,20],[200,40]); "
-                             "repeat for a cartesian product")
+                        help="a parameter and its values (YAML, e.g. gains.gamma3=2,20 or feedback.kp=[100,20],[200,40]), "
+                             "or overlay=FILE,none,... (parameter files); repeat for a cartesian product")
     parser.add_argument("--seeds", required=True, metavar="A-B", help="seeds of the random initial states, A to B")
     parser.add_argument("--iterations", type=int, required=True, metavar="N", help="iterations per trial")
     parser.add_argument("--law", choices=LAW_CHOICES, help="override the config's law")

@@ -11,7 +11,7 @@ import pytest
 
 from etilc_ros.config import load_config, make_law
 from etilc_ros.experiment import OfflineExperiment
-from etilc_ros.laws import SamplingConfig
+from etilc_ros.laws import RectifiedLaw, SamplingConfig
 from etilc_ros.params import ConfigError
 from etilc_sim import PayloadProfile, TwoLinkArm, TwoLinkGeometry
 
@@ -61,6 +61,27 @@ def test_comparison_b_converges_with_the_printed_g_columns() -> None:
     assert j[0] == pytest.approx(0.0189, abs=2e-4)
     assert min(j) < 0.001 and j[-1] < 0.01
     assert j[-1] > 3.0 * min(j)  # and it does not stay there
+
+
+class PrintedLumpedRegressor:
+    """(55) exactly as printed, g = 9.81, as the model of Comparison B."""
+
+    n_joints = 2
+
+    def lumped_regressor(self, q, dq, db, ddb):
+        return w_r_printed(TwoLinkGeometry(), q, dq, db, ddb)
+
+
+def test_comparison_b_with_55_exactly_as_printed_behaves_the_same() -> None:
+    """Also dq_1r in w_r1, w_r2 and cos q2 in w_r1: measured J_0 = 0.0221, least 0.0008 (k = 14), J_19 = 0.0082.
+    What makes B converge is that W_r has large g/l1 columns, not their physics."""
+    config = load_config([CONFIG / "paper.yaml"])
+    exp = OfflineExperiment(config, law="rectified")
+    exp.law = RectifiedLaw(model=PrintedLumpedRegressor(), reference=config.shared.reference, grid=config.shared.grid,
+                           gains=config.controller.rectified)
+    j = [r.j for r in exp.run(20)]
+    assert j[0] == pytest.approx(0.0221, abs=2e-4)
+    assert min(j) < 0.001 and j[-1] < 0.01
 
 
 def test_gravity_columns_is_checked() -> None:

@@ -62,6 +62,17 @@ def test_a_sweep_over_laws_runs_one_batch_per_law(tmp_path: Path) -> None:
     assert {plan.laws[s] for s in plan.settings} == {"ptype", "pdtype"}
 
 
+def test_overlay_files_as_a_swept_dimension(tmp_path: Path) -> None:
+    """`overlay=none,config/tuned.yaml`: the paper's gains and the tuned ones, one vectorized batch."""
+    tuned = str(REPO / "config" / "tuned.yaml")
+    plan = plan_sweep([PAPER], [f"overlay=none,{tuned}"], "0", 1)
+    assert [s.as_dict() for s in plan.settings] == [{"overlay": "none"}, {"overlay": tuned}]
+    assert [plan.configs[s].controller.gains.gamma2 for s in plan.settings] == [2.0, 100.0]
+    assert len(batches(plan)) == 1
+    with pytest.raises(SweepError, match=r"--set overlay: cannot read config .*missing.yaml"):
+        plan_sweep([PAPER], [f"overlay={tmp_path / 'missing.yaml'}"], "0", 1)
+
+
 def test_values_and_seeds() -> None:
     assert split_values("1, 2,[3,4], [5, 6]") == ["1", "2", "[3,4]", "[5, 6]"]
     key = parse_set("feedback.kp=50,[100,20]", joints=2)

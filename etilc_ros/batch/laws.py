@@ -160,11 +160,11 @@ class BatchEtilc(BatchLaw):
             self.d_bar = np.array([r.d_bar for r in robust])[None, :, None]
             self.memory_d = np.zeros((n, b, 2))
         self.memory = np.zeros((n, b, 7))
-        self.R = np.zeros((b, 2, 7))
-        self.RT = self.R.transpose(0, 2, 1)
-        self.s_bar = np.zeros((b, 2))
+        self._workspace(b)
+        self.iteration_domain, self.time_domain = name == "iteration_domain", name == "time_domain"
         geo = self.geometry
         self.l1, self.l2, self.g = geo.l1_m, geo.l2_m, geo.gravity_mps2
+        self.gravity = self.g != 0.0
         self.ll, self.two_l1l2, self.l1l2, self.l2l2 = (
             np.array(v) for v in (self.l1 ** 2 + self.l2 ** 2, 2.0 * self.l1 * self.l2, self.l1 * self.l2, self.l2 ** 2))
 
@@ -191,70 +191,95 @@ class BatchEtilc(BatchLaw):
         self.start_traces()
         self.s_trace = np.empty((self.grid.n_samples, 2, self.n_trials))
         self.s_sq_integral = None
-        self._hot = (self.lam, self.R, self.RT, self.s_bar, self.error, self.s_trace, self._p, self._v, self._a,
-                     self.ll, self.two_l1l2, self.l1l2, self.l2l2, self.weights_c, self.diagonal, self.current,
-                     self.gamma1_col, self.gamma3_col, self.theta_previous, self.theta_rate, self.theta_decay)
+        self._hot = (self.lam, self.s_trace, self.error, self._p, self._v, self._a, self.weights_c, self.diagonal,
+                     self.current, self.gamma1_col, self.gamma3_col, self.theta_previous, self.theta_rate,
+                     self.theta_decay, self.tau)
+
+    def _workspace(self, b: int) -> None:
+        """The per-sample buffers and, made once, the views into them that the law reads and writes."""
+        R = self.R = np.zeros((b, 2, 7))
+        self.s_bar = np.zeros((b, 2))
+        buffers = {name: np.zeros((2, b)) for name in ("dz", "db", "acc", "xi")}
+        self._buffers = buffers
+        k, projected, tau = np.zeros((b, 2, 2)), np.zeros((b, 1, 7)), np.zeros((b, 2, 1))
+        self._matrices = (R, R.transpose(0, 2, 1), k, projected, tau, self.s_bar[:, None, :])
+        self._cells = (
+            (buffers["acc"][0], buffers["acc"][1], buffers["db"][0], buffers["db"][1], buffers["xi"][0], buffers["xi"][1]),
+            (R[:, 0, 0:3:2], R[:, 1, 2], R[:, :, 4], R[:, 0, 1], R[:, 1, 1], R[:, 0, 3], R[:, 1, 3], R[:, 0, 5],
+             R[:, 1, 5], R[:, :, 6]),
+            (k[:, 0, 0], k[:, 0, 1], k[:, 1, 1], self.s_bar[:, 0], self.s_bar[:, 1]),
+            (projected[:, 0, :], projected[:, 0, :3], projected[:, 0, 3:], tau[:, :, 0]),
+        )
 
     def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        sub, add, mul = np.subtract, np.add, np.multiply
-        (lam, R, RT, s_bar, error, s_trace, p, v, a, ll, two_l1l2, l1l2, l2l2, weights_c, diagonal, current_all,
-         gamma1, gamma3, theta_previous, theta_rate, theta_decay) = self._hot
+        sub, add, mul, matmul = np.subtract, np.add, np.multiply, np.matmul
+        (lam, s_trace, error, p, v, a, weights_c, diagonal, current_all, gamma1, gamma3, theta_previous, theta_rate,
+         theta_decay, tau_trace) = self._hot
+        R, RT, k, projected_buffer, tau_buffer, s_bar_row = self._matrices
+        (a1, a2, db1, db2, xi1, xi2), (r_phi, r12, r_w1, r01, r11, r03, r13, r05, r15, r_w3), \
+            (k00, k01, k11, s_bar1, s_bar2), (projected, projected_phi, projected_w, tau_column) = self._cells
+        buffers, s_bar = self._buffers, self.s_bar
+        l1l2, l2l2 = self.l1l2, self.l2l2
         v_j = v[j]
         velocity = x[2:4]
+        v1, v2 = x[2], x[3]
         # (7) and the q_z of (9), both joints at once (2, B); z = q - (q_d + q~d)
-        dz = sub(velocity, v_j)
+        dz = sub(velocity, v_j, out=buffers["dz"])
         lz = mul(lam, sub(x[0:2], p[j], out=error[j]))
         s = add(dz, lz, out=s_trace[j])
-        db = sub(v_j, lz)
-        acc = sub(a[j], mul(lam, dz))
-        xi = mul(HALF, add(db, velocity))
-        a1, a2, db1, db2, xi1, xi2, v1, v2 = acc[0], acc[1], db[0], db[1], xi[0], xi[1], velocity[0], velocity[1]
+        db = sub(v_j, lz, out=buffers["db"])
+        acc = sub(a[j], mul(lam, dz), out=buffers["acc"])
+        mul(HALF, add(db, velocity), out=buffers["xi"])
         # Phi (columns 0-2) and W (columns 3-6) of (49), as TwoLinkGeometry.regressors
         cor1 = mul(s2, add(mul(v2, db1), mul(add(v1, v2), db2)))
         cor2 = mul(s2, mul(v1, db1))
-        w1 = add(ll, mul(two_l1l2, c2))
+        w1 = add(self.ll, mul(self.two_l1l2, c2))
         w2 = add(l2l2, mul(l1l2, c2))
-        R[:, 0, 0:3:2] = acc.T
-        a12 = add(a1, a2, out=R[:, 1, 2])
-        R[:, :, 4] = a12[:, None]
-        sub(mul(add(a1, a12), c2), cor1, out=R[:, 0, 1])
-        add(mul(a1, c2), cor2, out=R[:, 1, 1])
-        sub(add(mul(w1, a1), mul(w2, a2)), mul(l1l2, cor1), out=R[:, 0, 3])
-        add(add(mul(w2, a1), mul(l2l2, a2)), mul(l1l2, cor2), out=R[:, 1, 3])
-        add(mul(w1, xi1), mul(w2, xi2), out=R[:, 0, 5])
-        add(mul(w2, xi1), mul(l2l2, xi2), out=R[:, 1, 5])
-        R[:, :, 6] = add(xi1, xi2)[:, None]
-        if self.g != 0.0:
+        r_phi[...] = acc.T
+        a12 = add(a1, a2, out=r12)
+        r_w1[...] = a12[:, None]
+        sub(mul(add(a1, a12), c2), cor1, out=r01)
+        add(mul(a1, c2), cor2, out=r11)
+        sub(add(mul(w1, a1), mul(w2, a2)), mul(l1l2, cor1), out=r03)
+        add(add(mul(w2, a1), mul(l2l2, a2)), mul(l1l2, cor2), out=r13)
+        add(mul(w1, xi1), mul(w2, xi2), out=r05)
+        add(mul(w2, xi1), mul(l2l2, xi2), out=r15)
+        r_w3[...] = add(xi1, xi2)[:, None]
+        if self.gravity:
             self._add_gravity(x)
         # the sampled error s_bar (etilc_ros.laws.sampling)
         if self.literal:
-            s_bar[:] = s.T
+            s_bar[...] = s.T
         else:
-            k = mul(R, weights_c) @ RT
-            a00, a11 = add(k[:, 0, 0], diagonal), add(k[:, 1, 1], diagonal)
+            matmul(mul(R, weights_c), RT, out=k)
+            a00, a11 = add(k00, diagonal), add(k11, diagonal)
             if self.robust:  # + c diag(d_hat_{k-1} / nu), the boundary layer's slope
                 d_prev = self.d_previous[j]
                 a00 = add(a00, mul(self.c_over_nu, d_prev[:, 0]))
                 a11 = add(a11, mul(self.c_over_nu, d_prev[:, 1]))
-            _solve_sampled(a00, k[:, 0, 1], a11, s[0], s[1], s_bar)
-        projected = (s_bar[:, None, :] @ R)[:, 0, :]  # [Phi^T s_bar | W^T s_bar]
+            det = sub(mul(a00, a11), mul(k01, k01))
+            s1, s2_ = s[0], s[1]
+            np.divide(sub(mul(a11, s1), mul(k01, s2_)), det, out=s_bar1)
+            np.divide(sub(mul(a00, s2_), mul(k01, s1)), det, out=s_bar2)
+        matmul(s_bar_row, R, out=projected_buffer)  # [Phi^T s_bar | W^T s_bar]
         current = current_all[j]  # theta_k(t_j) is there already (written by the last sample's step of (14))
-        if self.name == "iteration_domain":
+        if self.iteration_domain:
             sub(self.previous[j], mul(self.update_gain, projected), out=current)  # (19) and (15)
         else:
-            sub(self.eta_previous[j], mul(gamma3, projected[:, 3:]), out=current[:, 3:])  # (15)
+            sub(self.eta_previous[j], mul(gamma3, projected_w), out=current[:, 3:])  # (15)
+        matmul(R, current[:, :, None], out=tau_buffer)
         if self.robust:
-            tau = sub((R @ current[:, :, None])[:, :, 0], mul(gamma1, s_bar))
+            tau = sub(tau_column, mul(gamma1, s_bar))
             d_hat = add(self.d_previous[j], mul(self.gamma4, np.abs(s_bar)), out=self.current_d[j])  # (60)
-            tau = sub(tau, mul(d_hat, np.minimum(np.maximum(s_bar / self.nu_col, -1.0), 1.0)), out=self.tau[j])  # (57)
+            tau = sub(tau, mul(d_hat, np.minimum(np.maximum(s_bar / self.nu_col, -1.0), 1.0)), out=tau_trace[j])  # (57)
         else:
-            tau = sub((R @ current[:, :, None])[:, :, 0], mul(gamma1, s_bar), out=self.tau[j])  # (13)
-        if j < self.n_ticks and self.name != "iteration_domain":  # theta_k(t_{j+1}); t = T is not held
+            tau = sub(tau_column, mul(gamma1, s_bar), out=tau_trace[j])  # (13)
+        if j < self.n_ticks and not self.iteration_domain:  # theta_k(t_{j+1}); t = T is not held
             theta, theta_next = current[:, :3], current_all[j + 1, :, :3]
-            if self.name == "time_domain":
-                sub(theta, mul(self.time_rate, projected[:, :3]), out=theta_next)  # (20) over the held sample
+            if self.time_domain:
+                sub(theta, mul(self.time_rate, projected_phi), out=theta_next)  # (20) over the held sample
             else:
-                equilibrium = sub(theta_previous[j], mul(theta_rate, projected[:, :3]))  # (14), exact
+                equilibrium = sub(theta_previous[j], mul(theta_rate, projected_phi))  # (14), exact
                 add(equilibrium, mul(theta_decay, sub(theta, equilibrium)), out=theta_next)
         return tau[:, 0], tau[:, 1]
 

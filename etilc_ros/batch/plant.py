@@ -90,7 +90,12 @@ class BatchArm:
         self._phases = np.zeros((2, n_trials))
         h = integrator.dt_s / integrator.substeps
         self._stages = _stages(arm, integrator, n_ticks)  # the same in every iteration
-        self._rk4 = tuple(np.array(v) for v in (h, 0.5 * h, h / 6.0, 2.0))
+        self._weights = (None, np.array(0.5 * h), np.array(0.5 * h), np.array(h))  # RK4: x + w * d_(stage - 1)
+        self._sixth, self._two = np.array(h / 6.0), np.array(2.0)
+        # per stage buffer: itself, q2, dq1, dq2, ddq1, ddq2 (rows), rows 0-3 (the stage input), rows 2-5 (its derivative)
+        self._views = [(b, b[1], b[2], b[3], b[4], b[5], b[0:4], b[2:6]) for b in self._buffers]
+        self._linear = np.zeros((4, n_trials))
+        self._rows = tuple(self._linear[m] for m in range(4))
 
     def reset(self, q0: np.ndarray, dq0: np.ndarray, phases: np.ndarray) -> None:
         """States (2, B) and disturbance phases (2, B) at t = 0."""
@@ -98,49 +103,42 @@ class BatchArm:
         self.x[2:4] = dq0
         self._phases = np.asarray(phases, dtype=float)
 
-    def _accelerations(self, x: np.ndarray, c: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray,
-                       c2: np.ndarray, s2: np.ndarray) -> None:
-        """Rows 4-5 of the stage buffer x (6, B): ddq of eq. (48) at its rows 0-3, torque u held; c2, s2 of x[1]."""
-        add, sub, mul = np.add, np.subtract, np.multiply
-        k0, k1, s0, inv_m22, f3, hh, g1, g2 = c
-        linear = add(k0, mul(k1, c2))
-        f1, f2, r, schur1 = linear[0], linear[1], linear[2], linear[3]
-        v1, v2 = x[2], x[3]
-        hs = mul(hh, s2)
-        hv2 = mul(hs, v2)
-        if self._payload_rate:  # tau - C dq - F dq
-            b1 = add(u1, add(mul(v1, sub(add(hv2, hv2), f1)), mul(v2, sub(hv2, f2))))
-            b2 = sub(u2, add(mul(v1, add(mul(hs, v1), f2)), mul(f3, v2)))
-        else:  # tau - C dq
-            b1 = add(u1, mul(hv2, add(add(v1, v1), v2)))
-            b2 = sub(u2, mul(mul(hs, v1), v1))
-        if self._gravity:  # - G
-            g12 = mul(g2, np.cos(add(x[0], x[1])))
-            b1 = sub(b1, add(mul(g1, np.cos(x[0])), g12))
-            b2 = sub(b2, g12)
-        ddq1 = np.divide(sub(b1, mul(r, b2)), add(s0, mul(c2, schur1)), out=x[4])
-        sub(mul(b2, inv_m22), mul(r, ddq1), out=x[5])
-
     def step(self, j: int, tau1: np.ndarray, tau2: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> None:
-        """Hold the torque of sample j over one period; `c2, s2` = cos, sin of the current q2."""
-        h, half, sixth, two = self._rk4
+        """Hold the torque of sample j over one period; `c2, s2` = cos, sin of the current q2.
+
+        Per RK4 stage: the stage input (rows 0-3 of its buffer), then eq. (48) solved for ddq into
+        rows 4-5. The views of the buffers' rows are made once (`_views`): a slice costs a call too.
+        """
         if self._disturbed:
             t = j * self.integrator.dt_s
             d = self._amplitude * np.sin(2.0 * np.pi * self.disturbance.frequency_hz * t + self._phases)
             tau1, tau2 = tau1 + d[0], tau2 + d[1]
-        s1, s2b, s3, s4 = self._buffers
-        accelerations = self._accelerations
-        cos, sin, add, mul = np.cos, np.sin, np.add, np.multiply
-        x = self.x
-        for i, (c_start, c_half, c_end) in enumerate(self._stages[j]):
-            if i > 0:
-                c2, s2 = cos(x[1]), sin(x[1])
-            accelerations(s1, c_start, tau1, tau2, c2, s2)
-            q2 = add(x, mul(half, s1[2:6]), out=s2b[0:4])[1]
-            accelerations(s2b, c_half, tau1, tau2, cos(q2), sin(q2))
-            q2 = add(x, mul(half, s2b[2:6]), out=s3[0:4])[1]
-            accelerations(s3, c_half, tau1, tau2, cos(q2), sin(q2))
-            q2 = add(x, mul(h, s3[2:6]), out=s4[0:4])[1]
-            accelerations(s4, c_end, tau1, tau2, cos(q2), sin(q2))
-            increment = mul(sixth, add(add(s1[2:6], s4[2:6]), mul(two, add(s2b[2:6], s3[2:6]))))
-            add(x, increment, out=x)
+        add, sub, mul, divide, cos, sin = np.add, np.subtract, np.multiply, np.divide, np.cos, np.sin
+        x, weights, stages, linear, (f1, f2, r, schur1) = self.x, self._weights, self._views, self._linear, self._rows
+        payload_rate, gravity = self._payload_rate, self._gravity
+        for i, times in enumerate(self._stages[j]):
+            for stage, ((buffer, q2, v1, v2, ddq1, ddq2, head, _), weight) in enumerate(zip(stages, weights)):
+                if stage > 0:  # the stage input: x + weight * (derivative of the stage before)
+                    add(x, mul(weight, stages[stage - 1][7]), out=head)
+                    c2, s2 = cos(q2), sin(q2)
+                elif i > 0:
+                    c2, s2 = cos(q2), sin(q2)
+                k0, k1, s0, inv_m22, f3, hh, g1, g2 = times[(0, 1, 1, 2)[stage]]
+                add(k0, mul(k1, c2), out=linear)  # f1, f2, r = m12 / m22, schur1
+                hs = mul(hh, s2)
+                hv2 = mul(hs, v2)
+                if payload_rate:  # tau - C dq - F dq
+                    b1 = add(tau1, add(mul(v1, sub(add(hv2, hv2), f1)), mul(v2, sub(hv2, f2))))
+                    b2 = sub(tau2, add(mul(v1, add(mul(hs, v1), f2)), mul(f3, v2)))
+                else:  # tau - C dq
+                    b1 = add(tau1, mul(hv2, add(add(v1, v1), v2)))
+                    b2 = sub(tau2, mul(mul(hs, v1), v1))
+                if gravity:  # - G
+                    q1 = buffer[0]
+                    g12 = mul(g2, cos(add(q1, q2)))
+                    b1 = sub(b1, add(mul(g1, cos(q1)), g12))
+                    b2 = sub(b2, g12)
+                divide(sub(b1, mul(r, b2)), add(s0, mul(c2, schur1)), out=ddq1)
+                sub(mul(b2, inv_m22), mul(r, ddq1), out=ddq2)
+            d1, d2, d3, d4 = (view[7] for view in stages)
+            add(x, mul(self._sixth, add(add(d1, d4), mul(self._two, add(d2, d3)))), out=x)
