@@ -292,7 +292,7 @@ class Progress:
         self.total = max(total, 1)
         self.stream = stream if stream is not None else sys.stderr
         self.width = width
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.start = time.monotonic()
         self.done = 0
 
@@ -322,11 +322,10 @@ def _values(array: np.ndarray | None, i: int) -> float | None:
 def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
     """Run every trial of the plan, batch by batch; the trials in the order of the plan."""
     groups = batches(plan)
-    n = next(iter(plan.configs.values())).shared.grid.n_samples
-    samples_per_batch = [plan.iterations * n for _ in groups]
     done = 0
     for b, trials in enumerate(groups):
         configs = [plan.configs[t.setting] for t in trials]
+        n = configs[0].shared.grid.n_samples
         experiment = BatchExperiment(configs, [t.seed for t in trials], trials[0].law)
         label = f"batch {b + 1}/{len(groups)} ({trials[0].law}, {len(trials)} trials)"
         for k in range(plan.iterations):
@@ -355,7 +354,7 @@ def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
                         getattr(trial, name).append(value)
             if progress is not None:
                 progress.update(base + n, f"{label}  iteration {k + 1}/{plan.iterations}", line=True)
-        done += samples_per_batch[b]
+        done += plan.iterations * n
     if progress is not None:
         progress.close()
     order = {(s, seed): i for i, (s, seed) in enumerate(itertools.product(plan.settings, plan.seeds))}
@@ -487,9 +486,9 @@ def cmd_sweep(args: Any, clock: Callable[[], float] = time.monotonic) -> int:
     print(f"etilc sweep: {len(plan.settings)} settings x {len(plan.seeds)} seeds = {plan.n_trials} trials, "
           f"{plan.iterations} iterations, {len(groups)} vectorized batch{'es' if len(groups) != 1 else ''}",
           file=stdout, flush=True)
-    n = next(iter(plan.configs.values())).shared.grid.n_samples
+    total = sum(plan.iterations * plan.configs[g[0].setting].shared.grid.n_samples for g in groups)
     start = clock()
-    trials = run_sweep(plan, Progress(len(groups) * plan.iterations * n, stderr))
+    trials = run_sweep(plan, Progress(total, stderr))
     wall = clock() - start
     path = write_summary(args.json, sweep_json(plan, trials, wall))
     print(markdown_table(plan, summarize(plan, trials)), file=stdout)

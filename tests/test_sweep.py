@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import pytest
 from etilc_ros.cli import main
 from etilc_ros.config import load_config
 from etilc_ros.experiment import OfflineExperiment
-from etilc_ros.sweep import SweepError, batches, parse_set, parse_seeds, plan_sweep, split_values
+from etilc_ros.sweep import Progress, SweepError, batches, parse_seeds, parse_set, plan_sweep, split_values
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = str(REPO / "config" / "paper.yaml")
@@ -126,3 +127,21 @@ def test_plan_errors_are_sweep_errors() -> None:
         plan_sweep([PAPER], ["gains.gamma3=1", "gains.gamma3=2"], "0", 1)
     with pytest.raises(SweepError, match=r"--law and --set law=\.\.\. both choose the law"):
         plan_sweep([PAPER], ["law=etilc"], "0", 1, law="ptype")
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bar_on_a_terminal_and_elsewhere() -> None:
+    terminal, log = _Terminal(), io.StringIO()
+    for stream in (terminal, log):
+        bar = Progress(200, stream, width=10)
+        bar.update(50, "batch 1/1", line=False)
+        bar.update(100, "batch 1/1", line=True)
+        bar.close()
+    text = terminal.getvalue()
+    assert text.startswith("\rsweep [##........]  25.0%  batch 1/1") and "\rsweep [#####.....]  50.0%" in text
+    assert text.endswith("\n") and text.count("\n") == 1  # rewritten in place, one newline at the end
+    assert log.getvalue().startswith("sweep [#####.....]  50.0%  batch 1/1") and log.getvalue().count("\n") == 1

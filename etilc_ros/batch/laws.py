@@ -199,14 +199,16 @@ class BatchEtilc(BatchLaw):
         """The per-sample buffers and, made once, the views into them that the law reads and writes."""
         R = self.R = np.zeros((b, 2, 7))
         self.s_bar = np.zeros((b, 2))
-        buffers = {name: np.zeros((2, b)) for name in ("dz", "db", "acc", "xi")}
+        buffers = {name: np.zeros((2, b)) for name in ("dz", "db", "xi")}
         self._buffers = buffers
         k, projected, tau = np.zeros((b, 2, 2)), np.zeros((b, 1, 7)), np.zeros((b, 2, 1))
         self._matrices = (R, R.transpose(0, 2, 1), k, projected, tau, self.s_bar[:, None, :])
+        # ddq_z is written straight into Phi's columns 0 and 2 (row 0), seen as (2, B)
+        self._acc = R[:, 0, 0:3:2].T
         self._cells = (
-            (buffers["acc"][0], buffers["acc"][1], buffers["db"][0], buffers["db"][1], buffers["xi"][0], buffers["xi"][1]),
-            (R[:, 0, 0:3:2], R[:, 1, 2], R[:, :, 4], R[:, 0, 1], R[:, 1, 1], R[:, 0, 3], R[:, 1, 3], R[:, 0, 5],
-             R[:, 1, 5], R[:, :, 6]),
+            (R[:, 0, 0], R[:, 0, 2], buffers["db"][0], buffers["db"][1], buffers["xi"][0], buffers["xi"][1]),
+            (R[:, 0, 6], R[:, 1, 2], R[:, :, 4], R[:, 0, 1], R[:, 1, 1], R[:, 0, 3], R[:, 1, 3], R[:, 0, 5],
+             R[:, 1, 5], R[:, 1, 6]),
             (k[:, 0, 0], k[:, 0, 1], k[:, 1, 1], self.s_bar[:, 0], self.s_bar[:, 1]),
             (projected[:, 0, :], projected[:, 0, :3], projected[:, 0, 3:], tau[:, :, 0]),
         )
@@ -216,7 +218,7 @@ class BatchEtilc(BatchLaw):
         (lam, s_trace, error, p, v, a, weights_c, diagonal, current_all, gamma1, gamma3, theta_previous, theta_rate,
          theta_decay, tau_trace) = self._hot
         R, RT, k, projected_buffer, tau_buffer, s_bar_row = self._matrices
-        (a1, a2, db1, db2, xi1, xi2), (r_phi, r12, r_w1, r01, r11, r03, r13, r05, r15, r_w3), \
+        (a1, a2, db1, db2, xi1, xi2), (r06, r12, r_w1, r01, r11, r03, r13, r05, r15, r16), \
             (k00, k01, k11, s_bar1, s_bar2), (projected, projected_phi, projected_w, tau_column) = self._cells
         buffers, s_bar = self._buffers, self.s_bar
         l1l2, l2l2 = self.l1l2, self.l2l2
@@ -228,14 +230,13 @@ class BatchEtilc(BatchLaw):
         lz = mul(lam, sub(x[0:2], p[j], out=error[j]))
         s = add(dz, lz, out=s_trace[j])
         db = sub(v_j, lz, out=buffers["db"])
-        acc = sub(a[j], mul(lam, dz), out=buffers["acc"])
+        sub(a[j], mul(lam, dz), out=self._acc)  # ddq_z = Phi[0, 0], Phi[0, 2]
         mul(HALF, add(db, velocity), out=buffers["xi"])
         # Phi (columns 0-2) and W (columns 3-6) of (49), as TwoLinkGeometry.regressors
         cor1 = mul(s2, add(mul(v2, db1), mul(add(v1, v2), db2)))
         cor2 = mul(s2, mul(v1, db1))
         w1 = add(self.ll, mul(self.two_l1l2, c2))
         w2 = add(l2l2, mul(l1l2, c2))
-        r_phi[...] = acc.T
         a12 = add(a1, a2, out=r12)
         r_w1[...] = a12[:, None]
         sub(mul(add(a1, a12), c2), cor1, out=r01)
@@ -244,7 +245,8 @@ class BatchEtilc(BatchLaw):
         add(add(mul(w2, a1), mul(l2l2, a2)), mul(l1l2, cor2), out=r13)
         add(mul(w1, xi1), mul(w2, xi2), out=r05)
         add(mul(w2, xi1), mul(l2l2, xi2), out=r15)
-        r_w3[...] = add(xi1, xi2)[:, None]
+        add(xi1, xi2, out=r06)
+        add(xi1, xi2, out=r16)
         if self.gravity:
             self._add_gravity(x)
         # the sampled error s_bar (etilc_ros.laws.sampling)
