@@ -32,8 +32,8 @@ from typing import Any, Callable, Sequence, TextIO
 import numpy as np
 import yaml
 
-from etilc_ros.batch import BatchExperiment
-from etilc_ros.batch.experiment import batch_signature
+from etilc_ros.batch import BatchError, BatchExperiment
+from etilc_ros.batch.experiment import batch_signature, check_batchable
 from etilc_ros.config import ExperimentConfig, load_config, make_law, read_parameter_file
 from etilc_ros.params import CONTROLLER, LAW_KEYS, TABLES, TRIAL, ConfigError, ParamSpec, ParamValue
 from etilc_ros.summary import write_summary
@@ -246,7 +246,8 @@ def plan_sweep(config_paths: Sequence[str], sets: Sequence[str], seeds: str, ite
         try:
             config = load_config(paths, overrides)
             make_law(config.controller, config.shared)  # the law's own checks (e.g. the Q filter's cut-off)
-        except ConfigError as err:
+            check_batchable(config)
+        except (ConfigError, BatchError) as err:
             raise SweepError(f"setting {setting.label}: {err}") from err
         configs[setting] = config
         laws[setting] = run_law

@@ -99,3 +99,15 @@ def test_bad_batches() -> None:
     other = config("etilc", extra={"etilc_sim": {"plant.p1": 3.0}})
     with pytest.raises(BatchError, match=r"trial 1 differs from trial 0"):
         BatchExperiment([c, other], [0, 0])
+
+
+def test_only_the_two_link_arm_is_vectorized() -> None:
+    import dataclasses
+
+    class OtherArm:  # any other arm model (e.g. one built from a URDF)
+        pass
+
+    c = config("etilc")
+    other = dataclasses.replace(c, sim=dataclasses.replace(c.sim, arm=OtherArm()))
+    with pytest.raises(BatchError, match=r"the vectorized trials know the two-link arm of eq. \(48\) only, not OtherArm"):
+        BatchExperiment([other], [0])

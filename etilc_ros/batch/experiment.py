@@ -18,6 +18,7 @@ from etilc_ros.batch.laws import BatchLaw, make_batch_law
 from etilc_ros.batch.plant import BatchArm
 from etilc_ros.config import ExperimentConfig, rectified_geometry
 from etilc_ros.experiment import DIVERGENCE_LIMIT
+from etilc_sim.two_link import TwoLinkArm, TwoLinkGeometry
 
 #: the laws with a vectorized form (all of them)
 BATCH_LAWS = ("etilc", "robust", "iteration_domain", "time_domain", "ptype", "pdtype", "qfiltered", "rectified")
@@ -37,6 +38,13 @@ class BatchIterationResult:
     eta_norm: np.ndarray | None
 
 
+def check_batchable(config: ExperimentConfig) -> None:
+    """Raise BatchError unless the vectorized plant and laws know the config's arm (the two-link arm of (48))."""
+    arm, geometry = config.sim.arm, config.shared.geometry
+    if not isinstance(arm, TwoLinkArm) or not isinstance(geometry, TwoLinkGeometry):
+        raise BatchError(f"the vectorized trials know the two-link arm of eq. (48) only, not {type(arm).__name__}")
+
+
 def batch_signature(config: ExperimentConfig, law: str) -> tuple[object, ...]:
     """What trials must share to run in one pass: the arm, grid, reference, simulation, the law and
     its non-numeric options. Numeric gains and seeds may differ."""
@@ -53,6 +61,7 @@ class BatchExperiment:
         if not configs or len(configs) != len(seeds):
             raise BatchError(f"need one seed per config, got {len(configs)} configs and {len(seeds)} seeds")
         name = law or configs[0].controller.law
+        check_batchable(configs[0])
         signature = batch_signature(configs[0], name)
         for i, config in enumerate(configs):
             if batch_signature(config, law or config.controller.law) != signature:
