@@ -10,7 +10,7 @@ in alternating order,
 and the medians and the median of the per-repetition ratios are printed, both for wall time
 (perf_counter) and for the CPU time of this process (process_time, less disturbed by other load
 on a shared machine). `--cli` also times the two commands end to end as subprocesses (with the
-interpreter's start-up and imports). The sweep's J_k are compared with the single runs' as a check.
+interpreter's start-up and imports), as many times, alternating. The sweep's J_k are compared with the single runs' as a check.
 
 Run: `.venv/bin/python bench/sweep.py [--law etilc] [--repeat 3] [--cli]`.
 """
@@ -107,15 +107,18 @@ def main(argv: list[str] | None = None) -> int:
                 "sweep": etilc + ["sweep", *cfg, "--law", args.law, "--set", swept, "--seeds", args.seeds,
                                   "--iterations", str(args.iterations), "--json", f"{tmp}/sweep.json"],
             }
-            wall = {}
-            for name, command in commands.items():
-                start = time.perf_counter()
-                subprocess.run(command, check=True, capture_output=True, cwd=REPO,
-                               env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
-                wall[name] = time.perf_counter() - start
-        print(f"end to end (processes): etilc offline {wall['offline']:.2f} s, etilc sweep {wall['sweep']:.2f} s, "
-              f"ratio {wall['sweep'] / wall['offline']:.2f}")
-        figures.update({"cli_offline_s": wall["offline"], "cli_sweep_s": wall["sweep"]})
+            times: dict[str, list[float]] = {"offline": [], "sweep": []}
+            for r in range(args.repeat):
+                for name in (("offline", "sweep") if r % 2 == 0 else ("sweep", "offline")):
+                    start = time.perf_counter()
+                    subprocess.run(commands[name], check=True, capture_output=True, cwd=REPO,
+                                   env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+                    times[name].append(time.perf_counter() - start)
+        wall = {name: statistics.median(values) for name, values in times.items()}
+        ratio = statistics.median(s / o for s, o in zip(times["sweep"], times["offline"]))
+        print(f"end to end (processes, start-up and imports included), medians of {args.repeat}: etilc offline "
+              f"{wall['offline']:.2f} s, etilc sweep {wall['sweep']:.2f} s, ratio {ratio:.2f}")
+        figures.update({"cli_offline_s": wall["offline"], "cli_sweep_s": wall["sweep"], "cli_ratio": ratio})
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
     return 0

@@ -95,15 +95,16 @@ class BatchExperiment:
         law.start_iteration(plant.x[0:2].copy(), plant.x[2:4].copy())
         n = self.n_ticks
         torque, step, cos, sin = law.torque, plant.step, np.cos, np.sin
+        x = plant.x  # updated in place by the plant
+        q2 = x[1]
         with np.errstate(all="ignore"):
-            for j in range(n + 1):
-                x = plant.x
-                c2, s2 = cos(x[1]), sin(x[1])
+            for j in range(n):
+                c2, s2 = cos(q2), sin(q2)
                 tau1, tau2 = torque(j, x, c2, s2)
-                if j < n:
-                    step(j, tau1, tau2, c2, s2)
+                step(j, tau1, tau2, c2, s2)
                 if on_progress is not None and j % PROGRESS_TICKS == 0:
                     on_progress(j, n + 1)
+            torque(n, x, cos(q2), sin(q2))  # the command at t = T: computed and learned, never held
             law.end_iteration()
             j_k, peak = law.figures(self.j_eps)
             state = np.abs(plant.x)

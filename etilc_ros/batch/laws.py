@@ -45,8 +45,8 @@ def rows(value: np.ndarray, n_trials: int) -> np.ndarray:
 
 
 def _sup_norm(signal: np.ndarray) -> np.ndarray:
-    """max over samples of the Euclidean norm, per trial: (n_samples, B, dim) -> (B,)."""
-    return np.max(np.sqrt(np.sum(signal * signal, axis=2)), axis=0)
+    """max over samples of the Euclidean norm, per trial: (n_samples, B, dim) -> (B,) (sqrt is monotone: taken last)."""
+    return np.sqrt(np.max(np.einsum("nbi,nbi->nb", signal, signal), axis=0))
 
 
 def _solve_sampled(a00: np.ndarray, a01: np.ndarray, a11: np.ndarray, s1: np.ndarray, s2: np.ndarray,
@@ -175,9 +175,9 @@ class BatchEtilc(BatchLaw):
         e_d, de_d, dde_d = (part.reshape(shape) for part in
                             desired_error_trajectory(e0.ravel(), de0.ravel(), self.t_eps).sample(self.times))
         # q_d + q~d, dq_d + dq~d, ddq_d + ddq~d of every trial, one (2, B) array per sample
-        self._p = list(self.qd[:, :, None] + e_d)
-        self._v = list(self.dqd[:, :, None] + de_d)
-        self._a = list(self.ddqd[:, :, None] + dde_d)
+        self._p = self.qd[:, :, None] + e_d
+        self._v = self.dqd[:, :, None] + de_d
+        self._a = self.ddqd[:, :, None] + dde_d
         memory = self.memory
         self.theta_previous = memory[:, :, :3]
         self.eta_previous = np.minimum(np.maximum(memory[:, :, 3:], -self.eta_bar), self.eta_bar)
@@ -403,7 +403,7 @@ class BatchRectified(BatchLaw):
         blends = quintic_blend(q0.ravel(), dq0.ravel(), t_eps, *ends).sample(self.times)
         parts = []
         for blend, ref in zip(blends, (self.qd, self.dqd, self.ddqd)):
-            parts.append(list(np.where(rectifying[:, None, None], blend.reshape(-1, 2, b), ref[:, :, None])))
+            parts.append(np.where(rectifying[:, None, None], blend.reshape(-1, 2, b), ref[:, :, None]))
         self._qr, self._dqr, self._ddqr = parts
         self.theta_previous = np.minimum(np.maximum(self.memory, -self.theta_bar), self.theta_bar)
         self.current = self.memory.copy()
