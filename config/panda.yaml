@@ -56,6 +56,16 @@ etilc_controller:
     gains: {lambda: 5.0, gamma1: 20.0, gamma2: 2.0, gamma3: 2.0, mu: 0.9, eta_bar: 30.0}
     ptype:
       learning_gain: [0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9]
+    # the classical baselines (--law pdtype | qfiltered), one value per joint; not tuned for the Panda
+    feedback:
+      kp: [100.0, 100.0, 100.0, 100.0, 20.0, 20.0, 20.0]
+      kd: [20.0, 20.0, 20.0, 20.0, 4.0, 4.0, 4.0]
+    pdtype:
+      learning_p: [10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0]
+      learning_d: [2.0, 2.0, 2.0, 2.0, 0.4, 0.4, 0.4]
+    qfiltered:
+      learning_p: [20.0, 20.0, 20.0, 20.0, 4.0, 4.0, 4.0]
+      learning_d: [4.0, 4.0, 4.0, 4.0, 0.8, 0.8, 0.8]
     sampling:
       mode: implicit
       inertia_bound_kgm2: 0.1      # the armature: the smallest eigenvalue of M is above it

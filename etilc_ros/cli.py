@@ -1,4 +1,4 @@
-"""`etilc offline | launch | report`: the command line.
+"""`etilc offline | launch | report | sweep`: the command line.
 
 Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2;
 a usage error (unknown option, bad option value) prints the usage and exits 64 (`EXIT_USAGE`).
@@ -12,7 +12,7 @@ import time
 from typing import NoReturn, Sequence
 
 from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_USAGE
-from etilc_ros.params import LAUNCHER, LAUNCHER_PARAMS, ConfigError
+from etilc_ros.params import LAUNCHER, LAUNCHER_PARAMS, LAW_CHOICES, ConfigError
 
 
 class UsageParser(argparse.ArgumentParser):
@@ -53,7 +53,7 @@ def domain_id(text: str) -> int:
 def _config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", action="append", required=True, metavar="YAML",
                         help="ROS 2 parameter file; repeat to overlay (later files win)")
-    parser.add_argument("--law", choices=("etilc", "ptype", "rectified", "robust"), help="override the config's law")
+    parser.add_argument("--law", choices=LAW_CHOICES, help="override the config's law")
     parser.add_argument("--iterations", type=int, help="iterations N (default: the config's)")
     parser.add_argument("--seed", type=int, help="seed of the random initial states (default: the config's)")
     parser.add_argument("--json", metavar="PATH", help="write the JSON summary here")
@@ -75,7 +75,7 @@ def cmd_offline(args: argparse.Namespace) -> int:
     n = config.trial.iterations
     law = config.controller.law
     print(f"etilc offline: law {law}, {n} iterations, seed {config.trial.seed}, dt {config.shared.grid.dt_s:g} s")
-    print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'wall (s)':>8}")
+    print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'int s^T s dt':>12}  {'wall (s)':>8}")
     rows: list[dict[str, object]] = []
     start = time.monotonic()
     status, reason = 0, ""
@@ -83,8 +83,10 @@ def cmd_offline(args: argparse.Namespace) -> int:
         for _ in range(n):
             result = experiment.run_iteration()
             rows.append(result.as_dict())
-            print(f"{result.k:>4}  {result.j:>12.6f}  {result.max_abs_tau:>14.3f}  {time.monotonic() - start:>8.2f}",
-                  flush=True)
+            s_sq = result.proof.s_sq_integral
+            s_text = "-" if s_sq is None else f"{s_sq:.4e}"
+            print(f"{result.k:>4}  {result.j:>12.6f}  {result.max_abs_tau:>14.3f}  {s_text:>12}  "
+                  f"{time.monotonic() - start:>8.2f}", flush=True)
     except DivergenceError as err:
         print(f"ERROR: {err}; stopping after {len(rows)} completed iterations", file=sys.stderr)
         status, reason = EXIT_DIVERGED, str(err)
@@ -140,8 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="SCHED_FIFO priority of the simulator and controller processes (0: normal; default 40)")
     launch.set_defaults(func=cmd_launch)
     from etilc_ros.report import register as register_report
+    from etilc_ros.sweep import register as register_sweep
 
     register_report(sub)
+    register_sweep(sub)
     return parser
 
 

@@ -7,6 +7,7 @@ build the same `ExperimentConfig` sections from their declared parameters.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
@@ -18,18 +19,27 @@ import yaml
 
 from etilc_ros.laws import (
     CosineReference,
+    LAW_NAMES,
     EtilcGains,
     EtilcLaw,
+    IterationDomainLaw,
     LearningLaw,
+    PDGains,
+    PDTypeGains,
+    PDTypeLaw,
     PTypeGains,
     PTypeLaw,
+    QFilteredGains,
+    QFilteredLaw,
     RectifiedGains,
     RectifiedLaw,
     RobustGains,
     RobustLaw,
     SamplingConfig,
+    TimeDomainLaw,
     TrialGrid,
 )
+from etilc_ros.laws.rectified import PRINTED_GRAVITY_MPS2
 from etilc_ros.params import (
     CONTROLLER,
     LAUNCHER,
@@ -139,6 +149,8 @@ class ControllerConfig:
     ptype: PTypeGains
     rectified: RectifiedGains
     robust: RobustGains
+    pdtype: PDTypeGains
+    qfiltered: QFilteredGains
     checkpoint_dir: str
 
 
@@ -356,6 +368,9 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
         t_eps_s=shared.t_eps_s, lam=f("gains.lambda"), gamma1=f("gains.gamma1"), gamma2=f("gains.gamma2"),
         gamma3=f("gains.gamma3"), mu=f("gains.mu"), eta_bar=f("gains.eta_bar"), sampling=sampling,
     )
+    # PD feedback and learning gains of the baselines pdtype and qfiltered
+    pd = lambda prefix: PDGains(kp=_n(values, f"{prefix}_p", n, CONTROLLER), kd=_n(values, f"{prefix}_d", n, CONTROLLER))  # noqa: E731
+    feedback = PDGains(kp=_n(values, "feedback.kp", n, CONTROLLER), kd=_n(values, "feedback.kd", n, CONTROLLER))
     return ControllerConfig(
         law=str(values["law"]),
         gains=gains,
@@ -364,8 +379,12 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
             t_eps_s=shared.t_eps_s, lam=f("gains.lambda"), gamma4=f("rectified.gamma4"),
             gamma5=f("rectified.gamma5"), theta_bar=f("rectified.theta_bar"),
             reference_velocity=str(values["rectified.reference_velocity"]), sampling=sampling,
+            gravity_columns=str(values["rectified.gravity_columns"]),
         ),
         robust=RobustGains(gamma4=f("robust.gamma4"), nu=f("robust.nu"), d_bar=f("robust.d_bar")),
+        pdtype=PDTypeGains(feedback=feedback, learning=pd("pdtype.learning")),
+        qfiltered=QFilteredGains(feedback=feedback, learning=pd("qfiltered.learning"), cutoff_hz=f("qfiltered.cutoff_hz"),
+                                 order=int(values["qfiltered.order"])),  # type: ignore[arg-type]
         checkpoint_dir=str(values["checkpoint_dir"]),
     )
 
@@ -400,10 +419,30 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
     if name == "rectified":
         if not isinstance(shared.geometry, TwoLinkGeometry):
             raise ConfigError(f"{CONTROLLER}: law rectified needs the lumped regressor (55) of robot.model two_link")
-        return RectifiedLaw(model=shared.geometry, gains=controller.rectified, **common)
+        return RectifiedLaw(model=rectified_geometry(controller, shared), gains=controller.rectified, **common)
     if name == "robust":
         return RobustLaw(model=shared.geometry, gains=controller.gains, robust=controller.robust, **common)
-    raise ConfigError(f"{CONTROLLER}: law must be one of etilc, ptype, rectified, robust, got {name!r}")
+    if name == "iteration_domain":
+        return IterationDomainLaw(model=shared.geometry, gains=controller.gains, **common)
+    if name == "time_domain":
+        return TimeDomainLaw(model=shared.geometry, gains=controller.gains, **common)
+    n = len(shared.joint_names)
+    try:
+        if name == "pdtype":
+            return PDTypeLaw(n_joints=n, gains=controller.pdtype, **common)
+        if name == "qfiltered":
+            return QFilteredLaw(n_joints=n, gains=controller.qfiltered, **common)
+    except ValueError as err:
+        raise ConfigError(f"{CONTROLLER}: {err}") from err
+    raise ConfigError(f"{CONTROLLER}: law must be one of {', '.join(LAW_NAMES)}, got {name!r}")
+
+
+def rectified_geometry(controller: ControllerConfig, shared: SharedConfig) -> TwoLinkGeometry:
+    """The geometry whose lumped regressor (55) Comparison B uses: the arm's, or with (55)'s g/l1 columns
+    at g = 9.81 m/s^2 as printed (`rectified.gravity_columns: printed`)."""
+    if controller.rectified.gravity_columns == "printed":
+        return dataclasses.replace(shared.geometry, gravity_mps2=PRINTED_GRAVITY_MPS2)
+    return shared.geometry
 
 
 def command_line_overrides(

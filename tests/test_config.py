@@ -11,7 +11,18 @@ from pathlib import Path
 import pytest
 
 from etilc_ros.config import load_config, load_ros_yaml, make_law, node_parameter_document, rcl_scalar
-from etilc_ros.laws import EtilcGains, EtilcLaw, PTypeLaw, RectifiedLaw, RobustLaw
+from etilc_ros.laws import (
+    LAW_NAMES,
+    EtilcGains,
+    EtilcLaw,
+    IterationDomainLaw,
+    PDTypeLaw,
+    PTypeLaw,
+    QFilteredLaw,
+    RectifiedLaw,
+    RobustLaw,
+    TimeDomainLaw,
+)
 from etilc_ros.params import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -77,7 +88,10 @@ def test_overlays_of_the_repo() -> None:
 
 
 @pytest.mark.parametrize(
-    ("name", "law_type"), [("etilc", EtilcLaw), ("ptype", PTypeLaw), ("rectified", RectifiedLaw), ("robust", RobustLaw)]
+    ("name", "law_type"),
+    [("etilc", EtilcLaw), ("ptype", PTypeLaw), ("rectified", RectifiedLaw), ("robust", RobustLaw),
+     ("iteration_domain", IterationDomainLaw), ("time_domain", TimeDomainLaw), ("pdtype", PDTypeLaw),
+     ("qfiltered", QFilteredLaw)],
 )
 def test_make_law(name: str, law_type: type) -> None:
     config = load_config([PAPER])
@@ -87,7 +101,8 @@ def test_make_law(name: str, law_type: type) -> None:
 
 def test_make_law_rejects_an_unknown_law() -> None:
     config = load_config([PAPER])
-    with pytest.raises(ConfigError, match=r"law must be one of etilc, ptype, rectified, robust, got 'pid'"):
+    expected = r"law must be one of etilc, ptype, rectified, robust, iteration_domain, time_domain, pdtype, qfiltered, got 'pid'"
+    with pytest.raises(ConfigError, match=expected):
         make_law(config.controller, config.shared, "pid")
 
 
@@ -348,3 +363,13 @@ def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
         rclpy.shutdown(context=context)
     assert config.controller.checkpoint_dir == "1e-3"
     assert config.raw["/**"]["robot.description"] == "<robot name='x'>\n  'quoted': yes\n</robot>\n"
+
+
+def test_the_law_choices_and_the_keys_of_each_law_agree_with_the_tables() -> None:
+    from etilc_ros.params import CONTROLLER_PARAMS, LAW_CHOICES, LAW_KEYS
+
+    assert LAW_CHOICES == LAW_NAMES and set(LAW_KEYS) == set(LAW_NAMES)
+    names = {spec.name for spec in CONTROLLER_PARAMS}
+    assert all(set(keys) <= names for keys in LAW_KEYS.values())
+    used = set().union(*LAW_KEYS.values())
+    assert names - used == {"law", "checkpoint_dir"}  # every other controller key belongs to some law

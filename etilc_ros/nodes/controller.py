@@ -42,7 +42,7 @@ from etilc_msgs_py.convert import (
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
-from etilc_ros.metrics import IterationMetrics, percentile_or_nan
+from etilc_ros.metrics import IterationMetrics, percentile_or_nan, proof_figures
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
 
@@ -293,11 +293,13 @@ class ControllerNode(Node):
         a run of bad samples: a stall teaches nothing); then it is dropped and run again."""
         k = self.law.iteration
         reason = self.loop.invalid_reason(self.shared.max_bad_samples)
+        proof: dict[str, float | None] = {}
         if reason:
             self.law.abort_iteration()
             self.get_logger().warning(f"iteration {k} invalid, not committed: {reason}")
         else:
             self.law.end_iteration()
+            proof = proof_figures(self.law).as_dict()  # what the proof of Theorem 1 tracks
         self.phase = IDLE
         saved = ""
         if self.checkpoint_dir is not None and not reason:
@@ -317,6 +319,7 @@ class ControllerNode(Node):
             **self.loop.as_dict(),
             "rejected": self.rejections.total,
             "checkpoint": saved,
+            **{key: value for key, value in proof.items() if value is not None},
         }
         text = f"iteration {k}: J={self.metrics.j_k:.6g} rad, max|tau|={self.metrics.max_abs_tau:.4g} N m"
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))

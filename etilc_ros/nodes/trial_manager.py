@@ -53,8 +53,9 @@ OK, WARN, ERROR = 0, 1, 2
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
 CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "gap_max_s",
                         "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s")
+PROOF_KEYS = ("s_sq_integral", "theta_norm", "eta_norm")  # etilc_ros.metrics.ProofFigures
 REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
-               *CONTROLLER_LOOP_KEYS)  # from the controller's result
+               *PROOF_KEYS, *CONTROLLER_LOOP_KEYS)  # from the controller's result
 SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s")
 
 
@@ -424,6 +425,8 @@ def parse_report(values: dict[str, str]) -> dict[str, object]:
     out: dict[str, object] = {"k": int(values["k"]), "valid": values.get("valid", "True") == "True",
                               "reason": values.get("reason", ""), "J": float(values["J"]),
                               "max_abs_tau": float(values["max_abs_tau"])}
+    for key in PROOF_KEYS:  # null where the law has no such signal, as offline
+        out[key] = float(values[key]) if values.get(key, "") != "" else None
     for key in ("q0", "dq0"):
         if values.get(key, "").startswith("["):
             out[key] = [float(v) for v in values[key].strip("[]").split(",") if v.strip()]

@@ -26,15 +26,20 @@ def offline() -> OfflineExperiment:
 
 
 @pytest.fixture(scope="module")
-def offline_j(offline: OfflineExperiment) -> list[float]:
+def offline_rows(offline: OfflineExperiment) -> list[dict[str, object]]:
     experiment = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7)
-    return [experiment.run_iteration().j for _ in range(ITERATIONS)]
+    return [experiment.run_iteration().as_dict() for _ in range(ITERATIONS)]
+
+
+@pytest.fixture(scope="module")
+def offline_j(offline_rows: list[dict[str, object]]) -> list[float]:
+    return [float(row["J"]) for row in offline_rows]  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("in_process", [False, True], ids=["multi-process", "in-process"])
 def test_lockstep_reproduces_offline(
-    in_process: bool, offline: OfflineExperiment, offline_j: list[float], tmp_path: Path, ros_env: dict[str, str],
-    domain_id: int,
+    in_process: bool, offline: OfflineExperiment, offline_j: list[float], offline_rows: list[dict[str, object]],
+    tmp_path: Path, ros_env: dict[str, str], domain_id: int,
 ) -> None:
     summary = tmp_path / "summary.json"
     argv = etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations", str(ITERATIONS),
@@ -48,6 +53,9 @@ def test_lockstep_reproduces_offline(
     ros_j = [it["J"] for it in data["iterations"]]
     assert [it["k"] for it in data["iterations"]] == list(range(ITERATIONS))
     assert ros_j == pytest.approx(offline_j, rel=0, abs=1e-9)
+    for it, row in zip(data["iterations"], offline_rows):  # what the proof tracks, as offline
+        for key in ("s_sq_integral", "theta_norm", "eta_norm"):
+            assert it[key] == pytest.approx(row[key], rel=1e-12), key
     # The controller's checkpoint after the last iteration is the offline memory, exactly.
     memory = IterationMemory.load(Path(data["checkpoint_dir"]) / "etilc_memory.npz")
     assert memory.iteration == ITERATIONS
