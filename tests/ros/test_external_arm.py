@@ -55,6 +55,8 @@ def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
     valid = [it for it in entries if it["valid"]]
     j = [it["J"] for it in valid]
     assert [it["k"] for it in valid] == list(range(6))
+    print("external arm, trigger: J_k", [round(v, 6) for v in j], "runs", len(entries), "missing",
+          [it["loop"]["missing"] for it in entries])
     assert j[5] < 0.75 * j[0], j
     for it in entries:
         loop = it["loop"]

@@ -80,6 +80,8 @@ def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
         assert it["max_abs_tau"] <= 60.0 or not it["valid"]
     offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=3)
     reference = [offline.run_iteration().j for _ in range(iterations)]
+    print("stall test: valid J_k", [round(it["J"], 6) for it in valid], "offline", [round(j, 6) for j in reference],
+          "invalid", [(it["k"], it["reason"]) for it in invalid])
     for it, want in zip(valid, reference):
         assert it["J"] == pytest.approx(want, rel=0.05), (it["J"], want)
 
@@ -114,6 +116,7 @@ def test_a_second_stack_on_the_domain_is_refused_and_the_first_finishes(
                                   "--domain-id", str(domain_id)), env=ros_env, cwd=REPO, capture_output=True,
                             text=True, timeout=60)
     assert second.returncode == 1, second.stdout + second.stderr
+    print(f"second stack refused in {time.monotonic() - started:.2f} s: {second.stderr.strip()}")
     assert time.monotonic() - started < 15.0
     assert f"ERROR: ROS_DOMAIN_ID={domain_id} already has an etilc stack (" in second.stderr
     assert "--domain-id" in second.stderr and "etilc_controller" in second.stderr
