@@ -3,7 +3,7 @@
 The 1 kHz loop is best effort with a short queue. Reliable publishing cost about 120 us per
 message here (best effort: about 28 us), a large part of the 1 ms budget, and a retransmitted
 sample would be late anyway. In lockstep a lost message is recovered: the simulator republishes
-an unanswered state after a timeout that follows the round trip (4-20 ms) and the controller
+an unanswered state after a timeout that follows the round trip (10-20 ms) and the controller
 answers a repeated state again. A long queue would only deliver stale samples. Reports are transient-local so that a late joiner
 (`ros2 topic echo`, the recorder) still gets the iterations already finished.
 """

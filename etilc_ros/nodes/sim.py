@@ -53,8 +53,9 @@ from etilc_sim.simulation import ArmSimulation
 HELD, RUNNING = "held", "running"
 LOCKSTEP_START_NS = 1_000_000_000  # sim time of the first state (s = 1)
 # Lockstep over a best-effort loop: a held state, or one whose command was lost, is published
-# again after a timeout that follows the measured round trip (4x its median, within these bounds).
-REPUBLISH_MIN_S, REPUBLISH_MAX_S = 0.004, 0.02
+# again after a timeout that follows the measured round trip (4x its median, within these bounds:
+# a controller that is only slow, on a loaded machine, should rarely be asked twice).
+REPUBLISH_MIN_S, REPUBLISH_MAX_S = 0.01, 0.02
 REPUBLISH_CHECK_S = 0.002  # how often the timeout is checked (wall time)
 
 

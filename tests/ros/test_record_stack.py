@@ -42,7 +42,11 @@ def test_recorded_lockstep_run(tmp_path: Path, ros_env: dict[str, str], domain_i
     topics = read(bag)
 
     commands = sorted(topics[names.EFFORT_COMMAND], key=lambda m: ns(m.header.stamp))  # type: ignore[attr-defined]
-    stamps = np.array([ns(m.header.stamp) for m in commands])  # type: ignore[attr-defined]
+    # A state published again (its command was lost or late) is answered again with the same command
+    first_answer: dict[int, list[float]] = {}
+    for m in commands:
+        assert list(m.effort) == first_answer.setdefault(ns(m.header.stamp), list(m.effort))  # type: ignore[attr-defined]
+    stamps = np.array(sorted(first_answer))
     assert stamps.size == ITERATIONS * (N + 1)  # lockstep: sim time runs on between iterations
     groups = np.split(stamps, ITERATIONS)
     states = topics[names.JOINT_STATES]

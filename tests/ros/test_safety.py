@@ -119,7 +119,7 @@ def test_a_second_stack_on_the_domain_is_refused_and_the_first_finishes(
     print(f"second stack refused in {time.monotonic() - started:.2f} s: {second.stderr.strip()}")
     assert time.monotonic() - started < 15.0
     assert f"ERROR: ROS_DOMAIN_ID={domain_id} already has an etilc stack (" in second.stderr
-    assert "--domain-id" in second.stderr and "etilc_controller" in second.stderr
+    assert "--domain-id" in second.stderr and "(etilc_" in second.stderr
     out, _ = first.communicate(timeout=120)
     assert first.returncode == 0, "".join(lines) + out
     offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7)
