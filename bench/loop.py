@@ -1,14 +1,25 @@
-"""The 1 kHz loop through ROS 2, as a user starts it (`etilc launch`), against its targets.
+"""The 1 kHz loop through ROS 2, as a user starts it (`etilc launch`), against the floor of the transport.
 
-- realtime, multi-process (the target's case) and in-process, >= 10 iterations: late-command
-  fraction and the latency from a state's publication to the arrival of the command answering
-  it (p50 / p99 / max); targets: late <= 0.1 %, p99 < 0.8 ms.
-- lockstep, multi-process and in-process: wall time per simulated second (median over the
-  iterations, reset included), beside the offline core's; target: in-process >= 5x real time.
+    .venv/bin/python bench/loop.py [--iterations 20] [--lockstep-iterations 20] [--load N]
+                                   [--config config/paper.yaml] [--json PATH]
 
-Each run gets its own ROS_DOMAIN_ID and stays on this host. Quote medians and ratios: the
-machine is shared and noisy.
-Run: `.venv/bin/python bench/loop.py [--iterations N] [--lockstep-iterations M]`.
+- **The floor**: before every realtime run, `bench/pingpong.py`'s bare rclpy round trip (two
+  processes, the stack's QoS, executor and SCHED_FIFO priority, no work) for as many ticks as
+  the run has; the run's late fraction and latency are printed beside it, with the ratios.
+  Targets (issue 11): late <= max(2x the floor's, 0.02 %) and latency p99 <= 1.25x the floor's.
+- **realtime**, multi-process and in-process: late commands, unanswered states, the latency of
+  every answered state (p50 / p99 / max; medians over the iterations), the controller's compute
+  per sample beside the law's own cost in the same process (target: <= 1.2x), its resident
+  memory and that of the simulator after the run and their growth per iteration, and the
+  realtime J_k beside the lockstep J_k of the same seed (target: under 1 % apart).
+- **lockstep**, multi-process and in-process: wall time per simulated second beside the
+  offline core's (target: in-process <= 2x offline), and where the time goes: the offline core
+  (law, plant, metrics), the controller's and the simulator's compute per sample measured in
+  the nodes, and the rest (transport, executor, `/clock`).
+
+`--load N` runs N busy processes at normal priority beside the floors and the realtime runs.
+Each run gets its own ROS_DOMAIN_ID (200..232) and stays on this host; every process is ended
+by PID. Quote medians and ratios: the machine is shared and noisy.
 """
 
 from __future__ import annotations
@@ -16,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import statistics
 import subprocess
 import sys
@@ -26,6 +36,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+from pingpong import busy_processes, describe, pick_domain, ros_env, run_floor  # noqa: E402
 
 from etilc_ros.config import load_config  # noqa: E402
 from etilc_ros.experiment import OfflineExperiment  # noqa: E402
@@ -33,21 +46,32 @@ from etilc_ros.experiment import OfflineExperiment  # noqa: E402
 CONFIG = str(REPO / "config" / "paper.yaml")
 
 
-def launch(mode: str, iterations: int, *, in_process: bool = False, extra: list[str] | None = None) -> dict:
-    """Run `etilc launch` in a subprocess; return its JSON summary."""
-    domain = random.randrange(150, 230)
+def launch(config: str, mode: str, iterations: int, *, in_process: bool = False, extra: list[str] | None = None) -> dict:
+    """Run `etilc launch` in a subprocess on its own domain; return its JSON summary."""
+    domain = pick_domain()
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "summary.json"
-        argv = [sys.executable, "-m", "etilc_ros.cli", "launch", "--config", CONFIG, "--mode", mode,
+        argv = [sys.executable, "-m", "etilc_ros.cli", "launch", "--config", config, "--mode", mode,
                 "--iterations", str(iterations), "--domain-id", str(domain), "--json", str(summary), *(extra or [])]
         if in_process:
             argv.append("--in-process")
-        env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain)}
-        done = subprocess.run(argv, cwd=REPO, env=env, capture_output=True, text=True,
-                              timeout=120 + 30 * iterations)
-        if done.returncode != 0:
+        try:
+            done = subprocess.run(argv, cwd=REPO, env=ros_env(domain), capture_output=True, text=True,
+                                  timeout=120 + 30 * iterations)
+        except subprocess.TimeoutExpired:
+            raise SystemExit(f"etilc launch did not finish within {120 + 30 * iterations} s") from None
+        if done.returncode not in (0, 3) or not summary.exists():
             raise SystemExit(f"etilc launch failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
-        return json.loads(summary.read_text())
+        data = json.loads(summary.read_text())
+        if done.returncode == 3:  # aborted (e.g. invalid iterations on a loaded machine): its figures still count
+            print(f"  (this run aborted: {data.get('reason', '')}; figures of its {len(data['iterations'])} "
+                  f"iterations follow)", flush=True)
+        return data
+
+
+def median_of(loops: list[dict], key: str) -> float:
+    values = [float(loop[key]) for loop in loops if key in loop]
+    return statistics.median(values) if values else float("nan")
 
 
 def realtime_figures(data: dict) -> dict[str, float]:
@@ -56,59 +80,168 @@ def realtime_figures(data: dict) -> dict[str, float]:
     late = sum(loop["late"] for loop in loops)
     return {
         "iterations": len(loops),
+        "invalid": sum(1 for it in data["iterations"] if not it.get("valid", True)),
         "ticks": ticks,
         "late": late,
         "late_fraction": late / ticks,
+        "unanswered": sum(loop.get("unanswered", 0) for loop in loops),
         "stale": sum(loop["stale"] for loop in loops),
         "watchdog": sum(loop["watchdog"] for loop in loops),
-        "latency_p50_ms": statistics.median(loop["latency_p50_s"] for loop in loops) * 1e3,
-        "latency_p99_ms": statistics.median(loop["latency_p99_s"] for loop in loops) * 1e3,
+        "latency_p50_ms": median_of(loops, "latency_p50_s") * 1e3,
+        "latency_p99_ms": median_of(loops, "latency_p99_s") * 1e3,
         "latency_max_ms": max(loop["latency_max_s"] for loop in loops) * 1e3,
+        "compute_p50_us": median_of(loops, "compute_p50_s") * 1e6,
+        "compute_p99_us": median_of(loops, "compute_p99_s") * 1e6,
+        "callback_p50_us": median_of(loops, "callback_p50_s") * 1e6,
+        "law_p50_us": median_of(loops, "law_p50_s") * 1e6,
+        "sim_compute_p50_us": median_of(loops, "sim_compute_p50_s") * 1e6,
     }
+
+
+def memory_lines(data: dict) -> list[str]:
+    """Each node's resident memory after the run and its growth per iteration (least squares
+    over the iterations after the first, which still allocates the memory arrays)."""
+    lines = []
+    for key, name in (("controller_rss_kb", "controller"), ("sim_rss_kb", "simulator")):
+        rss = [float(it["loop"][key]) for it in data["iterations"] if key in it["loop"]]
+        if len(rss) < 3:
+            continue
+        ys = rss[1:]
+        xs = list(range(len(ys)))
+        mx, my = statistics.fmean(xs), statistics.fmean(ys)
+        slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
+        lines.append(f"{name} {rss[-1] / 1024:.1f} MiB after {len(rss)} iterations, growth {slope:+.1f} KiB per "
+                     f"iteration (first {rss[0] / 1024:.1f} MiB)")
+    return lines
+
+
+def valid_j(data: dict) -> dict[int, float]:
+    return {int(it["k"]): float(it["J"]) for it in data["iterations"] if it.get("valid", True)}
 
 
 def wall_per_sim_second(data: dict, period_s: float) -> float:
     return statistics.median(it["wall_s"] for it in data["iterations"][1:] or data["iterations"]) / period_s
 
 
-def offline_wall_per_sim_second(iterations: int) -> float:
-    config = load_config([CONFIG])
-    experiment = OfflineExperiment(config)
-    walls = []
-    for _ in range(iterations):
+def offline_figures(config: str, iterations: int) -> tuple[float, dict[int, float]]:
+    """The offline core's wall time per simulated second (median over iterations) and its J_k."""
+    cfg = load_config([config])
+    experiment = OfflineExperiment(cfg)
+    walls, js = [], {}
+    for k in range(iterations):
         start = time.perf_counter()
-        experiment.run_iteration()
+        result = experiment.run_iteration()
         walls.append(time.perf_counter() - start)
-    return statistics.median(walls) / config.shared.grid.period_s
+        js[k] = result.j
+    return statistics.median(walls) / cfg.shared.grid.period_s, js
+
+
+def verdict(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
+def realtime_case(config: str, iterations: int, rt_priority: str, load: int, in_process: bool,
+                  floor_ticks: int) -> dict:
+    where = "in-process" if in_process else "multi-process"
+    print(f"realtime, {where}, {iterations} iterations, rt-priority {rt_priority}, load {load}", flush=True)
+    with busy_processes(load):
+        floor = run_floor(floor_ticks, int(rt_priority))
+        print(f"  floor (bare ping-pong)  {describe(floor)}", flush=True)
+        data = launch(config, "realtime", iterations, in_process=in_process, extra=["--rt-priority", rt_priority])
+    rt = realtime_figures(data)
+    floor_late = floor["late"] / max(floor["ticks"], 1)
+    late_target = max(2.0 * floor_late, 0.0002)
+    p99_target = 1.25 * float(floor["latency_p99_s"]) * 1e3
+    print(f"  etilc realtime          late {rt['late']} of {rt['ticks']} = {100 * rt['late_fraction']:.3f} %, "
+          f"unanswered {rt['unanswered']}, latency p50 {rt['latency_p50_ms']:.3f} ms, p99 {rt['latency_p99_ms']:.3f} ms, "
+          f"max {rt['latency_max_ms']:.3f} ms (medians over iterations); stale {rt['stale']}, "
+          f"watchdog {rt['watchdog']}, invalid iterations {rt['invalid']}")
+    late_ratio = rt["late_fraction"] / floor_late if floor_late else float("inf")
+    print(f"  ratio to the floor      late {late_ratio:.2f}x (target: <= {100 * late_target:.3f} %: "
+          f"{verdict(rt['late_fraction'] <= late_target)}), "
+          f"p50 {rt['latency_p50_ms'] / (float(floor['latency_p50_s']) * 1e3):.2f}x, "
+          f"p99 {rt['latency_p99_ms'] / (float(floor['latency_p99_s']) * 1e3):.2f}x "
+          f"(target <= 1.25x = {p99_target:.3f} ms: {verdict(rt['latency_p99_ms'] <= p99_target)})")
+    ratio = rt["compute_p50_us"] / rt["law_p50_us"] if rt["law_p50_us"] == rt["law_p50_us"] else float("nan")
+    print(f"  controller per sample   compute (state in -> publish called) p50 {rt['compute_p50_us']:.1f} us, "
+          f"p99 {rt['compute_p99_us']:.1f} us; whole callback p50 {rt['callback_p50_us']:.1f} us; "
+          f"law alone p50 {rt['law_p50_us']:.1f} us; compute / law {ratio:.2f} (target <= 1.2: {verdict(ratio <= 1.2)})")
+    print(f"  simulator per sample    command in -> state published p50 {rt['sim_compute_p50_us']:.1f} us")
+    for line in memory_lines(data):
+        print(f"  memory                  {line}")
+    return {"floor": floor, "realtime": rt, "data": data}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--iterations", type=int, default=10, help="realtime iterations (default 10)")
-    parser.add_argument("--lockstep-iterations", type=int, default=5, help="lockstep iterations (default 5)")
-    parser.add_argument("--rt-priority", default="40", help="passed to etilc launch (0: normal scheduling)")
+    parser.add_argument("--config", default=CONFIG, help="parameter file (default config/paper.yaml)")
+    parser.add_argument("--iterations", type=int, default=20, help="realtime iterations (default 20)")
+    parser.add_argument("--lockstep-iterations", type=int, default=20, help="lockstep iterations (default 20)")
+    parser.add_argument("--rt-priority", default="40", help="passed to etilc launch and the floor (0: normal)")
+    parser.add_argument("--load", type=int, default=0, help="busy processes at normal priority beside the realtime runs")
+    parser.add_argument("--floor-ticks", type=int, help="round trips of each floor (default: as many as the run's ticks)")
+    parser.add_argument("--only", choices=("realtime", "lockstep", "multi-process", "in-process"), action="append",
+                        help="run only these parts (repeatable)")
+    parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     args = parser.parse_args()
-    period = load_config([CONFIG]).shared.grid.period_s
+    cfg = load_config([args.config])
+    period = cfg.shared.grid.period_s
+    floor_ticks = args.floor_ticks or args.iterations * cfg.shared.grid.n_ticks
+    only = set(args.only or ())
+    wants = {part: not only or part in only or (part in ("multi-process", "in-process") and "realtime" in only)
+             for part in ("multi-process", "in-process", "lockstep")}
+    print(f"bench/loop.py {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} CPUs, load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}, config {Path(args.config).name}", flush=True)
+    out: dict[str, object] = {"date": time.strftime("%Y-%m-%d %H:%M"), "load": args.load, "config": args.config}
 
+    realtime_js: dict[str, dict[int, float]] = {}
     for in_process in (False, True):
         where = "in-process" if in_process else "multi-process"
-        print(f"realtime, {where}, {args.iterations} iterations (rt-priority {args.rt_priority}) ...", flush=True)
-        rt = realtime_figures(launch("realtime", args.iterations, in_process=in_process,
-                                     extra=["--rt-priority", args.rt_priority]))
-        print(f"  late commands    {rt['late']} of {rt['ticks']} ticks = {100 * rt['late_fraction']:.3f} %  "
-              f"(target <= 0.1 %)   stale {rt['stale']}, watchdog {rt['watchdog']}")
-        print(f"  latency          p50 {rt['latency_p50_ms']:.3f} ms, p99 {rt['latency_p99_ms']:.3f} ms "
-              f"(target < 0.8 ms), max {rt['latency_max_ms']:.3f} ms  (medians over iterations)")
+        if not wants[where]:
+            continue
+        case = realtime_case(args.config, args.iterations, args.rt_priority, args.load, in_process, floor_ticks)
+        realtime_js[where] = valid_j(case.pop("data"))
+        out[f"realtime_{where}"] = case
 
-    n = args.lockstep_iterations
-    print(f"lockstep, {n} iterations each ...", flush=True)
-    multi = wall_per_sim_second(launch("lockstep", n), period)
-    single = wall_per_sim_second(launch("lockstep", n, in_process=True), period)
-    offline = offline_wall_per_sim_second(n)
-    for name, value in (("multi-process", multi), ("in-process", single), ("offline core", offline)):
-        print(f"  {name:<14} {value:7.3f} s wall per simulated s = {1 / value:6.2f}x real time")
-    print(f"  in-process target >= 5x real time: {'met' if 1 / single >= 5 else 'NOT met'}; "
-          f"in-process / offline wall ratio {single / offline:.1f}")
+    if wants["lockstep"] or realtime_js:
+        n = max(args.lockstep_iterations, args.iterations if realtime_js else 0)
+        print(f"lockstep, {n} iterations each ...", flush=True)
+        multi = launch(args.config, "lockstep", n)
+        single = launch(args.config, "lockstep", n, in_process=True)
+        offline, offline_js = offline_figures(args.config, n)
+        walls = {"multi-process": wall_per_sim_second(multi, period), "in-process": wall_per_sim_second(single, period),
+                 "offline core": offline}
+        for name, value in walls.items():
+            print(f"  {name:<14} {value:7.3f} s wall per simulated s = {1 / value:6.2f}x real time")
+        ratio = walls["in-process"] / offline
+        print(f"  in-process / offline wall {ratio:.2f} (target <= 2: {verdict(ratio <= 2.0)}); "
+              f"multi-process / offline {walls['multi-process'] / offline:.2f}")
+        loops = [it["loop"] for it in single["iterations"]]
+        ticks = cfg.shared.grid.n_samples
+        per_tick = walls["in-process"] * period / ticks * 1e6
+        core = offline * period / ticks * 1e6
+        controller = median_of(loops, "callback_p50_s") * 1e6
+        sim = median_of(loops, "sim_compute_p50_s") * 1e6
+        print(f"  split, in-process, us per sample: total {per_tick:.1f} = controller callback {controller:.1f} "
+              f"+ simulator (command in -> state out) {sim:.1f} + the rest (transport, executor, /clock, "
+              f"resets) {per_tick - controller - sim:.1f}; offline core {core:.1f}")
+        lock_js = valid_j(single)
+        exact = all(abs(lock_js[k] - offline_js[k]) <= 1e-9 for k in lock_js if k in offline_js)
+        print(f"  lockstep J_k equal to offline to 1e-9: {exact}")
+        out["lockstep"] = {"walls": walls, "split_us": {"total": per_tick, "controller": controller, "sim": sim,
+                                                        "offline_core": core}}
+        for where, js in realtime_js.items():
+            print(f"  realtime ({where}) J_k beside lockstep J_k, same seed:")
+            worst = 0.0
+            for k in sorted(js):
+                if k not in lock_js:
+                    continue
+                rel = abs(js[k] - lock_js[k]) / lock_js[k]
+                worst = max(worst, rel)
+                print(f"    J_{k:<3} realtime {js[k]:.6f}  lockstep {lock_js[k]:.6f}  difference {100 * rel:.3f} %")
+            print(f"    largest difference {100 * worst:.3f} % (target < 1 %: {verdict(worst < 0.01)})")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2, default=str) + "\n")
     return 0
 
 

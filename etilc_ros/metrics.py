@@ -6,7 +6,8 @@ J_k = max over t in [t_eps, T] of sum_i |q~_i(t)| (section VI, after fig. 15).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,24 +54,46 @@ def percentile_or_nan(values: object, q: float) -> float:
     return float(np.percentile(data, q)) if data.size else float("nan")
 
 
-@dataclass
 class LoopStatistics:
-    """What the simulator (or a driver) measures of one trial's 1 kHz loop.
+    """What the simulator (or a driver, or `bench/pingpong.py`) measures of one trial's 1 kHz loop.
 
-    `late`: integration steps that had no command answering the state before them (the held
-    command was used instead); `latency`: wall time from publishing a state to receiving the
-    command that answers it.
+    Every count is of the trial's samples, so `late <= ticks` and `watchdog <= ticks` hold by
+    construction (`step` is the only way to count one):
+
+    - `ticks`: samples of the trial's time axis the arm went through (one per `dt`);
+    - `late`: of those, samples that had no command answering the state before them (the held
+      command, or zero effort, was used instead), the samples held at the start included;
+    - `watchdog`: of those, samples integrated with zero effort because no command came for
+      `watchdog_timeout_s`;
+    - `answered`: states of the trial that got a command answering them, on time or not; the
+      latency of each (wall time from publishing the state to receiving that first answer, late
+      answers included) is in `latencies_s`, so the percentiles are not censored at one period;
+    - `unanswered`: states of the trial that got no answer by its end (counted apart: they have
+      no latency);
+    - `stale`: commands that arrived after a newer state was published (late answers, counted
+      as commands; each is also in `answered` if it was the first answer to its state).
     """
 
-    ticks: int = 0
-    late: int = 0
-    stale: int = 0
-    watchdog: int = 0
-    latencies_s: list[float] = field(default_factory=list)
+    def __init__(self) -> None:
+        self.reset()
 
     def reset(self) -> None:
         self.ticks = self.late = self.stale = self.watchdog = 0
-        self.latencies_s = []
+        self.answered = self.unanswered = 0
+        self.latencies_s: list[float] = []
+
+    def step(self, on_time: bool, watchdog: bool = False) -> None:
+        """One sample of the trial: answered on time, or not (late); with zero effort or not."""
+        self.ticks += 1
+        if not on_time:
+            self.late += 1
+        if watchdog:
+            self.watchdog += 1
+
+    def answer(self, latency_s: float) -> None:
+        """The first command answering a state of the trial arrived `latency_s` after the state left."""
+        self.answered += 1
+        self.latencies_s.append(latency_s)
 
     def as_dict(self) -> dict[str, float | int]:
         lat = np.asarray(self.latencies_s, dtype=float)
@@ -81,7 +104,79 @@ class LoopStatistics:
             "late": self.late,
             "stale": self.stale,
             "watchdog": self.watchdog,
+            "answered": self.answered,
+            "unanswered": self.unanswered,
             "latency_p50_s": p50,
             "latency_p99_s": p99,
             "latency_max_s": peak,
         }
+
+
+class PublishedStates:
+    """The states an arm published, by stamp: when each left, and the latency of its first answer.
+
+    A ring of `capacity` slots indexed by `stamp // period_ns` (stamps on a grid of one period
+    take consecutive slots); a republished state (the same stamp) keeps one slot and counts from
+    its last publication. Python lists: a slot costs less than a numpy element per sample.
+    """
+
+    def __init__(self, capacity: int, period_ns: int) -> None:
+        self.capacity = capacity
+        self.period_ns = period_ns
+        self._stamp = [-1] * capacity
+        self._sent = [0.0] * capacity
+        self._latency = [-1.0] * capacity  # < 0: not answered yet
+        self.last_sent_s = 0.0
+
+    def published(self, stamp_ns: int, now_s: float) -> None:
+        slot = (stamp_ns // self.period_ns) % self.capacity
+        if self._stamp[slot] != stamp_ns:
+            self._stamp[slot] = stamp_ns
+            self._latency[slot] = -1.0
+        if self._latency[slot] < 0.0:
+            self._sent[slot] = now_s
+        self.last_sent_s = now_s
+
+    def answered(self, stamp_ns: int, now_s: float) -> bool:
+        """Note an answer to the state stamped `stamp_ns` (the first one sets its latency); False
+        when no such state was published (or it is older than the ring)."""
+        slot = (stamp_ns // self.period_ns) % self.capacity
+        if self._stamp[slot] != stamp_ns:
+            return False
+        if self._latency[slot] < 0.0:
+            self._latency[slot] = now_s - self._sent[slot]
+        return True
+
+    def latency_of(self, stamp_ns: int) -> float | None:
+        """The latency of the first answer to the state stamped `stamp_ns`; None if none came (or
+        no such state is remembered)."""
+        slot = (stamp_ns // self.period_ns) % self.capacity
+        if self._stamp[slot] != stamp_ns or self._latency[slot] < 0.0:
+            return None
+        return self._latency[slot]
+
+    def collect(self, stats: LoopStatistics, first_stamp_ns: int, count: int) -> None:
+        """Add the states `first_stamp_ns + j period_ns`, j < count, to `stats`: each published one
+        is answered (with its latency) or unanswered; one never published (a stall integrated
+        several steps at once) is neither."""
+        stamps, latencies, capacity, period = self._stamp, self._latency, self.capacity, self.period_ns
+        for j in range(count):
+            stamp = first_stamp_ns + j * period
+            slot = (stamp // period) % capacity
+            if stamps[slot] != stamp:
+                continue
+            latency = latencies[slot]
+            if latency >= 0.0:
+                stats.answer(latency)
+            else:
+                stats.unanswered += 1
+
+
+def resident_memory_kb() -> int:
+    """This process's resident memory (KiB), from /proc/self/statm (0 where there is none)."""
+    try:
+        with open("/proc/self/statm", encoding="ascii") as handle:
+            pages = int(handle.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return 0
+    return pages * os.sysconf("SC_PAGE_SIZE") // 1024

@@ -16,7 +16,6 @@ first command answering it releases the trial; after `T` it is held again.
 from __future__ import annotations
 
 import time
-from collections import deque
 from typing import Callable, Sequence
 
 import numpy as np
@@ -45,7 +44,7 @@ from etilc_msgs_py.convert import (
 )
 from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
-from etilc_ros.metrics import LoopStatistics
+from etilc_ros.metrics import LoopStatistics, PublishedStates, percentile_or_nan, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
 from etilc_sim.simulation import ArmSimulation
@@ -77,7 +76,10 @@ class SimNode(Node):
         self.release_origin_ns: int | None = None
         self.origin_ns = 0  # stamp of trial time 0
         self.stamp_ns = LOCKSTEP_START_NS  # stamp of the last published state
-        self.published_at: deque[tuple[int, float]] = deque(maxlen=256)  # (stamp, monotonic s)
+        # every state of a trial (and some before it): when it left, when its first answer came
+        self.published = PublishedStates(self.n_ticks + 1024, self.dt_ns)
+        self.command_s: list[float] = []  # per command of a running trial: its callback's duration
+        self.tick_s: list[float] = []  # realtime, per tick of a running trial: integrate and publish
         self.pending: tuple[int | None, np.ndarray] | None = None  # newest accepted command
         self.held_effort = np.zeros(len(self.joint_names))
         self.last_command_wall = 0.0
@@ -119,7 +121,7 @@ class SimNode(Node):
             set_stamp(self.clock_msg.clock, self.stamp_ns)
             self.clock_pub.publish(self.clock_msg)
         msg = joint_state(self.stamp_ns, self.joint_names, self.sim.q, self.sim.dq, self.applied, reuse=self.state_msg)
-        self.published_at.append((self.stamp_ns, time.monotonic()))
+        self.published.published(self.stamp_ns, time.monotonic())
         self.state_pub.publish(msg)
 
     def publish_diagnostics(self) -> None:
@@ -133,18 +135,25 @@ class SimNode(Node):
         self.can_start = False
         self.release_origin_ns = None
         self.trials += 1
-        values = {"trial": self.trials, **self.stats.as_dict()}
+        self.published.collect(self.stats, self.origin_ns, self.n_ticks)  # answered and unanswered states
+        values = {"trial": self.trials, **self.stats.as_dict(),
+                  "sim_command_p50_s": percentile_or_nan(self.command_s, 50),
+                  "sim_tick_p50_s": percentile_or_nan(self.tick_s, 50),
+                  "sim_rss_kb": resident_memory_kb()}
         text = f"trial {self.trials}: {self.stats.ticks} ticks, {self.stats.late} late"
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
 
     # -- commands --------------------------------------------------------------------------
     def on_command(self, msg: JointState) -> None:
+        started = time.perf_counter()
         try:
             command = command_from_joint_state(msg, self.joint_names)
         except RejectedMessage as err:
             self.rejections.reject("command", err)
             return
         self.accept(command.stamp_ns, command.effort)
+        if self.phase == RUNNING:
+            self.command_s.append(time.perf_counter() - started)
 
     def on_forward_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -172,16 +181,13 @@ class SimNode(Node):
             if stamp_ns > self.stamp_ns:
                 self.rejections.reject("command", RejectedMessage(UNEXPECTED, f"stamp {stamp_ns} is in the future"))
                 return
+            self.published.answered(stamp_ns, now)  # its latency, whether it is late or not
             if stamp_ns < oldest:
                 self.stats.stale += 1
                 self.rejections.reject(
                     "command", RejectedMessage(STALE, f"stamp {stamp_ns} answers an old state ({self.stamp_ns})")
                 )
                 return
-            for stamp, published in reversed(self.published_at):
-                if stamp == stamp_ns:
-                    self.stats.latencies_s.append(now - published)
-                    break
         if self.phase == HELD and self.release_origin_ns is None and self.can_start:
             self.release_origin_ns = self.stamp_ns if stamp_ns is None else stamp_ns
         self.last_command_wall = now
@@ -202,13 +208,14 @@ class SimNode(Node):
         self.origin_ns = self.release_origin_ns
         self.release_origin_ns = None
         self.stats.reset()
-        self.stats.late += self.trial_tick()  # held samples the controller already counted
+        self.command_s, self.tick_s = [], []
+        for _ in range(self.trial_tick()):  # samples the controller took while the arm was still held
+            self.stats.step(on_time=False)
 
     def integrate(self, effort: np.ndarray) -> None:
         self.applied = effort
         self.sim.tick = self.trial_tick()
         self.sim.step(effort)
-        self.stats.ticks += 1
         self.stamp_ns += self.dt_ns
 
     def lockstep_step(self) -> None:
@@ -219,6 +226,7 @@ class SimNode(Node):
             if self.release_origin_ns is None:
                 return  # finished, waiting for a reset
             self.release()
+        self.stats.step(on_time=True)
         self.integrate(effort)
         self.publish_state()
         if self.trial_tick() >= self.n_ticks:
@@ -227,7 +235,7 @@ class SimNode(Node):
     def on_republish_timer(self) -> None:
         """Lockstep over a best-effort loop: a held state, or one whose command was lost, is
         published again (same stamp); the controller answers a repeated state again."""
-        if self.phase == HELD or time.monotonic() - self.published_at[-1][1] > REPUBLISH_S:
+        if self.phase == HELD or time.monotonic() - self.published.last_sent_s > REPUBLISH_S:
             self.publish_state()
 
     def on_tick(self) -> None:
@@ -245,17 +253,7 @@ class SimNode(Node):
                 executor.spin_once(timeout_sec=0.05)
             return
         self.tick_timer.cancel()
-        period = self.shared.grid.dt_s
-        next_tick = time.monotonic()
-        while rclpy.ok() and not done():
-            remaining = next_tick - time.monotonic()
-            if remaining > 0.0:
-                executor.spin_once(timeout_sec=remaining)
-                continue
-            self.on_tick()
-            next_tick += period
-            if time.monotonic() - next_tick > period:  # a stall: resynchronise, tick() counts the steps
-                next_tick = time.monotonic() + period
+        pace(executor, self.shared.grid.dt_s, self.on_tick, done)
 
     def tick(self, now_ns: int) -> None:
         """One period of the wall-clock loop at ROS time `now_ns`. A callback that runs late but
@@ -273,19 +271,20 @@ class SimNode(Node):
         if self.phase == HELD and self.release_origin_ns is not None:
             self.release()
         if self.phase == RUNNING:
+            started = time.perf_counter()
             on_time = pending is not None and pending[0] in (None, self.stamp_ns)
             if pending is not None:
                 self.held_effort = pending[1]
-            if time.monotonic() - self.last_command_wall > self.config.watchdog_timeout_s:
+            zeroed = time.monotonic() - self.last_command_wall > self.config.watchdog_timeout_s
+            if zeroed:
                 self.held_effort = np.zeros(len(self.joint_names))
-                self.stats.watchdog += steps
-            for step in range(steps):
-                if step > 0 or not on_time:
-                    self.stats.late += 1
+            for step in range(steps):  # each step one sample of the trial: late <= ticks
+                self.stats.step(on_time and step == 0, zeroed)
                 self.integrate(self.held_effort)
                 if self.trial_tick() >= self.n_ticks:
                     break
             self.publish_state()
+            self.tick_s.append(time.perf_counter() - started)
             if self.trial_tick() >= self.n_ticks:
                 self.finish_trial()
                 self.stamp_ns = self.base_ns + index * self.dt_ns
@@ -333,6 +332,25 @@ class SimNode(Node):
         response.success = True
         response.message = f"{what}: q0={[float(v) for v in q0]} dq0={[float(v) for v in dq0]}"
         return response
+
+
+def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[[], None],
+         done: Callable[[], bool]) -> None:
+    """Serve messages until each tick is due, then `on_tick()`, every `period_s`, until `done()`.
+
+    A stall past a whole period resynchronises the schedule (the tick counts the steps it
+    missed). `bench/pingpong.py` paces its bare round trip with this same loop.
+    """
+    next_tick = time.monotonic()
+    while rclpy.ok() and not done():
+        remaining = next_tick - time.monotonic()
+        if remaining > 0.0:
+            executor.spin_once(timeout_sec=remaining)
+            continue
+        on_tick()
+        next_tick += period_s
+        if time.monotonic() - next_tick > period_s:
+            next_tick = time.monotonic() + period_s
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -56,6 +56,7 @@ def test_lockstep_reproduces_offline(
     for it in data["iterations"]:
         loop = it["loop"]
         assert loop["ticks"] == 5000 and loop["late"] == 0 and loop["stale"] == 0
+        assert loop["answered"] == 5000 and loop["unanswered"] == 0  # every state answered, each with a latency
         assert 0.0 < loop["latency_p50_s"] <= loop["latency_p99_s"] <= loop["latency_max_s"]
 
 

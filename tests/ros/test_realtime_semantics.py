@@ -81,6 +81,7 @@ def test_on_time_realtime_equals_lockstep(sim: SimNode) -> None:
         now = run_iteration(sim, law, metrics, now, late_at=set())
         law.end_iteration()
         assert sim.stats.ticks == sim.n_ticks and sim.stats.late == 0 and sim.stats.stale == 0
+        assert sim.stats.answered == sim.n_ticks == len(sim.stats.latencies_s) and sim.stats.unanswered == 0
         assert metrics.j_k == expected[k]  # bit for bit
 
 
@@ -92,3 +93,34 @@ def test_a_late_command_is_counted_and_the_previous_one_held(sim: SimNode) -> No
     run_iteration(sim, law, metrics, sim.get_clock().now().nanoseconds, late_at={100})
     assert sim.stats.late == 1 and sim.stats.stale == 1
     assert np.array_equal(sim.applied, sim.held_effort)  # step 100 used the command of sample 99
+    # the late answer still has its latency; the state published at the late tick has none yet
+    t0 = sim.origin_ns
+    assert sim.published.latency_of(t0 + 100 * DT_NS) is not None
+    assert sim.published.latency_of(t0 + 101 * DT_NS) is None
+
+
+def test_held_samples_are_ticks_and_late_never_exceeds_ticks(sim: SimNode) -> None:
+    """A first command that arrives after the next tick: the sample the arm was still held at is
+    late and one of the trial's ticks; a stall of 3 periods adds 3 late ticks; at T, ticks = N."""
+    zero = np.zeros(2)
+    reset(sim, 0)
+    now = sim.get_clock().now().nanoseconds + DT_NS
+    sim.tick(now)  # the held initial state: sample 0
+    t0 = sim.stamp_ns
+    now += DT_NS
+    sim.tick(now)  # held again: sample 1 is published before sample 0 is answered
+    sim.accept(t0, zero)
+    for j in range(1, 2 * sim.n_ticks):
+        if j == 1000:
+            now += 3 * DT_NS  # a stall: the next tick makes four steps, the last three late
+        sim.accept(sim.stamp_ns, zero)
+        now += DT_NS
+        sim.tick(now)
+        assert sim.stats.late <= sim.stats.ticks
+        if sim.phase == "held":
+            break
+    stats = sim.stats
+    assert sim.trials == 1 and sim.origin_ns == t0
+    assert stats.ticks == sim.n_ticks and stats.late == 1 + 3  # the held sample, the stall's three extra
+    assert stats.unanswered == 0 and stats.answered == sim.n_ticks - 3  # three states never published
+    assert len(stats.latencies_s) == stats.answered
