@@ -7,9 +7,10 @@ Every `*_from_*` function either returns clean arrays or raises `RejectedMessage
 from __future__ import annotations
 
 import math
+from array import array
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -79,15 +80,27 @@ def _order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
     return [names.index(n) for n in expected]
 
 
-def _vector(values: Sequence[float], n: int, what: str, order: list[int] | None, n_values: int | None = None) -> np.ndarray:
-    """`n` values in joint order; `n_values` (default `n`) is how many the message must carry."""
+def _values(values: Sequence[float], n: int, what: str, order: list[int] | None, n_values: int | None = None) -> list[float]:
+    """`n` finite floats in joint order; `n_values` (default `n`) is how many the message must carry.
+
+    A message's `float64[]` field is an `array.array('d')`: `tolist()` and one sum check every
+    value (a NaN or an infinity makes `sum - sum` NaN; only then is each value looked at, so a
+    sum that merely overflows is not taken for a non-finite value)."""
     if len(values) != (n if n_values is None else n_values):
         raise RejectedMessage(WRONG_LENGTH, f"{what} has {len(values)} values for {n if n_values is None else n_values} joints")
-    v = [float(x) for x in values] if order is None else [float(values[i]) for i in order]
-    for x in v:  # a Python loop beats numpy's call overhead for a handful of joints
-        if not math.isfinite(x):
-            raise RejectedMessage(NON_FINITE, f"{what} is not finite: {v}")
-    return np.array(v)
+    if order is None:
+        v = values.tolist() if isinstance(values, array) else [float(x) for x in values]
+    else:
+        v = [float(values[i]) for i in order]
+    total = sum(v)
+    if total - total != 0.0 and not all(map(math.isfinite, v)):
+        raise RejectedMessage(NON_FINITE, f"{what} is not finite: {v}")
+    return v
+
+
+def _vector(values: Sequence[float], n: int, what: str, order: list[int] | None, n_values: int | None = None) -> np.ndarray:
+    """`_values` as an array."""
+    return np.array(_values(values, n, what, order, n_values))
 
 
 class JointSelector:
@@ -106,9 +119,27 @@ class JointSelector:
             self._names, self._order = list(names), order
         return self._order
 
+    def sample(self, msg: JointState) -> StateSample:
+        """`state_from_joint_state(msg, self)`, the 1 kHz path inlined: when the names are the
+        expected ones in order, both fields have that length and one sum shows every value finite,
+        the sample is built at once; anything else goes through the checking path, which raises
+        the reason."""
+        names = msg.name
+        if names == self._names and self._order is None:
+            position, velocity = msg.position, msg.velocity
+            width = len(names)
+            if len(position) == width and len(velocity) == width and type(position) is array and type(velocity) is array:
+                q, dq = position.tolist(), velocity.tolist()
+                total = sum(q) + sum(dq)
+                if total - total == 0.0:
+                    stamp = msg.header.stamp
+                    return StateSample(stamp.sec * 1_000_000_000 + stamp.nanosec, np.array(q), np.array(dq))
+        return state_from_joint_state(msg, self)
 
-@dataclass(frozen=True)
-class StateSample:
+
+class StateSample(NamedTuple):
+    """A joint state in joint order (a tuple: built at 1 kHz, cheaper than a frozen dataclass)."""
+
     stamp_ns: int
     q: np.ndarray
     dq: np.ndarray
@@ -144,10 +175,15 @@ def joint_state(
     """The state message; `reuse` fills a message made before (names kept) instead of a new one."""
     msg = reuse if reuse is not None else JointState(name=list(joint_names))
     set_stamp(msg.header.stamp, stamp_ns)
-    msg.position = [float(x) for x in q]
-    msg.velocity = [float(x) for x in dq]
-    msg.effort = [] if effort is None else [float(x) for x in effort]
+    msg.position = _doubles(q)
+    msg.velocity = _doubles(dq)
+    msg.effort = array("d") if effort is None else _doubles(effort)
     return msg
+
+
+def _doubles(values: np.ndarray | Sequence[float]) -> array:
+    """A `float64[]` field's own type, which its setter takes without checking each value."""
+    return array("d", values.tolist() if isinstance(values, np.ndarray) else values)
 
 
 @dataclass(frozen=True)
@@ -160,12 +196,15 @@ class EffortCommand:
 
 
 def effort_command(
-    stamp_ns: int, joint_names: Sequence[str], effort: np.ndarray, *, reuse: JointState | None = None
+    stamp_ns: int, joint_names: Sequence[str], effort: np.ndarray | Sequence[float], *, reuse: JointState | None = None
 ) -> JointState:
-    """The stamped command: a JointState with names and efforts only, stamp of the state."""
+    """The stamped command: a JointState with names and efforts only, stamp of the state.
+
+    The efforts go in as an `array('d')`, the field's own type (the generated setter takes it
+    as is; a list is checked value by value)."""
     msg = reuse if reuse is not None else JointState(name=list(joint_names))
     set_stamp(msg.header.stamp, stamp_ns)
-    msg.effort = [float(x) for x in effort]
+    msg.effort = _doubles(effort)
     return msg
 
 
@@ -176,11 +215,11 @@ def command_from_joint_state(msg: JointState, joint_names: Sequence[str]) -> Eff
     return EffortCommand(stamp_to_ns(msg.header.stamp), _vector(msg.effort, len(joint_names), "effort", order))
 
 
-def forward_command(effort: np.ndarray) -> Float64MultiArray:
+def forward_command(effort: np.ndarray | Sequence[float]) -> Float64MultiArray:
     """The ros2_control `forward_command_controller` form: data only, joint order implied."""
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label="joints", size=len(effort), stride=len(effort))]
-    msg.data = [float(x) for x in effort]
+    msg.data = _doubles(effort)
     return msg
 
 

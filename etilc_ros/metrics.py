@@ -30,15 +30,18 @@ class IterationMetrics:
         self.max_abs_tau = 0.0
         self.samples = 0
 
-    def observe(self, t: float, q: Vector, tau: Vector) -> None:
-        """Record one sample: its tracking error (counted from t_eps on) and its torque."""
+    def observe(self, t: float, q: Vector | list[float], tau: Vector | list[float]) -> None:
+        """Record one sample: its tracking error (counted from t_eps on) and its torque.
+
+        On floats (a handful of joints costs less than the numpy calls around them): q_d(t) is
+        `reference.position_values(t)`, the same numbers as `reference.position(t)`."""
         self.samples += 1
-        # on floats: a handful of joints costs less than the numpy calls around them
         if t >= self.t_eps_s - 1e-12:
-            err = sum(map(abs, (np.asarray(q, dtype=float) - self.reference.position(t)).tolist()))
+            qs = q.tolist() if isinstance(q, np.ndarray) else q
+            err = sum([abs(x - y) for x, y in zip(qs, self.reference.position_values(t))])
             if err > self.j_k or err != err:  # a NaN is kept: no later sample hides it
                 self.j_k = err
-        for value in np.asarray(tau, dtype=float).tolist():
+        for value in tau.tolist() if isinstance(tau, np.ndarray) else tau:
             peak = abs(value)
             if peak > self.max_abs_tau or peak != peak:
                 self.max_abs_tau = peak

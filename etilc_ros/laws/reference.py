@@ -6,6 +6,7 @@ each joint may carry an offset: q_d,i = offset_i + amplitude_i cos(rate_i t).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +58,13 @@ class CosineReference:
         if self._offset is not None:
             return self._offset + self._a * np.cos(self._w * t)
         return self._a * np.cos(self._w * t)
+
+    def position_values(self, t: float) -> list[float]:
+        """q_d(t) as floats (`math.cos`, no array): what the per-sample metrics compare with."""
+        a, w = self.amplitude_rad, self.angular_rate_radps
+        if self._offset is not None:
+            return [o + ai * math.cos(wi * t) for o, ai, wi in zip(self.offset_rad, a, w)]
+        return [ai * math.cos(wi * t) for ai, wi in zip(a, w)]
 
     def sample(self, times: Vector) -> tuple[Vector, Vector, Vector]:
         """Evaluate on a grid: arrays of shape `(len(times), n_joints)`."""

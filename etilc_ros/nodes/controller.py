@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
+from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -36,17 +39,17 @@ from etilc_msgs_py.convert import (
     effort_command,
     forward_command,
     node_diagnostics,
-    state_from_joint_state,
     status,
 )
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
-from etilc_ros.metrics import IterationMetrics, percentile_or_nan
+from etilc_ros.metrics import IterationMetrics, percentile_or_nan, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
 
 IDLE, ARMED, HOMING, RUNNING = "idle", "armed", "homing", "running"
+GRAPH_CHECK_EVERY = 10  # samples between two graph queries of the loop's topics (docs/safety.md)
 
 
 class ControllerNode(Node):
@@ -64,7 +67,9 @@ class ControllerNode(Node):
         self.zero = np.zeros(len(self.joint_names))
         self.effort_limit = np.asarray(self.shared.limits.effort_nm)
         self.rate_step = self.shared.limits.rate_nm_per_s * self.shared.grid.dt_s
-        self.last_effort = self.zero  # what the arm was last commanded (the rate limit's start)
+        # the limits as floats, for the per-sample clip (a handful of joints: no numpy calls)
+        self._limits = [(-float(limit), float(limit)) for limit in self.effort_limit]
+        self._last_effort = [0.0] * len(self.joint_names)  # what the arm was last commanded (the rate limit's start)
         self.grid = self.shared.grid
         self.dt = self.grid.dt_s
         self.n_ticks = self.shared.grid.n_ticks
@@ -86,13 +91,18 @@ class ControllerNode(Node):
             self.resume_from_checkpoint()
 
         self.command_msg = JointState(name=self.joint_names)  # reused every sample
+        self.forward_msg = forward_command(self.zero)  # the same, for an unstamped command
         self.last_command: JointState | Float64MultiArray | None = None  # answers a repeated state
         qos = command_qos(self.arm.command_reliable)
         command_type = JointState if self.arm.command_stamped else Float64MultiArray
         self.command_pub = self.create_publisher(command_type, self.arm.command_topic, qos)
         self.result_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_RESULT, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
+        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
+        self.graph_countdown = 0  # samples to the next graph check (more_than_one_publisher)
+        # the loop's two topics, fully qualified once (count_publishers expands and validates per call)
+        self.loop_topics = tuple(expand_topic_name(topic, self.get_name(), self.get_namespace())
+                                 for topic in (self.arm.state_topic, self.arm.command_topic))
         self.create_service(Trigger, names.CONTROLLER_START, self.on_start)
         self.create_service(Trigger, names.CONTROLLER_ABORT, self.on_abort)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
@@ -167,21 +177,40 @@ class ControllerNode(Node):
         time.sleep(0.05)  # let a reliable writer hand the sample over before the node goes
 
     # -- the loop --------------------------------------------------------------------------
-    def publish_command(self, stamp_ns: int, tau: np.ndarray) -> None:
-        self.last_effort = tau
+    def publish_command(self, stamp_ns: int, tau: np.ndarray | list[float], stamp: Time | None = None) -> None:
+        """Command `tau` answering the state stamped `stamp_ns` (`stamp`: that state's own Time
+        message, copied as it is on the 1 kHz path)."""
+        self.command_pub.publish(self.command(stamp_ns, tau, stamp))
+
+    def command(self, stamp_ns: int, tau: np.ndarray | list[float], stamp: Time | None = None) -> JointState | Float64MultiArray:
+        """The command message (reused) for `tau`, ready to publish; it becomes `last_command`."""
+        values = tau.tolist() if isinstance(tau, np.ndarray) else tau
+        self._last_effort = values
         if self.arm.command_stamped:
-            self.last_command = effort_command(stamp_ns, self.joint_names, tau, reuse=self.command_msg)
+            msg = self.command_msg
+            if stamp is not None:
+                msg.header.stamp = stamp
+                msg.effort = array("d", values)
+            else:
+                effort_command(stamp_ns, self.joint_names, values, reuse=msg)
+            self.last_command = msg
         else:
-            self.last_command = forward_command(tau)
-        self.command_pub.publish(self.last_command)
+            self.forward_msg.data = array("d", values)
+            self.last_command = self.forward_msg
+        return self.last_command
 
     def on_joint_state(self, msg: JointState) -> None:
+        """A state in, a command out. Per sample, in this order: the message's checks (names,
+        lengths, finite values, stamp skew, one publisher per loop topic), the sample index, the
+        law, the torque's checks (finite, abort bound, effort and rate limits), the command's
+        fields, `publish`; after it, the bookkeeping (metrics, loop statistics). docs/per_sample.md
+        lists what each costs."""
         if self.phase == IDLE:
             self.states_total += 1
             return
         started = time.perf_counter()
         try:
-            sample = state_from_joint_state(msg, self.selector)
+            sample = self.selector.sample(msg)
         except RejectedMessage as err:
             self.rejections.reject("joint state", err)
             return
@@ -192,12 +221,13 @@ class ControllerNode(Node):
                 STALE, f"stamp {sample.stamp_ns} is {(sample.stamp_ns - now_ns) * 1e-9:+.3f} s from the controller's "
                        f"clock (state.max_stamp_skew_s = {self.arm.max_stamp_skew_s:g})"))
             return
-        stranger = self.strangers()
-        if stranger:  # nothing of a stranger reaches the law; the iteration ends once it is named
-            self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, stranger))
-            if "UNKNOWN" not in stranger or time.monotonic() - self.stranger_since > 0.5:
-                self.fail(stranger)
-            return
+        if self.more_than_one_publisher():
+            stranger = self.strangers()
+            if stranger:  # nothing of a stranger reaches the law; the iteration ends once it is named
+                self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, stranger))
+                if "UNKNOWN" not in stranger or time.monotonic() - self.stranger_since > 0.5:
+                    self.fail(stranger)
+                return
         self.stranger_since = math.inf
         if self.phase == HOMING:
             self.home(sample.stamp_ns, sample.q, sample.dq)
@@ -218,13 +248,17 @@ class ControllerNode(Node):
             elif sample.stamp_ns < self.last_stamp_ns:
                 raise RejectedMessage(STALE, f"state {sample.stamp_ns} is older than the last one ({self.last_stamp_ns})")
             j = self.grid.sample_after(sample.stamp_ns - self.t0_ns, self.last_j)
+            law_started = time.perf_counter()
             tau = self.law.update(j * self.dt, self.dt, sample.q, sample.dq)
-            peak = max(abs(float(v)) for v in tau)
-            if not math.isfinite(peak):  # counted like a rejected message, and the trial cannot go on
+            law_s = time.perf_counter() - law_started
+            values = tau.tolist()
+            total = sum(values)
+            if total - total != 0.0 and not all(map(math.isfinite, values)):  # NaN or inf in any joint
                 detail = f"law gave a non-finite torque at sample {j}"
                 self.rejections.reject("joint state", RejectedMessage(NON_FINITE, detail))
                 self.fail(detail)
                 return
+            peak = max(map(abs, values))
             if peak > self.shared.max_tau_nm:
                 self.last_stamp_ns = sample.stamp_ns
                 self.fail(f"|tau| = {peak:.6g} N m at sample {j} exceeds abort.max_tau_nm = {self.shared.max_tau_nm:g}")
@@ -235,39 +269,76 @@ class ControllerNode(Node):
         except LawError as err:
             self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, str(err)))
             return
-        if self.last_j >= 0:
-            self.loop.observe_gap(j - self.last_j - 1, sample.stamp_ns - self.last_stamp_ns)
+        last_j, last_stamp_ns = self.last_j, self.last_stamp_ns
         self.last_j = j
         self.last_stamp_ns = sample.stamp_ns
         end = j == self.n_ticks
-        command = self.zero if end else self.limited(tau)  # zero effort once the iteration is over
-        self.publish_command(sample.stamp_ns, command)
+        command = self.command(sample.stamp_ns, self.zero.tolist() if end else self.limited_values(values),
+                               msg.header.stamp)  # zero effort once the iteration is over
+        computed = time.perf_counter()
+        self.command_pub.publish(command)
+        published = time.perf_counter()
+        # -- after the command left: bookkeeping
         age_ns = time.time_ns() - sample.stamp_ns if self.wall_stamps else None
-        self.loop.observe_sample(time.perf_counter() - started, age_ns, age_ns is not None and age_ns > self.dt * 1e9)
-        self.metrics.observe(j * self.dt, sample.q, tau)
+        if last_j >= 0:
+            self.loop.observe_gap(j - last_j - 1, sample.stamp_ns - last_stamp_ns)
+        self.metrics.observe(j * self.dt, sample.q, values)
+        self.loop.observe_sample(computed - started, age_ns, age_ns is not None and age_ns > self.dt * 1e9,
+                                 law_s=law_s, publish_s=published - computed,
+                                 callback_s=time.perf_counter() - started)
         if end:
             self.end_iteration()
 
+    def more_than_one_publisher(self) -> bool:
+        """Whether the loop may have a stranger in it (then `strangers` looks closer).
+
+        Every sample: the publishers matched with our `state.topic` subscription, the ones whose
+        states could reach the law (about 0.6 us). Every `GRAPH_CHECK_EVERY`-th sample also the
+        graph's count on `state.topic` and `command.topic` (any type; a second controller shows
+        only there), asked of rcl with the names expanded once (about 3 us; `count_publishers`
+        takes about 4 us per topic). docs/safety.md says what the spacing costs."""
+        if self.state_sub.get_publisher_count() > 1:
+            return True
+        self.graph_countdown -= 1
+        if self.graph_countdown > 0:
+            return False
+        self.graph_countdown = GRAPH_CHECK_EVERY
+        handle = self.handle
+        with handle:
+            return any(handle.get_count_publishers(topic) > 1 for topic in self.loop_topics)
+
     def strangers(self) -> str:
         """'' while the loop has one arm (one publisher on `state.topic`) and one controller (us,
-        on `command.topic`); else why not, naming the topic and its publishers' nodes. The graph
-        is asked every sample (a few µs), so a stranger's states cannot steer an iteration for long."""
+        on `command.topic`); else why not, naming the topic and its publishers' nodes (a matched
+        publisher the graph does not list yet is `_NODE_NAME_UNKNOWN_`, as the graph names an
+        endpoint whose node it has not heard of)."""
         for topic in (self.arm.state_topic, self.arm.command_topic):
-            if self.count_publishers(topic) > 1:
+            nodes = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                           for i in self.get_publishers_info_by_topic(topic))
+            if topic == self.arm.state_topic:
+                nodes += ["/_NODE_NAME_UNKNOWN_"] * (self.state_sub.get_publisher_count() - len(nodes))
+            if len(nodes) > 1:
                 self.stranger_since = min(self.stranger_since, time.monotonic())
-                nodes = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                               for i in self.get_publishers_info_by_topic(topic))
                 return f"{topic} has {len(nodes)} publishers ({', '.join(nodes)}): the loop takes one arm and one controller"
         return ""
 
     def limited(self, tau: np.ndarray) -> np.ndarray:
         """`tau` within `limits.effort_nm` and the rate limit from the last command; a clip is
         counted (and makes the iteration invalid)."""
-        out = np.clip(tau, -self.effort_limit, self.effort_limit)
-        out = np.clip(out, self.last_effort - self.rate_step, self.last_effort + self.rate_step)
-        if not np.array_equal(out, tau):
+        return np.array(self.limited_values(np.asarray(tau, dtype=float).tolist()))
+
+    def limited_values(self, tau: list[float]) -> list[float]:
+        """`limited` on floats (finite values): `min(max(x, -L), L)`, then the same within
+        `last +- rate_step`, as `np.clip` twice; `tau` itself when nothing was clipped."""
+        step = self.rate_step
+        out = []
+        for x, (low, high), last in zip(tau, self._limits, self._last_effort):
+            x = min(max(x, low), high)
+            out.append(min(max(x, last - step), last + step))
+        if out != tau:
             self.loop.clamped += 1
-        return out
+            return out
+        return tau
 
     def home(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray) -> None:
         """arm.reset: homing: a joint-space PD move to the home pose, effort clipped per joint; once
@@ -344,7 +415,10 @@ class ControllerLoopStats:
         self.gap_max_ns = 0
         self.bad_run = 0  # consecutive samples without a state or answered late, now ...
         self.bad_run_max = 0  # ... and the longest
-        self.compute_s: list[float] = []
+        self.compute_s: list[float] = []  # state in -> command ready to publish (our own work)
+        self.publish_s: list[float] = []  # the publish call (the transport's share, as in the floor)
+        self.callback_s: list[float] = []  # the whole callback, the bookkeeping after publish included
+        self.law_s: list[float] = []  # the law's update alone
         self.age_ns: list[int] = []
 
     def observe_gap(self, skipped: int, gap_ns: int) -> None:
@@ -353,8 +427,12 @@ class ControllerLoopStats:
         if gap_ns > self.gap_max_ns:
             self.gap_max_ns = gap_ns
 
-    def observe_sample(self, compute_s: float, age_ns: int | None, late: bool) -> None:
+    def observe_sample(self, compute_s: float, age_ns: int | None, late: bool, *, law_s: float = math.nan,
+                       publish_s: float = math.nan, callback_s: float = math.nan) -> None:
         self.compute_s.append(compute_s)
+        self.law_s.append(law_s)
+        self.publish_s.append(publish_s)
+        self.callback_s.append(callback_s)
         if age_ns is not None:
             self.age_ns.append(age_ns)
         self.bad_run_max = max(self.bad_run_max, self.bad_run)
@@ -386,6 +464,12 @@ class ControllerLoopStats:
             "gap_max_s": self.gap_max_ns * 1e-9,
             "compute_p50_s": percentile_or_nan(self.compute_s, 50),
             "compute_p99_s": percentile_or_nan(self.compute_s, 99),
+            "law_p50_s": percentile_or_nan(self.law_s, 50),
+            "law_p99_s": percentile_or_nan(self.law_s, 99),
+            "publish_p50_s": percentile_or_nan(self.publish_s, 50),
+            "callback_p50_s": percentile_or_nan(self.callback_s, 50),
+            "callback_p99_s": percentile_or_nan(self.callback_s, 99),
+            "controller_rss_kb": resident_memory_kb(),
             "age_p50_s": percentile_or_nan(ages, 50),
             "age_p99_s": percentile_or_nan(ages, 99),
         }

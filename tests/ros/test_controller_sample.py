@@ -1,0 +1,64 @@
+"""The controller's per-sample path, driven by hand in-process (no timing): what it checks on
+each torque, and its clip equal to numpy's."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import rclpy
+from sensor_msgs.msg import JointState
+
+from etilc_msgs_py.convert import NON_FINITE, set_stamp
+from etilc_ros.nodes.controller import ARMED, IDLE, RUNNING, ControllerNode
+from tests.ros.conftest import REPO
+
+
+@pytest.fixture
+def controller(domain_id: int) -> Iterator[ControllerNode]:
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               args=["--ros-args", "--params-file", str(REPO / "config" / "paper.yaml")])
+    node = ControllerNode(context=context)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def state(stamp_ns: int, q: list[float]) -> JointState:
+    msg = JointState(name=["joint1", "joint2"], position=q, velocity=[0.0, 0.0])
+    set_stamp(msg.header.stamp, stamp_ns)
+    return msg
+
+
+@pytest.mark.parametrize("bad", [[math.nan, 1.0], [1.0, math.nan], [1.0, math.inf], [-math.inf, 2.0]])
+def test_a_non_finite_torque_in_any_joint_ends_the_iteration(controller: ControllerNode, bad: list[float]) -> None:
+    controller.phase = ARMED
+    t0 = time.time_ns()
+    controller.on_joint_state(state(t0, [1.0, 0.8]))
+    assert controller.phase == RUNNING
+    controller.law.update = lambda *args: np.array(bad)  # type: ignore[method-assign]
+    controller.on_joint_state(state(t0 + 1_000_000, [1.0, 0.8]))
+    assert controller.phase == IDLE and controller.rejections.counts[NON_FINITE] == 1
+    assert list(controller.last_command.effort) == [0.0, 0.0]  # zero effort commanded
+
+
+def test_the_float_clip_is_numpy_clip_twice(controller: ControllerNode) -> None:
+    rng = np.random.default_rng(4)
+    limit = controller.effort_limit
+    for _ in range(2000):
+        last = rng.uniform(-1.2, 1.2, 2) * limit
+        tau = rng.uniform(-1.5, 1.5, 2) * limit
+        if rng.uniform() < 0.3:
+            tau = np.clip(tau, last - 0.5 * controller.rate_step, last + 0.5 * controller.rate_step)  # often unclipped
+        controller._last_effort = last.tolist()
+        before = controller.loop.clamped
+        want = np.clip(np.clip(tau, -limit, limit), last - controller.rate_step, last + controller.rate_step)
+        got = controller.limited_values(tau.tolist())
+        assert got == want.tolist()
+        assert controller.loop.clamped - before == (0 if np.array_equal(want, tau) else 1)
