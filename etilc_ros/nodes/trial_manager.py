@@ -52,7 +52,8 @@ from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 OK, WARN, ERROR = 0, 1, 2
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
 CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "gap_max_s",
-                        "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s")
+                        "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
+                        "publish_p50_s", "callback_p50_s", "callback_p99_s", "controller_rss_kb")
 REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
                *CONTROLLER_LOOP_KEYS)  # from the controller's result
 SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "answered", "unanswered", "latency_p50_s", "latency_p99_s",
