@@ -22,6 +22,14 @@ from etilc_sim.model import Matrix, Vector
 from etilc_sim.payload import PayloadProfile
 
 
+def _pair(v: Vector) -> tuple[float, float]:
+    """The two joints' values of `v` as floats (one `tolist` for an array)."""
+    if type(v) is np.ndarray:
+        a, b = v.tolist()
+        return a, b
+    return float(v[0]), float(v[1])
+
+
 @dataclass(frozen=True)
 class TwoLinkGeometry:
     """What every party knows of the arm: link lengths (m) and gravity (m/s^2).
@@ -44,16 +52,23 @@ class TwoLinkGeometry:
             raise ModelError(f"gravity_mps2 must be >= 0, got {self.gravity_mps2}")
 
     def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
-        """Phi (2x3) and W (2x4) of eq. (49), evaluated at `(q, dq, dq_z=db, ddq_z=ddb)`.
+        """Phi (2x3) and W (2x4) of eq. (49), evaluated at `(q, dq, dq_z=db, ddq_z=ddb)`: the two
+        blocks of `stacked_regressor` (views of it).
 
         The paper prints `omega_z8 = omega_z6`; Property 3 requires `omega_z8 = omega_z4`
         (the coefficient of dI_p in row 2 of F is `xi_1 + xi_2`), which is what is used.
         """
+        y = self.stacked_regressor(q, dq, db, ddb)
+        return y[:, :3], y[:, 3:]
+
+    def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        """`[Phi | W]` (2x7) of eq. (49) in one array, on floats: the law's per-sample call."""
         l1, l2, g = self.l1_m, self.l2_m, self.gravity_mps2
-        c2, s2 = math.cos(q[1]), math.sin(q[1])
-        dq1, dq2 = float(dq[0]), float(dq[1])
-        db1, db2 = float(db[0]), float(db[1])
-        a1, a2 = float(ddb[0]), float(ddb[1])
+        q1, q2 = _pair(q)
+        dq1, dq2 = _pair(dq)
+        db1, db2 = _pair(db)
+        a1, a2 = _pair(ddb)
+        c2, s2 = math.cos(q2), math.sin(q2)
         xi1, xi2 = 0.5 * (db1 + dq1), 0.5 * (db2 + dq2)
         cor1 = dq2 * s2 * db1 + (dq1 + dq2) * s2 * db2
         cor2 = dq1 * s2 * db1
@@ -61,27 +76,25 @@ class TwoLinkGeometry:
         v2 = l2 * l2 + l1 * l2 * c2
         v3 = l2 * l2
         a12 = a1 + a2
-        phi = np.array(
-            [
-                [a1, 2.0 * a1 * c2 + a2 * c2 - cor1, a2],
-                [0.0, a1 * c2 + cor2, a12],
-            ]
-        )
-        w = np.array(
-            [
-                [v1 * a1 + v2 * a2 - l1 * l2 * cor1, a12, v1 * xi1 + v2 * xi2, xi1 + xi2],
-                [v2 * a1 + v3 * a2 + l1 * l2 * cor2, a12, v2 * xi1 + v3 * xi2, xi1 + xi2],
-            ]
-        )
+        phi00, phi01, phi02 = a1, 2.0 * a1 * c2 + a2 * c2 - cor1, a2
+        phi10, phi11 = 0.0, a1 * c2 + cor2
+        w00 = v1 * a1 + v2 * a2 - l1 * l2 * cor1
+        w10 = v2 * a1 + v3 * a2 + l1 * l2 * cor2
         if g != 0.0:
-            c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
-            phi[0, 0] += g / l1 * c1
-            phi[0, 1] += g / l1 * c12
-            phi[0, 2] -= g / l1 * c1
-            phi[1, 1] += g / l1 * c12
-            w[0, 0] += g * (l1 * c1 + l2 * c12)
-            w[1, 0] += g * l2 * c12
-        return phi, w
+            c1, c12 = math.cos(q1), math.cos(q1 + q2)
+            phi00 += g / l1 * c1
+            phi01 += g / l1 * c12
+            phi02 -= g / l1 * c1
+            phi11 += g / l1 * c12
+            w00 += g * (l1 * c1 + l2 * c12)
+            w10 += g * l2 * c12
+        xi = xi1 + xi2
+        return np.array(
+            [
+                [phi00, phi01, phi02, w00, a12, v1 * xi1 + v2 * xi2, xi],
+                [phi10, phi11, a12, w10, a12, v2 * xi1 + v3 * xi2, xi],
+            ]
+        )
 
     def lumped_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """W_r (2x3) of eq. (55) for Comparison B: the arm with a constant lumped payload.
@@ -144,6 +157,9 @@ class TwoLinkArm:
 
     def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
         return self.geometry.regressors(q, dq, db, ddb)
+
+    def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        return self.geometry.stacked_regressor(q, dq, db, ddb)
 
     # -- eq. (48), written out term by term (independent of the regressors) ---------------
     def _payload(self, t: float) -> tuple[float, float, float, float]:

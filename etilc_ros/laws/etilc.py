@@ -67,9 +67,16 @@ class EtilcLaw(LearningLaw):
         self._identity = np.eye(model.n_joints)
         self._gamma1_identity = gains.gamma1 * self._identity
         self._error_trajectory: DesiredErrorTrajectory | None = None
-        self._theta = np.zeros(model.n_theta)
+        self._n_theta = model.n_theta
+        # [theta_k(t); eta_k(t)]: the parameters of (13) in one vector (theta advanced in place)
+        self._p = np.zeros(model.n_theta + model.n_eta)
+        self._theta = self._p[: model.n_theta]
         self._theta_previous = self.memory.signals["theta"]
         self._eta_previous = self.memory.signals["eta"]
+        # the rates of (14) and (15) applied to [Phi^T s; W^T s]: gamma2/mu for theta, gamma3 for eta
+        self._p_rate = np.concatenate((np.full(model.n_theta, self._theta_rate), np.full(model.n_eta, gains.gamma3)))
+        stacked = getattr(model, "stacked_regressor", None)
+        self._stacked_regressor = stacked if stacked is not None else self._stack_regressors
 
     def signal_sizes(self) -> dict[str, int]:
         return {"theta": self.model.n_theta, "eta": self.model.n_eta}
@@ -84,12 +91,30 @@ class EtilcLaw(LearningLaw):
     def _begin(self, q0: Vector, dq0: Vector) -> None:
         qd, dqd, _ = self.reference.evaluate(0.0)
         self._error_trajectory = desired_error_trajectory(q0 - qd, dq0 - dqd, self.gains.t_eps_s)
-        self._theta = self.memory.signals["theta"][-1].copy()  # theta_k(0) = theta_{k-1}(T)
+        self._p[:] = 0.0
+        self._theta[:] = self.memory.signals["theta"][-1]  # theta_k(0) = theta_{k-1}(T)
         # theta_{k-1}(t) of (14) and sat(eta_{k-1}(t)) of (15) on the whole grid, once per iteration
         self._theta_previous = self.memory.signals["theta"]
         self._eta_previous = saturate(self.memory.signals["eta"], self.gains.eta_bar)
+        self._p_previous = np.hstack((self._theta_previous, self._eta_previous))
         # q~d, dq~d, ddq~d of this iteration at every sample, once
         self._error_on_grid = self._error_trajectory.sample(self.grid.times())
+        # per sample j, once per iteration, with r = q_d + q~d: s = dq + lambda q - (dr + lambda r)
+        # and [dq_z, ddq_z] = [dr + lambda r, ddr + lambda dr] - lambda [q, dq] (eq. 7 and after (9))
+        qd, dqd, ddqd = self._reference_on_grid
+        e_d, de_d, dde_d = self._error_on_grid
+        lam = self.gains.lam
+        r, dr, ddr = qd + e_d, dqd + de_d, ddqd + dde_d
+        self._s_reference = dr + lam * r
+        self._z_reference = np.hstack((self._s_reference, ddr + lam * dr))
+        # what this iteration learns, [theta(t_j), eta(t_j)] per row; the memory's signals are views
+        self._learned = np.hstack([self._current[k] for k in ("theta", "eta")])
+        self._current["theta"] = self._learned[:, : self._n_theta]
+        self._current["eta"] = self._learned[:, self._n_theta :]
+
+    def _stack_regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        """`[Phi | W]` for a model that gives only `regressors`."""
+        return np.hstack(self.model.regressors(q, dq, db, ddb))
 
     def tracking_terms(self, t: float, q: Vector, dq: Vector) -> TrackingTerms:
         """s_k (7) and Phi_k, W_k (49) at the sample (t, q, dq)."""
@@ -118,17 +143,28 @@ class EtilcLaw(LearningLaw):
     def _advance_theta(self, j: int, phi: Matrix, s_bar: Vector, dt: float) -> None:
         """(14) over one held sample: exact solution of the linear ODE."""
         equilibrium = self._theta_previous[j] - self._theta_rate * (phi.T @ s_bar)  # theta_{k-1} - gamma2/mu Phi^T s
-        self._theta = equilibrium + self._theta_decay * (self._theta - equilibrium)
+        self._theta[:] = equilibrium + self._theta_decay * (self._theta - equilibrium)
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
+        """(7), (13)-(15) at sample j with the stacked regressor `Y = [Phi | W]` and the stacked
+        parameters `p = [theta; eta]`, so each equation is one array operation whatever n:
+        `Y^T s_bar` gives both `Phi^T s_bar` (14) and `W^T s_bar` (15); the torque is `Y p`."""
         g = self.gains
-        terms = self._tracking_terms_at(j, q, dq)
-        w = terms.w
-        gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
-        s_bar = g.sampling.sampled_error(terms.s, gain, dt)
-        eta = self._eta_previous[j] - g.gamma3 * (w.T @ s_bar)
-        tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta
-        self._current["eta"][j] = eta
-        self._current["theta"][j] = self._theta
-        self._advance_theta(j, terms.phi, s_bar, dt)
+        n, n_theta = self.n_joints, self._n_theta
+        lam_x = g.lam * np.concatenate((q, dq))
+        s = dq + lam_x[:n] - self._s_reference[j]  # s = dz + lambda z (7)
+        b = self._z_reference[j] - lam_x  # [dq_z, ddq_z]
+        y = self._stacked_regressor(q, dq, b[:n], b[n:])
+        w = y[:, n_theta:]
+        s_bar = g.sampling.sampled_error_ww(s, w @ w.T, g.gamma1, g.gamma3, dt)
+        # [theta_{k-1} - gamma2/mu Phi^T s_bar; sat(eta_{k-1}) - gamma3 W^T s_bar]: (14)'s equilibrium, (15)
+        target = self._p_previous[j] - self._p_rate * (s_bar @ y)
+        p = self._p
+        p[n_theta:] = target[n_theta:]
+        tau = y @ p - g.gamma1 * s_bar  # (13)
+        self._learned[j] = p
+        theta, equilibrium = self._theta, target[:n_theta]
+        theta -= equilibrium  # (14) over the held sample, exactly: theta <- equilibrium + decay (theta - equilibrium)
+        theta *= self._theta_decay
+        theta += equilibrium
         return tau

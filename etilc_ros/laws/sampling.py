@@ -54,3 +54,18 @@ class SamplingConfig:
         a = c * gain
         a.flat[:: a.shape[0] + 1] += 1.0
         return np.linalg.solve(a, s)
+
+    def sampled_error_ww(self, s: Vector, ww: Matrix, gamma1: float, gamma3: float, dt: float) -> Vector:
+        """`sampled_error(s, gamma1 I + gamma3 ww, dt)` (ww = W W^T of (13)), forming the gain
+        here: on floats for two joints, with the same operations as the array expression."""
+        if self.mode == "literal":
+            return s
+        if ww.shape != (2, 2):
+            return self.sampled_error(s, gamma1 * np.eye(ww.shape[0]) + gamma3 * ww, dt)
+        c = dt / self.inertia_bound_kgm2
+        (m00, m01), (m10, m11) = ww.tolist()
+        k00, k01, k10, k11 = gamma1 + gamma3 * m00, 0.0 + gamma3 * m01, 0.0 + gamma3 * m10, gamma1 + gamma3 * m11
+        a00, a01, a10, a11 = c * k00 + 1.0, c * k01, c * k10, c * k11 + 1.0
+        s0, s1 = s.tolist()
+        det = a00 * a11 - a01 * a10
+        return np.array([(a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det])
