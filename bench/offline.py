@@ -15,19 +15,31 @@ Panda (config/panda.yaml), with their ratio (issue 10's target: the 7-joint law 
 for the same work on the Panda: ABA four times (one RK4 tick) and the Slotine-Li regressor by
 polarization, five `computeJointTorqueRegressor` calls (see docs/n_joint_dynamics.md).
 
-Run: `.venv/bin/python bench/offline.py` (or `make bench`); `--joints-only` for the second table.
+`--baseline REV` measures the same figures for the code of git revision REV (checked out into a
+temporary directory, timed by this same script in a subprocess, interleaved with this tree's
+runs) and prints them beside this tree's with the ratio: the old path's timing stays in the
+output, not in the code. Machines differ about 3x, so only a baseline measured in the same run
+is a yardstick.
+
+Run: `.venv/bin/python bench/offline.py [--baseline 25d9b61]` (or `make bench`); `--joints-only`
+for the second table.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parents[1]
+REPO = Path(os.environ.get("ETILC_BENCH_TREE", HERE))  # the code timed (a baseline's checkout in the subprocess)
 sys.path.insert(0, str(REPO))
 
 from etilc_ros.config import load_config  # noqa: E402
@@ -150,6 +162,80 @@ def bench_joints(repeat: int) -> dict[str, object]:
     return {"arms": rows, "pinocchio": pin_figures}
 
 
+def checkout(rev: str, into: Path) -> Path:
+    """The tree of git revision `rev` of this repository, extracted under `into`."""
+    archive = subprocess.run(["git", "-C", str(HERE), "archive", "--format=tar", rev], check=True,
+                             capture_output=True, timeout=60).stdout
+    tree = into / rev
+    tree.mkdir(parents=True)
+    tar_path = into / "tree.tar"
+    tar_path.write_bytes(archive)
+    with tarfile.open(tar_path) as tar:
+        tar.extractall(tree, filter="data")
+    return tree
+
+
+def measure_in(tree: Path, argv: list[str]) -> dict:
+    """This script's `--measure` figures for the code in `tree`, in a subprocess."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "figures.json"
+        env = {**os.environ, "ETILC_BENCH_TREE": str(tree), "PYTHONPATH": str(tree)}
+        subprocess.run([sys.executable, str(Path(__file__).resolve()), "--measure", str(out), *argv], env=env,
+                       check=True, timeout=3600, stdout=subprocess.DEVNULL)
+        return json.loads(out.read_text())
+
+
+def measure(paths: list[str], laws: list[str], repeat: int, joints: bool) -> dict:
+    figures = {"laws": {law: bench_law(paths, law, repeat) for law in laws}}
+    if joints:
+        figures["arms"] = {name: bench_law([str(REPO / "config" / yaml)], "etilc", repeat) for name, yaml in ARMS}
+    return figures
+
+
+ARMS = (("2 joints (paper.yaml)", "paper.yaml"), ("7 joints (panda.yaml)", "panda.yaml"))
+
+
+def compare(args: argparse.Namespace, paths: list[str], laws: list[str]) -> int:
+    """This tree beside `--baseline`, each measured `--rounds` times alternately; medians."""
+    common = ["--repeat", str(args.repeat), *[f"--law={law}" for law in laws]]
+    common += [f"--config={p}" for p in args.config or []] + ([] if args.laws_only else ["--with-joints"])
+    runs: dict[str, list[dict]] = {"baseline": [], "now": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        old = checkout(args.baseline, Path(tmp))
+        for _ in range(args.rounds):
+            runs["baseline"].append(measure_in(old, common))
+            runs["now"].append(measure_in(HERE, common))
+
+    def med(which: str, group: str, name: str, key: str) -> float:
+        return statistics.median(r[group][name][key] for r in runs[which])
+
+    print(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} CPUs, load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; baseline {args.baseline} beside this tree, "
+          f"{args.rounds} alternate rounds of {args.repeat} trials, medians, us per 1 ms tick")
+    print(f"{'law':<10} {'loop old':>9} {'loop now':>9} {'now/old':>8} {'plant old':>10} {'plant now':>10} "
+          f"{'law old':>8} {'law now':>8} {'now/old':>8}")
+    for law in laws:
+        lo, ln = med("baseline", "laws", law, "loop_us"), med("now", "laws", law, "loop_us")
+        po, pn = med("baseline", "laws", law, "plant_us"), med("now", "laws", law, "plant_us")
+        wo, wn = med("baseline", "laws", law, "law_us"), med("now", "laws", law, "law_us")
+        print(f"{law:<10} {lo:>9.1f} {ln:>9.1f} {ln / lo:>8.2f} {po:>10.1f} {pn:>10.1f} {wo:>8.1f} {wn:>8.1f} {wn / wo:>8.2f}")
+    if not args.laws_only:
+        print("\netilc, 2 and 7 joints")
+        print(f"{'arm':<22} {'which':<9} {'loop us':>9} {'plant us':>9} {'law us':>8}")
+        for which in ("baseline", "now"):
+            for name, _ in ARMS:
+                print(f"{name:<22} {which:<9} {med(which, 'arms', name, 'loop_us'):>9.1f} "
+                      f"{med(which, 'arms', name, 'plant_us'):>9.1f} {med(which, 'arms', name, 'law_us'):>8.1f}")
+        two, seven = ARMS[0][0], ARMS[1][0]
+        for which in ("baseline", "now"):
+            ratios = [med(which, "arms", seven, key) / med(which, "arms", two, key) for key in ("loop_us", "plant_us", "law_us")]
+            print(f"{'ratio 7 / 2, ' + which:<32} loop {ratios[0]:.2f}  plant {ratios[1]:.2f}  law {ratios[2]:.2f}"
+                  f"   (target: law ratio <= 5)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"baseline": args.baseline, "runs": runs}, indent=2) + "\n")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", action="append", metavar="YAML", help="parameter files (default: config/paper.yaml)")
@@ -157,7 +243,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=5, help="trials per measurement; the median is reported")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     parser.add_argument("--joints-only", action="store_true", help="only the 2- and 7-joint comparison")
+    parser.add_argument("--baseline", metavar="REV", help="also time git revision REV, beside this tree")
+    parser.add_argument("--rounds", type=int, default=3, help="with --baseline: alternate rounds (default 3)")
+    parser.add_argument("--laws-only", action="store_true", help="with --baseline: without the 2-/7-joint table")
+    parser.add_argument("--measure", metavar="PATH", help=argparse.SUPPRESS)
+    parser.add_argument("--with-joints", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.measure:
+        figures = measure(args.config or [str(REPO / "config" / "paper.yaml")], args.law or list(LAW_NAMES), args.repeat,
+                          args.with_joints)
+        Path(args.measure).write_text(json.dumps(figures) + "\n")
+        return 0
+    if args.baseline:
+        return compare(args, args.config or [str(REPO / "config" / "paper.yaml")], args.law or list(LAW_NAMES))
     if args.joints_only:
         joints = bench_joints(args.repeat)
         if args.json:

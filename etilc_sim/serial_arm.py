@@ -25,6 +25,7 @@ from etilc_sim.chain_regressor import payload_rate_regressor, slotine_li_regress
 from etilc_sim.errors import ModelError
 from etilc_sim.model import Matrix, Vector
 from etilc_sim.payload import PayloadProfile
+from etilc_sim.pinocchio_backend import PinocchioForwardDynamics, PinocchioRegressor
 
 STANDARD_GRAVITY = (0.0, 0.0, -9.81)  # m/s^2, along -z of the base (REP 103: z up)
 
@@ -61,13 +62,25 @@ class ChainPayload:
         return np.concatenate((self.profile.mass(t) * unit, self.profile.rate_kgps * unit))
 
 
+BACKENDS = ("pinocchio", "numpy")  # pinocchio: its C++ (the default, per sample); numpy: chain_dynamics, chain_regressor
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ModelError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
 class ChainRegressorModel:
     """The regressors of Property 3 from the chain's kinematics and gravity alone.
 
-    Holds its own `ChainData` workspace: one instance per user (one law, one thread).
+    `backend`: `pinocchio` (two joint torque regressors and a Jacobian in C++, the default) or
+    `numpy` (`chain_regressor`, the derivation as written); the same numbers to round-off.
+    Holds its own workspace: one instance per user (one law, one thread).
     """
 
-    def __init__(self, kinematics: ChainKinematics, gravity: Vector = STANDARD_GRAVITY) -> None:
+    def __init__(self, kinematics: ChainKinematics, gravity: Vector = STANDARD_GRAVITY, *, backend: str = "pinocchio") -> None:
+        _check_backend(backend)
+        self.backend = backend
         self.kinematics = kinematics
         self.gravity = frozen(gravity)
         if self.gravity.shape != (3,):
@@ -78,20 +91,34 @@ class ChainRegressorModel:
         self.n_theta = self.n_links + n
         self.n_eta = 2 * N_PARAMETERS
         self._data: ChainData = kinematics.create_data()
-        self._diagonal = np.arange(n) * (self.n_theta + 1) + self.n_links  # flat indices of Phi[j, n_links + j]
+        self._pinocchio = PinocchioRegressor(kinematics, self.gravity) if backend == "pinocchio" else None
+        width = self.n_theta + self.n_eta
+        self._diagonal = np.arange(n) * (width + 1) + self.n_links  # flat indices of [Phi | W][j, n_links + j]
 
     def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
-        """`(Phi, W)`, `(n, 11 n)` and `(n, 20)`, at `(q, dq, db = dq_z, ddb = ddq_z)`."""
-        y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
+        """`(Phi, W)`, `(n, 11 n)` and `(n, 20)`, at `(q, dq, db = dq_z, ddb = ddq_z)`: the two
+        blocks of `stacked_regressor`."""
+        y = self.stacked_regressor(q, dq, db, ddb)
+        return y[:, : self.n_theta], y[:, self.n_theta :]
+
+    def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        """`[Phi | W]`, `(n, 11 n + 20)`, in one array: the links' Slotine-Li columns, the
+        armature's `diag(ddb)`, the payload's columns, then its rate's."""
+        q, dq, db, ddb = (np.asarray(v, dtype=float) for v in (q, dq, db, ddb))
         n, links = self.n_joints, self.n_links
-        phi = np.zeros((n, self.n_theta))
-        phi[:, :links] = y[:, :links]
-        phi.flat[self._diagonal] = ddb  # armature: I_a,j ddb_j
-        xi = 0.5 * (np.asarray(db, dtype=float) + np.asarray(dq, dtype=float))
-        w = np.empty((n, self.n_eta))
-        w[:, :N_PARAMETERS] = y[:, links:]
-        w[:, N_PARAMETERS:] = payload_rate_regressor(self.kinematics, self._data, xi)
-        return phi, w
+        xi = 0.5 * (db + dq)
+        out = np.zeros((n, self.n_theta + self.n_eta))
+        if self._pinocchio is not None:
+            y = self._pinocchio.slotine_li(q, dq, db, ddb)
+            rate = self._pinocchio.payload_rate(q, xi)
+        else:
+            y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
+            rate = payload_rate_regressor(self.kinematics, self._data, xi)
+        out[:, :links] = y[:, :links]
+        out.flat[self._diagonal] = ddb  # armature: I_a,j ddb_j
+        out[:, self.n_theta : self.n_theta + N_PARAMETERS] = y[:, links:]
+        out[:, self.n_theta + N_PARAMETERS :] = rate
+        return out
 
 
 class SerialChainArm:
@@ -103,11 +130,13 @@ class SerialChainArm:
 
     def __init__(
         self, chain: SerialChain, payload: ChainPayload | None = None, gravity: Vector = STANDARD_GRAVITY,
-        *, armature_kgm2: Vector | None = None, limit_effort: bool = True,
+        *, armature_kgm2: Vector | None = None, limit_effort: bool = True, backend: str = "pinocchio",
     ) -> None:
+        _check_backend(backend)
+        self.backend = backend
         self.chain = chain
         self.payload = payload or ChainPayload()
-        self.geometry = ChainRegressorModel(chain.kinematics, gravity)
+        self.geometry = ChainRegressorModel(chain.kinematics, gravity, backend=backend)
         self.gravity_vector_mps2 = self.geometry.gravity  # in the base frame
         self.n_joints = chain.n_joints
         self.n_theta = self.geometry.n_theta
@@ -120,6 +149,9 @@ class SerialChainArm:
         self._unit = self.payload.unit_parameters
         self.effort_limit_nm = frozen([lim.effort_nm for lim in chain.limits]) if limit_effort else None
         self._data = chain.create_data()
+        self._aba = PinocchioForwardDynamics(
+            chain.kinematics, self._links, self._unit, self.gravity_vector_mps2, self.armature_kgm2,
+            self.payload.profile.mass, self.payload.profile.rate_kgps) if backend == "pinocchio" else None
 
     # -- what the paper's symbols need ------------------------------------------------------
     def eta(self, t: float) -> Vector:
@@ -161,6 +193,12 @@ class SerialChainArm:
         return np.clip(tau, -self.effort_limit_nm, self.effort_limit_nm)
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
+        """Forward dynamics of eq. (1) with the clipped torque: Pinocchio's ABA (backend
+        `pinocchio`), or CRBA, RNEA and a Cholesky solve (`numpy`)."""
+        if self._aba is not None:
+            ddq = self._aba.acceleration(t, q, dq, self.applied_torque(tau))
+            if ddq is not None:
+                return ddq
         return dyn.forward_dynamics(self.chain.kinematics, self._data, q, dq, self.applied_torque(tau),
                                     self.parameters(t), self.payload_rate(), self.gravity_vector_mps2,
                                     self.armature_kgm2)

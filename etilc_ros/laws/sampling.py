@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from etilc_ros.laws.errors import LawError
 from etilc_sim.model import Matrix, Vector
@@ -53,7 +54,9 @@ class SamplingConfig:
             return np.array([(a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det])
         a = c * gain
         a.flat[:: a.shape[0] + 1] += 1.0
-        return np.linalg.solve(a, s)
+        # A is symmetric positive definite (K is): LAPACK's Cholesky solve, a third of np.linalg.solve's cost
+        _, x, info = dposv(a, s)
+        return x if info == 0 else np.linalg.solve(a, s)
 
     def sampled_error_ww(self, s: Vector, ww: Matrix, gamma1: float, gamma3: float, dt: float) -> Vector:
         """`sampled_error(s, gamma1 I + gamma3 ww, dt)` (ww = W W^T of (13)), forming the gain
@@ -61,7 +64,10 @@ class SamplingConfig:
         if self.mode == "literal":
             return s
         if ww.shape != (2, 2):
-            return self.sampled_error(s, gamma1 * np.eye(ww.shape[0]) + gamma3 * ww, dt)
+            a = (dt / self.inertia_bound_kgm2 * gamma3) * ww
+            a.flat[:: a.shape[0] + 1] += dt / self.inertia_bound_kgm2 * gamma1 + 1.0  # I + c (gamma1 I + gamma3 ww)
+            _, x, info = dposv(a, s)
+            return x if info == 0 else np.linalg.solve(a, s)
         c = dt / self.inertia_bound_kgm2
         (m00, m01), (m10, m11) = ww.tolist()
         k00, k01, k10, k11 = gamma1 + gamma3 * m00, 0.0 + gamma3 * m01, 0.0 + gamma3 * m10, gamma1 + gamma3 * m11
