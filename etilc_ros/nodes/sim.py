@@ -6,7 +6,10 @@ Publishes `/joint_states` and takes effort commands, as a torque-controlled arm'
   accepted command held (zero-order hold) and publishes the new state. A command is on time
   when it answers the state published at the previous tick; otherwise the step is *late* and
   the previous command is held. So a realtime run without late steps integrates exactly what
-  lockstep does. No accepted command for `watchdog_timeout_s` -> zero effort, as a driver does.
+  lockstep does. An on-time command's step is integrated as soon as it arrives, so the tick
+  only publishes (the plant's time is not in the loop's latency); a newer command for the same
+  state integrates again. No accepted command for `watchdog_timeout_s` -> zero effort, as a
+  driver does.
 - `lockstep`: one step per command answering the current state; publishes `/clock`.
 
 After `/etilc_sim/reset` the arm is held at its new initial state (republished) until the
@@ -81,6 +84,8 @@ class SimNode(Node):
         self.command_s: list[float] = []  # per command of a running trial: its callback's duration
         self.tick_s: list[float] = []  # realtime, per tick of a running trial: integrate and publish
         self.pending: tuple[int | None, np.ndarray] | None = None  # newest accepted command
+        # realtime: (effort, state before, tick before) of the step integrated when its command came
+        self.prepared: tuple[np.ndarray, np.ndarray, int] | None = None
         self.held_effort = np.zeros(len(self.joint_names))
         self.last_command_wall = 0.0
         self.applied = np.zeros(len(self.joint_names))
@@ -194,6 +199,25 @@ class SimNode(Node):
         self.pending = (stamp_ns, effort)
         if self.lockstep:
             self.lockstep_step()
+        elif self.phase == RUNNING and stamp_ns in (None, self.stamp_ns):
+            self.prepare(effort)
+
+    def prepare(self, effort: np.ndarray) -> None:
+        """Realtime: the command answering the last state is in, so the next state is known now.
+        Integrate it at once (the tick then only publishes it, at its deadline, instead of
+        integrating first): the plant's time leaves the loop's latency. A newer command for the
+        same state undoes it and integrates again; the tick integrates anew whenever the
+        prepared step is not the one it takes (a stall's later steps, the watchdog's zero)."""
+        if self.prepared is not None:
+            self.unprepare()
+        self.prepared = (effort, self.sim.x, self.sim.tick)
+        self.sim.tick = self.trial_tick()
+        self.sim.step(effort)
+
+    def unprepare(self) -> None:
+        assert self.prepared is not None
+        _, self.sim.x, self.sim.tick = self.prepared
+        self.prepared = None
 
     # -- the two loops ---------------------------------------------------------------------
     def trial_tick(self) -> int:
@@ -214,8 +238,13 @@ class SimNode(Node):
 
     def integrate(self, effort: np.ndarray) -> None:
         self.applied = effort
-        self.sim.tick = self.trial_tick()
-        self.sim.step(effort)
+        if self.prepared is not None and self.prepared[0] is effort:
+            self.prepared = None  # integrated when the command came
+        else:
+            if self.prepared is not None:
+                self.unprepare()
+            self.sim.tick = self.trial_tick()
+            self.sim.step(effort)
         self.stamp_ns += self.dt_ns
 
     def lockstep_step(self) -> None:
@@ -319,6 +348,7 @@ class SimNode(Node):
         self.applied = np.zeros(len(self.joint_names))
         self.held_effort = np.zeros(len(self.joint_names))
         self.pending = None
+        self.prepared = None
         self.phase = HELD
         self.can_start = True
         self.release_origin_ns = None

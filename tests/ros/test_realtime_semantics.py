@@ -17,6 +17,7 @@ from etilc_ros.config import load_config, make_law
 from etilc_ros.experiment import OfflineExperiment
 from etilc_ros.metrics import IterationMetrics
 from etilc_ros.nodes.sim import SimNode
+from etilc_sim.simulation import ArmSimulation
 from tests.ros.conftest import REPO
 
 DT_NS = 1_000_000
@@ -124,3 +125,27 @@ def test_held_samples_are_ticks_and_late_never_exceeds_ticks(sim: SimNode) -> No
     assert stats.ticks == sim.n_ticks and stats.late == 1 + 3  # the held sample, the stall's three extra
     assert stats.unanswered == 0 and stats.answered == sim.n_ticks - 3  # three states never published
     assert len(stats.latencies_s) == stats.answered
+
+
+def test_a_newer_command_for_the_same_state_is_the_one_integrated(sim: SimNode) -> None:
+    """The step integrated when the first command came is undone when a second one answers the
+    same state before the tick: the state published is the second command's."""
+    reset(sim, 0)
+    now = sim.get_clock().now().nanoseconds + DT_NS
+    sim.tick(now)
+    sim.accept(sim.stamp_ns, np.zeros(2))  # releases the trial at the next tick
+    now += DT_NS
+    sim.tick(now)
+    x0 = sim.sim.x.copy()
+    first, second = np.array([5.0, -3.0]), np.array([-2.0, 1.0])
+    sim.accept(sim.stamp_ns, first)
+    assert not np.array_equal(sim.sim.x, x0)  # integrated at once
+    sim.accept(sim.stamp_ns, second)
+    now += DT_NS
+    sim.tick(now)
+    assert sim.applied is second and sim.stats.late == 0
+    arm = ArmSimulation(sim.config.arm, sim.config.integrator, sim.config.disturbance)  # the step by hand
+    arm.reset(x0[:2], x0[2:])
+    arm.tick = 1
+    arm.step(second)
+    assert np.array_equal(sim.sim.x, arm.x)
