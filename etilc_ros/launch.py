@@ -206,8 +206,11 @@ def run(options: LaunchOptions) -> int:
     mode = config.sim.mode
     lockstep = mode == "lockstep"
     # The nodes read one file of validated values, each of its declared type (not the user's files).
+    # Only the controller reads ROS time (its stamp check); the trial manager and the launcher's
+    # monitor time everything on the steady clock, and with use_sim_time each would take every
+    # /clock message (1 kHz in lockstep) for nothing.
     parameters = write_node_parameter_file(run_dir / "parameters.yaml", config, {
-        section: {"use_sim_time": lockstep} for section in ("etilc_controller", "etilc_trial_manager")})
+        "etilc_controller": {"use_sim_time": lockstep}, "etilc_trial_manager": {"use_sim_time": False}})
     ros_args = ["--ros-args", "--params-file", str(parameters)]
 
     others = etilc_nodes_on_domain()
@@ -276,8 +279,7 @@ def run(options: LaunchOptions) -> int:
                     continue  # the arm is a driver already on the domain
                 own = ["--rt-priority", str(rt_priority)] if name in REALTIME_NODES else []
                 processes.start(name, [sys.executable, "-m", module, *own, *ros_args], {**os.environ}, run_dir)
-            rclpy.init(args=["--ros-args", "-p", f"use_sim_time:={'true' if lockstep else 'false'}"],
-                       signal_handler_options=SignalHandlerOptions.NO)
+            rclpy.init(args=["--ros-args", "-p", "use_sim_time:=false"], signal_handler_options=SignalHandlerOptions.NO)
             try:
                 monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)
                 status = spin_monitor(monitor, [])
