@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-from pingpong import busy_processes, describe, pick_domain, ros_env, run_floor  # noqa: E402
+from pingpong import busy_processes, describe, pick_domain, ros_env, run_floor, run_lockstep_floor  # noqa: E402
 
 from etilc_ros.config import load_config  # noqa: E402
 from etilc_ros.experiment import OfflineExperiment  # noqa: E402
@@ -94,7 +94,10 @@ def realtime_figures(data: dict) -> dict[str, float]:
         "compute_p99_us": median_of(loops, "compute_p99_s") * 1e6,
         "callback_p50_us": median_of(loops, "callback_p50_s") * 1e6,
         "law_p50_us": median_of(loops, "law_p50_s") * 1e6,
-        "sim_compute_p50_us": median_of(loops, "sim_compute_p50_s") * 1e6,
+        "publish_p50_us": median_of(loops, "publish_p50_s") * 1e6,
+        "sim_command_p50_us": median_of(loops, "sim_command_p50_s") * 1e6,
+        "sim_tick_p50_us": median_of(loops, "sim_tick_p50_s") * 1e6,
+        "sim_plant_p50_us": median_of(loops, "sim_plant_p50_s") * 1e6,
     }
 
 
@@ -162,11 +165,13 @@ def realtime_case(config: str, iterations: int, rt_priority: str, load: int, in_
           f"p50 {rt['latency_p50_ms'] / (float(floor['latency_p50_s']) * 1e3):.2f}x, "
           f"p99 {rt['latency_p99_ms'] / (float(floor['latency_p99_s']) * 1e3):.2f}x "
           f"(target <= 1.25x = {p99_target:.3f} ms: {verdict(rt['latency_p99_ms'] <= p99_target)})")
-    ratio = rt["compute_p50_us"] / rt["law_p50_us"] if rt["law_p50_us"] == rt["law_p50_us"] else float("nan")
-    print(f"  controller per sample   compute (state in -> publish called) p50 {rt['compute_p50_us']:.1f} us, "
-          f"p99 {rt['compute_p99_us']:.1f} us; whole callback p50 {rt['callback_p50_us']:.1f} us; "
-          f"law alone p50 {rt['law_p50_us']:.1f} us; compute / law {ratio:.2f} (target <= 1.2: {verdict(ratio <= 1.2)})")
-    print(f"  simulator per sample    command in -> state published p50 {rt['sim_compute_p50_us']:.1f} us")
+    ratio = rt["compute_p50_us"] / rt["law_p50_us"]
+    print(f"  controller per sample   compute (state in -> command ready to publish) p50 {rt['compute_p50_us']:.1f} us, "
+          f"p99 {rt['compute_p99_us']:.1f} us; law alone p50 {rt['law_p50_us']:.1f} us; compute / law {ratio:.2f} "
+          f"(target <= 1.2: {verdict(ratio <= 1.2)}); publish p50 {rt['publish_p50_us']:.1f} us; whole callback "
+          f"p50 {rt['callback_p50_us']:.1f} us")
+    print(f"  simulator per sample    command callback p50 {rt['sim_command_p50_us']:.1f} us (the plant in it, "
+          f"integrated on arrival: {rt['sim_plant_p50_us']:.1f} us); tick (publish) p50 {rt['sim_tick_p50_us']:.1f} us")
     for line in memory_lines(data):
         print(f"  memory                  {line}")
     return {"floor": floor, "realtime": rt, "data": data}
@@ -216,20 +221,26 @@ def main() -> int:
         ratio = walls["in-process"] / offline
         print(f"  in-process / offline wall {ratio:.2f} (target <= 2: {verdict(ratio <= 2.0)}); "
               f"multi-process / offline {walls['multi-process'] / offline:.2f}")
-        loops = [it["loop"] for it in single["iterations"]]
         ticks = cfg.shared.grid.n_samples
-        per_tick = walls["in-process"] * period / ticks * 1e6
         core = offline * period / ticks * 1e6
-        controller = median_of(loops, "callback_p50_s") * 1e6
-        sim = median_of(loops, "sim_compute_p50_s") * 1e6
-        print(f"  split, in-process, us per sample: total {per_tick:.1f} = controller callback {controller:.1f} "
-              f"+ simulator (command in -> state out) {sim:.1f} + the rest (transport, executor, /clock, "
-              f"resets) {per_tick - controller - sim:.1f}; offline core {core:.1f}")
+        floors = {where: run_lockstep_floor(10000, True, where == "in-process")["us_per_round_trip"]
+                  for where in ("in-process", "multi-process")}
+        split = {}
+        for where, data in (("in-process", single), ("multi-process", multi)):
+            loops = [it["loop"] for it in data["iterations"]]
+            total = walls[where] * period / ticks * 1e6
+            work = (median_of(loops, "compute_p50_s") + median_of(loops, "sim_plant_p50_s")) * 1e6
+            split[where] = {"total": total, "floor": floors[where], "controller_compute": median_of(loops, "compute_p50_s") * 1e6,
+                            "law": median_of(loops, "law_p50_s") * 1e6, "plant": median_of(loops, "sim_plant_p50_s") * 1e6}
+            print(f"  split, {where}, us per sample: total {total:.1f} = floor (bare lockstep round trip with /clock, "
+                  f"bench/pingpong.py --lockstep --clock) {floors[where]:.1f} + controller compute "
+                  f"{split[where]['controller_compute']:.1f} (law {split[where]['law']:.1f}) + plant "
+                  f"{split[where]['plant']:.1f} + the rest {total - floors[where] - work:.1f} (conversions, bookkeeping "
+                  f"after publish, resets); offline core {core:.1f}")
         lock_js = valid_j(single)
         exact = all(abs(lock_js[k] - offline_js[k]) <= 1e-9 for k in lock_js if k in offline_js)
         print(f"  lockstep J_k equal to offline to 1e-9: {exact}")
-        out["lockstep"] = {"walls": walls, "split_us": {"total": per_tick, "controller": controller, "sim": sim,
-                                                        "offline_core": core}}
+        out["lockstep"] = {"walls": walls, "split_us": split, "offline_core_us": core}
         for where, js in realtime_js.items():
             print(f"  realtime ({where}) J_k beside lockstep J_k, same seed:")
             worst = 0.0

@@ -149,6 +149,7 @@ class SerialChainArm:
         self._unit = self.payload.unit_parameters
         self.effort_limit_nm = frozen([lim.effort_nm for lim in chain.limits]) if limit_effort else None
         self._data = chain.create_data()
+        self._lower_limit_nm = None if self.effort_limit_nm is None else frozen(-self.effort_limit_nm)
         self._aba = PinocchioForwardDynamics(
             chain.kinematics, self._links, self._unit, self.gravity_vector_mps2, self.armature_kgm2,
             self.payload.profile.mass, self.payload.profile.rate_kgps) if backend == "pinocchio" else None
@@ -186,11 +187,11 @@ class SerialChainArm:
         return dyn.gravity_torques(self.chain.kinematics, self._data, q, self.parameters(t), self.gravity_vector_mps2)
 
     def applied_torque(self, tau: Vector) -> Vector:
-        """The command clipped to the effort limits (N m)."""
+        """The command clipped to the effort limits (N m): `np.clip`'s numbers, by its two ufuncs."""
         tau = np.asarray(tau, dtype=float)
         if self.effort_limit_nm is None:
             return tau
-        return np.clip(tau, -self.effort_limit_nm, self.effort_limit_nm)
+        return np.minimum(np.maximum(tau, self._lower_limit_nm), self.effort_limit_nm)
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
         """Forward dynamics of eq. (1) with the clipped torque: Pinocchio's ABA (backend

@@ -83,6 +83,7 @@ class SimNode(Node):
         self.published = PublishedStates(self.n_ticks + 1024, self.dt_ns)
         self.command_s: list[float] = []  # per command of a running trial: its callback's duration
         self.tick_s: list[float] = []  # realtime, per tick of a running trial: integrate and publish
+        self.plant_s: list[float] = []  # per step integrated on a command's arrival: the plant alone
         self.pending: tuple[int | None, np.ndarray] | None = None  # newest accepted command
         # realtime: (effort, state before, tick before) of the step integrated when its command came
         self.prepared: tuple[np.ndarray, np.ndarray, int] | None = None
@@ -144,6 +145,7 @@ class SimNode(Node):
         values = {"trial": self.trials, **self.stats.as_dict(),
                   "sim_command_p50_s": percentile_or_nan(self.command_s, 50),
                   "sim_tick_p50_s": percentile_or_nan(self.tick_s, 50),
+                  "sim_plant_p50_s": percentile_or_nan(self.plant_s, 50),
                   "sim_rss_kb": resident_memory_kb()}
         text = f"trial {self.trials}: {self.stats.ticks} ticks, {self.stats.late} late"
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
@@ -211,8 +213,10 @@ class SimNode(Node):
         if self.prepared is not None:
             self.unprepare()
         self.prepared = (effort, self.sim.x, self.sim.tick)
+        started = time.perf_counter()
         self.sim.tick = self.trial_tick()
         self.sim.step(effort)
+        self.plant_s.append(time.perf_counter() - started)
 
     def unprepare(self) -> None:
         assert self.prepared is not None
@@ -232,7 +236,7 @@ class SimNode(Node):
         self.origin_ns = self.release_origin_ns
         self.release_origin_ns = None
         self.stats.reset()
-        self.command_s, self.tick_s = [], []
+        self.command_s, self.tick_s, self.plant_s = [], [], []
         for _ in range(self.trial_tick()):  # samples the controller took while the arm was still held
             self.stats.step(on_time=False)
 
@@ -256,7 +260,9 @@ class SimNode(Node):
                 return  # finished, waiting for a reset
             self.release()
         self.stats.step(on_time=True)
+        started = time.perf_counter()
         self.integrate(effort)
+        self.plant_s.append(time.perf_counter() - started)
         self.publish_state()
         if self.trial_tick() >= self.n_ticks:
             self.finish_trial()

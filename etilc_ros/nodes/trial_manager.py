@@ -57,7 +57,7 @@ CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_ru
 REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
                *CONTROLLER_LOOP_KEYS)  # from the controller's result
 SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "answered", "unanswered", "latency_p50_s", "latency_p99_s",
-                 "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_rss_kb")
+                 "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
 
 
 @dataclass
