@@ -146,19 +146,22 @@ class PinocchioRegressor:
 
     def slotine_li(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`(n, 10 (n + 1))`: `Y pi = M ddb + C(q, dq) db + G`, the payload's block last (tip frame)."""
+        out = np.empty((self.n, N_PARAMETERS * (self.n + 1)))
+        self.slotine_li_into(out, q, dq, db, ddb)
+        return out
+
+    def slotine_li_into(self, out: Matrix, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> None:
+        """`slotine_li` written into the first `10 (n + 1)` columns of `out`."""
         n = self.n
         up = pin.computeJointTorqueRegressor(self._model_4g, self._data_4g, q, dq + db, 4.0 * ddb)
         down = pin.computeJointTorqueRegressor(self._model_0, self._data_0, q, dq - db, self._zero)
-        out = np.empty((n, N_PARAMETERS * (n + 1)))
         links = out[:, : N_PARAMETERS * n]
         np.subtract(up, down, out=links)
         links *= 0.25
-        out[:, N_PARAMETERS * n :] = links[:, N_PARAMETERS * (n - 1) :] @ self._to_body  # the payload rides the last body
-        return out
+        # the payload rides the last body: its columns are the last body's, through the tip placement
+        np.matmul(links[:, N_PARAMETERS * (n - 1) :], self._to_body, out=out[:, N_PARAMETERS * n : N_PARAMETERS * (n + 1)])
 
     def payload_rate(self, q: Vector, xi: Vector) -> Matrix:
-        """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body), after
-        `slotine_li` at the same q (its data holds the kinematics at q)."""
-        model, data = self._model_0, self._data_0
-        jacobian = pin.computeJointJacobian(model, data, q, self.n)  # (6, n), the last body's frame
-        return jacobian.T @ (inertia_regressor(jacobian @ np.asarray(xi, dtype=float)) @ self._to_body)
+        """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body)."""
+        jacobian = pin.computeJointJacobian(self._model_0, self._data_0, q, self.n)  # (6, n), the last body's frame
+        return jacobian.T @ (inertia_regressor(jacobian @ xi) @ self._to_body)

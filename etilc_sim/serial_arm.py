@@ -104,20 +104,26 @@ class ChainRegressorModel:
     def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`[Phi | W]`, `(n, 11 n + 20)`, in one array: the links' Slotine-Li columns, the
         armature's `diag(ddb)`, the payload's columns, then its rate's."""
-        q, dq, db, ddb = (np.asarray(v, dtype=float) for v in (q, dq, db, ddb))
-        n, links = self.n_joints, self.n_links
+        if not all(type(v) is np.ndarray for v in (q, dq, db, ddb)):
+            q, dq, db, ddb = (np.asarray(v, dtype=float) for v in (q, dq, db, ddb))
+        n, links, n_theta = self.n_joints, self.n_links, self.n_theta
         xi = 0.5 * (db + dq)
-        out = np.zeros((n, self.n_theta + self.n_eta))
         if self._pinocchio is not None:
-            y = self._pinocchio.slotine_li(q, dq, db, ddb)
-            rate = self._pinocchio.payload_rate(q, xi)
-        else:
-            y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
-            rate = payload_rate_regressor(self.kinematics, self._data, xi)
+            # [links | payload | armature | rate] in the scratch order, then the armature moved in place
+            out = np.empty((n, n_theta + self.n_eta))
+            self._pinocchio.slotine_li_into(out, q, dq, db, ddb)
+            payload = out[:, links : links + N_PARAMETERS].copy()
+            out[:, links:n_theta] = 0.0
+            out.flat[self._diagonal] = ddb  # armature: I_a,j ddb_j
+            out[:, n_theta : n_theta + N_PARAMETERS] = payload
+            out[:, n_theta + N_PARAMETERS :] = self._pinocchio.payload_rate(q, xi)
+            return out
+        y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
+        out = np.zeros((n, n_theta + self.n_eta))
         out[:, :links] = y[:, :links]
-        out.flat[self._diagonal] = ddb  # armature: I_a,j ddb_j
-        out[:, self.n_theta : self.n_theta + N_PARAMETERS] = y[:, links:]
-        out[:, self.n_theta + N_PARAMETERS :] = rate
+        out.flat[self._diagonal] = ddb
+        out[:, n_theta : n_theta + N_PARAMETERS] = y[:, links:]
+        out[:, n_theta + N_PARAMETERS :] = payload_rate_regressor(self.kinematics, self._data, xi)
         return out
 
 
