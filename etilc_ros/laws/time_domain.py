@@ -21,5 +21,8 @@ class TimeDomainLaw(EtilcLaw):
     name = "time_domain"
 
     def _advance_theta(self, j: int, phi: Matrix, s_bar: Vector, dt: float) -> None:
-        """(20) over one held sample."""
-        self._theta = self._theta - (dt * self.gains.gamma2) * (phi.T @ s_bar)
+        """(20) over one held sample (in place: theta is a view of the law's parameter vector)."""
+        self._theta -= (dt * self.gains.gamma2) * (phi.T @ s_bar)
+
+    def _advance_theta_toward(self, equilibrium: Vector, phi: Matrix, s_bar: Vector, dt: float) -> None:
+        self._advance_theta(0, phi, s_bar, dt)  # (20) has no equilibrium: mu -> 0

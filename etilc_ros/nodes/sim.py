@@ -6,7 +6,10 @@ Publishes `/joint_states` and takes effort commands, as a torque-controlled arm'
   accepted command held (zero-order hold) and publishes the new state. A command is on time
   when it answers the state published at the previous tick; otherwise the step is *late* and
   the previous command is held. So a realtime run without late steps integrates exactly what
-  lockstep does. No accepted command for `watchdog_timeout_s` -> zero effort, as a driver does.
+  lockstep does. An on-time command's step is integrated as soon as it arrives, so the tick
+  only publishes (the plant's time is not in the loop's latency); a newer command for the same
+  state integrates again. No accepted command for `watchdog_timeout_s` -> zero effort, as a
+  driver does.
 - `lockstep`: one step per command answering the current state; publishes `/clock`.
 
 After `/etilc_sim/reset` the arm is held at its new initial state (republished) until the
@@ -16,7 +19,6 @@ first command answering it releases the trial; after `T` it is held again.
 from __future__ import annotations
 
 import time
-from collections import deque
 from typing import Callable, Sequence
 
 import numpy as np
@@ -45,7 +47,7 @@ from etilc_msgs_py.convert import (
 )
 from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
-from etilc_ros.metrics import LoopStatistics
+from etilc_ros.metrics import LoopStatistics, PublishedStates, percentile_or_nan, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
 from etilc_sim.simulation import ArmSimulation
@@ -81,8 +83,14 @@ class SimNode(Node):
         self.release_origin_ns: int | None = None
         self.origin_ns = 0  # stamp of trial time 0
         self.stamp_ns = LOCKSTEP_START_NS  # stamp of the last published state
-        self.published_at: deque[tuple[int, float]] = deque(maxlen=256)  # (stamp, monotonic s)
+        # every state of a trial (and some before it): when it left, when its first answer came
+        self.published = PublishedStates(self.n_ticks + 1024, self.dt_ns)
+        self.command_s: list[float] = []  # per command of a running trial: its callback's duration
+        self.tick_s: list[float] = []  # realtime, per tick of a running trial: integrate and publish
+        self.plant_s: list[float] = []  # per step integrated on a command's arrival: the plant alone
         self.pending: tuple[int | None, np.ndarray] | None = None  # newest accepted command
+        # realtime: (effort, state before, tick before) of the step integrated when its command came
+        self.prepared: tuple[np.ndarray, np.ndarray, int] | None = None
         self.held_effort = np.zeros(len(self.joint_names))
         self.last_command_wall = 0.0
         self.applied = np.zeros(len(self.joint_names))
@@ -124,7 +132,7 @@ class SimNode(Node):
             set_stamp(self.clock_msg.clock, self.stamp_ns)
             self.clock_pub.publish(self.clock_msg)
         msg = joint_state(self.stamp_ns, self.joint_names, self.sim.q, self.sim.dq, self.applied, reuse=self.state_msg)
-        self.published_at.append((self.stamp_ns, time.monotonic()))
+        self.published.published(self.stamp_ns, time.monotonic())
         self.state_pub.publish(msg)
 
     def publish_diagnostics(self) -> None:
@@ -138,18 +146,26 @@ class SimNode(Node):
         self.can_start = False
         self.release_origin_ns = None
         self.trials += 1
-        values = {"trial": self.trials, **self.stats.as_dict()}
+        self.published.collect(self.stats, self.origin_ns, self.n_ticks)  # answered and unanswered states
+        values = {"trial": self.trials, **self.stats.as_dict(),
+                  "sim_command_p50_s": percentile_or_nan(self.command_s, 50),
+                  "sim_tick_p50_s": percentile_or_nan(self.tick_s, 50),
+                  "sim_plant_p50_s": percentile_or_nan(self.plant_s, 50),
+                  "sim_rss_kb": resident_memory_kb()}
         text = f"trial {self.trials}: {self.stats.ticks} ticks, {self.stats.late} late"
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
 
     # -- commands --------------------------------------------------------------------------
     def on_command(self, msg: JointState) -> None:
+        started = time.perf_counter()
         try:
             command = command_from_joint_state(msg, self.joint_names)
         except RejectedMessage as err:
             self.rejections.reject("command", err)
             return
         self.accept(command.stamp_ns, command.effort)
+        if self.phase == RUNNING:
+            self.command_s.append(time.perf_counter() - started)
 
     def on_forward_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -177,22 +193,40 @@ class SimNode(Node):
             if stamp_ns > self.stamp_ns:
                 self.rejections.reject("command", RejectedMessage(UNEXPECTED, f"stamp {stamp_ns} is in the future"))
                 return
+            self.published.answered(stamp_ns, now)  # its latency, whether it is late or not
             if stamp_ns < oldest:
                 self.stats.stale += 1
                 self.rejections.reject(
                     "command", RejectedMessage(STALE, f"stamp {stamp_ns} answers an old state ({self.stamp_ns})")
                 )
                 return
-            for stamp, published in reversed(self.published_at):
-                if stamp == stamp_ns:
-                    self.stats.latencies_s.append(now - published)
-                    break
         if self.phase == HELD and self.release_origin_ns is None and self.can_start:
             self.release_origin_ns = self.stamp_ns if stamp_ns is None else stamp_ns
         self.last_command_wall = now
         self.pending = (stamp_ns, effort)
         if self.lockstep:
             self.lockstep_step()
+        elif self.phase == RUNNING and stamp_ns in (None, self.stamp_ns):
+            self.prepare(effort)
+
+    def prepare(self, effort: np.ndarray) -> None:
+        """Realtime: the command answering the last state is in, so the next state is known now.
+        Integrate it at once (the tick then only publishes it, at its deadline, instead of
+        integrating first): the plant's time leaves the loop's latency. A newer command for the
+        same state undoes it and integrates again; the tick integrates anew whenever the
+        prepared step is not the one it takes (a stall's later steps, the watchdog's zero)."""
+        if self.prepared is not None:
+            self.unprepare()
+        self.prepared = (effort, self.sim.x, self.sim.tick)
+        started = time.perf_counter()
+        self.sim.tick = self.trial_tick()
+        self.sim.step(effort)
+        self.plant_s.append(time.perf_counter() - started)
+
+    def unprepare(self) -> None:
+        assert self.prepared is not None
+        _, self.sim.x, self.sim.tick = self.prepared
+        self.prepared = None
 
     # -- the two loops ---------------------------------------------------------------------
     def trial_tick(self) -> int:
@@ -207,13 +241,19 @@ class SimNode(Node):
         self.origin_ns = self.release_origin_ns
         self.release_origin_ns = None
         self.stats.reset()
-        self.stats.late += self.trial_tick()  # held samples the controller already counted
+        self.command_s, self.tick_s, self.plant_s = [], [], []
+        for _ in range(self.trial_tick()):  # samples the controller took while the arm was still held
+            self.stats.step(on_time=False)
 
     def integrate(self, effort: np.ndarray) -> None:
         self.applied = effort
-        self.sim.tick = self.trial_tick()
-        self.sim.step(effort)
-        self.stats.ticks += 1
+        if self.prepared is not None and self.prepared[0] is effort:
+            self.prepared = None  # integrated when the command came
+        else:
+            if self.prepared is not None:
+                self.unprepare()
+            self.sim.tick = self.trial_tick()
+            self.sim.step(effort)
         self.stamp_ns += self.dt_ns
 
     def lockstep_step(self) -> None:
@@ -224,7 +264,10 @@ class SimNode(Node):
             if self.release_origin_ns is None:
                 return  # finished, waiting for a reset
             self.release()
+        self.stats.step(on_time=True)
+        started = time.perf_counter()
         self.integrate(effort)
+        self.plant_s.append(time.perf_counter() - started)
         self.publish_state()
         if self.trial_tick() >= self.n_ticks:
             self.finish_trial()
@@ -232,7 +275,7 @@ class SimNode(Node):
     def on_republish_timer(self) -> None:
         """Lockstep over a best-effort loop: a held state, or one whose command was lost, is
         published again (same stamp); the controller answers a repeated state again."""
-        waited = time.monotonic() - self.published_at[-1][1]
+        waited = time.monotonic() - self.published.last_sent_s
         if waited > self.republish_after_s or (self.phase == HELD and waited > REPUBLISH_MAX_S):
             self.publish_state()
             recent = self.stats.latencies_s[-200:]
@@ -254,17 +297,7 @@ class SimNode(Node):
                 executor.spin_once(timeout_sec=0.05)
             return
         self.tick_timer.cancel()
-        period = self.shared.grid.dt_s
-        next_tick = time.monotonic()
-        while rclpy.ok() and not done():
-            remaining = next_tick - time.monotonic()
-            if remaining > 0.0:
-                executor.spin_once(timeout_sec=remaining)
-                continue
-            self.on_tick()
-            next_tick += period
-            if time.monotonic() - next_tick > period:  # a stall: resynchronise, tick() counts the steps
-                next_tick = time.monotonic() + period
+        pace(executor, self.shared.grid.dt_s, self.on_tick, done)
 
     def tick(self, now_ns: int) -> None:
         """One period of the wall-clock loop at ROS time `now_ns`. A callback that runs late but
@@ -282,19 +315,20 @@ class SimNode(Node):
         if self.phase == HELD and self.release_origin_ns is not None:
             self.release()
         if self.phase == RUNNING:
+            started = time.perf_counter()
             on_time = pending is not None and pending[0] in (None, self.stamp_ns)
             if pending is not None:
                 self.held_effort = pending[1]
-            if time.monotonic() - self.last_command_wall > self.config.watchdog_timeout_s:
+            zeroed = time.monotonic() - self.last_command_wall > self.config.watchdog_timeout_s
+            if zeroed:
                 self.held_effort = np.zeros(len(self.joint_names))
-                self.stats.watchdog += steps
-            for step in range(steps):
-                if step > 0 or not on_time:
-                    self.stats.late += 1
+            for step in range(steps):  # each step one sample of the trial: late <= ticks
+                self.stats.step(on_time and step == 0, zeroed)
                 self.integrate(self.held_effort)
                 if self.trial_tick() >= self.n_ticks:
                     break
             self.publish_state()
+            self.tick_s.append(time.perf_counter() - started)
             if self.trial_tick() >= self.n_ticks:
                 self.finish_trial()
                 self.stamp_ns = self.base_ns + index * self.dt_ns
@@ -329,6 +363,7 @@ class SimNode(Node):
         self.applied = np.zeros(len(self.joint_names))
         self.held_effort = np.zeros(len(self.joint_names))
         self.pending = None
+        self.prepared = None
         self.phase = HELD
         self.can_start = True
         self.release_origin_ns = None
@@ -342,6 +377,25 @@ class SimNode(Node):
         response.success = True
         response.message = f"{what}: q0={[float(v) for v in q0]} dq0={[float(v) for v in dq0]}"
         return response
+
+
+def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[[], None],
+         done: Callable[[], bool]) -> None:
+    """Serve messages until each tick is due, then `on_tick()`, every `period_s`, until `done()`.
+
+    A stall past a whole period resynchronises the schedule (the tick counts the steps it
+    missed). `bench/pingpong.py` paces its bare round trip with this same loop.
+    """
+    next_tick = time.monotonic()
+    while rclpy.ok() and not done():
+        remaining = next_tick - time.monotonic()
+        if remaining > 0.0:
+            executor.spin_once(timeout_sec=remaining)
+            continue
+        on_tick()
+        next_tick += period_s
+        if time.monotonic() - next_tick > period_s:
+            next_tick = time.monotonic() + period_s
 
 
 def main(args: Sequence[str] | None = None) -> int:

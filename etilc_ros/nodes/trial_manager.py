@@ -52,11 +52,13 @@ from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 OK, WARN, ERROR = 0, 1, 2
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
 CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "gap_max_s",
-                        "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s")
+                        "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
+                        "publish_p50_s", "callback_p50_s", "callback_p99_s", "controller_rss_kb")
 PROOF_KEYS = ("s_sq_integral", "theta_norm", "eta_norm")  # etilc_ros.metrics.ProofFigures
 REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
                *PROOF_KEYS, *CONTROLLER_LOOP_KEYS)  # from the controller's result
-SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "latency_p50_s", "latency_p99_s", "latency_max_s")
+SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "answered", "unanswered", "latency_p50_s", "latency_p99_s",
+                 "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
 
 
 @dataclass
@@ -109,8 +111,9 @@ class TrialManagerNode(Node):
         self.state_deadline = 0.0
         self.names_seen: list[str] | None = None  # of the last state that lacked our joints
         self.retries = 0  # invalid runs of the current iteration
-        # An iteration takes T of wall time only when the arm runs on the wall clock (not in lockstep)
-        self.wall_clock = not bool(self.get_parameter("use_sim_time").value)
+        # An iteration takes T of wall time when a driver runs the arm on its own clock (the simulator
+        # may run in lockstep, as slow as the machine or the link makes it)
+        self.wall_clock = self.arm.driver == "external"
         self.last_iteration = self.config.first_iteration + self.config.iterations  # runs k = first .. last - 1
 
         self.start_client = self.create_client(Trigger, names.CONTROLLER_START)
