@@ -335,18 +335,21 @@ def busy_processes(n: int) -> Iterator[list[int]]:
             _end(p, grace_s=1.0)
 
 
-def run_floor(ticks: int, rt_priority: int = 40, domain: int | None = None) -> dict[str, object]:
-    """One bare round trip of `ticks` counted samples; its `LoopStatistics` as a dict."""
+def run_floor(ticks: int, rt_priority: int = 40, domain: int | None = None, *,
+              hosts: tuple[list[str], list[str]] = ([], []), env_extra: dict[str, str] | None = None
+              ) -> dict[str, object]:
+    """One bare round trip of `ticks` counted samples; its `LoopStatistics` as a dict. `hosts`
+    prefixes the arm's and the echo's command lines (e.g. `ip netns exec NS`: two hosts)."""
     domain = pick_domain() if domain is None else domain
-    env = ros_env(domain)
+    env = {**ros_env(domain), **(env_extra or {})}
     me = [sys.executable, str(Path(__file__).resolve())]
     with contextlib.ExitStack() as stack:
         out = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="etilc-pingpong-"))) / "arm.json"
-        echo = subprocess.Popen([*me, "--role", "echo", "--rt-priority", str(rt_priority)], env=env,
+        echo = subprocess.Popen([*hosts[1], *me, "--role", "echo", "--rt-priority", str(rt_priority)], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         stack.callback(_end, echo)
-        arm = subprocess.Popen([*me, "--role", "arm", "--rt-priority", str(rt_priority), "--ticks", str(ticks),
-                                "--out", str(out)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        arm = subprocess.Popen([*hosts[0], *me, "--role", "arm", "--rt-priority", str(rt_priority), "--ticks",
+                                str(ticks), "--out", str(out)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         stack.callback(_end, arm)
         try:
             _, err = arm.communicate(timeout=60.0 + 2.0 * ticks * PERIOD_NS * 1e-9)
