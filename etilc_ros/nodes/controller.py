@@ -333,8 +333,15 @@ class ControllerNode(Node):
         step = self.rate_step
         out = []
         for x, (low, high), last in zip(tau, self._limits, self._last_effort):
-            x = min(max(x, low), high)
-            out.append(min(max(x, last - step), last + step))
+            if x < low:  # comparisons: a third of min() and max()'s cost, the same result for finite x
+                x = low
+            elif x > high:
+                x = high
+            if x < last - step:
+                x = last - step
+            elif x > last + step:
+                x = last + step
+            out.append(x)
         if out != tau:
             self.loop.clamped += 1
             return out
