@@ -11,9 +11,9 @@ other load on the machine), split three ways:
 
 Then the same etilc figures for the paper's 2-joint arm (config/paper.yaml) beside the 7-joint
 Panda (config/panda.yaml), with their ratio (issue 10's target: the 7-joint law within 5x the
-2-joint one), and, when Pinocchio (`pin`, a test dependency) is installed, what its C++ takes
-for the same work on the Panda: ABA four times (one RK4 tick) and the Slotine-Li regressor by
-polarization, five `computeJointTorqueRegressor` calls (see docs/n_joint_dynamics.md).
+2-joint one), and what Pinocchio's C++ alone takes for the run-time path on the Panda: ABA four
+times (one RK4 tick) and the Slotine-Li regressor by polarization, two
+`computeJointTorqueRegressor` calls and a Jacobian (see docs/n_joint_dynamics.md).
 
 `--baseline REV` measures the same figures for the code of git revision REV (checked out into a
 temporary directory, timed by this same script in a subprocess, interleaved with this tree's
@@ -107,7 +107,8 @@ def bench_law(config_paths: list[str], law: str, repeat: int) -> dict[str, float
 
 
 def bench_pinocchio(repeat: int) -> dict[str, float] | None:
-    """Pinocchio's per-tick cost for the Panda's plant (4 ABA) and regressor (5 joint torque regressors)."""
+    """Pinocchio's C++ alone per tick for the Panda: the plant (4 ABA) and the regressor (2 joint torque
+    regressors and a Jacobian), the floor of the run-time path."""
     try:
         import numpy as np
         import pinocchio as pin
@@ -124,12 +125,10 @@ def bench_pinocchio(repeat: int) -> dict[str, float] | None:
         for _ in range(4):
             pin.aba(model, data, q, dq, tau)
 
-    def regressor() -> None:
-        pin.computeJointTorqueRegressor(model, data, q, zero, ddb)
-        pin.computeJointTorqueRegressor(model, data, q, dq + db, zero)
-        pin.computeJointTorqueRegressor(model, data, q, dq, zero)
-        pin.computeJointTorqueRegressor(model, data, q, db, zero)
-        pin.computeJointTorqueRegressor(model, data, q, zero, zero)
+    def regressor() -> None:  # as etilc_sim/pinocchio_backend.py: two regressors and a Jacobian
+        pin.computeJointTorqueRegressor(model, data, q, dq + db, 4.0 * ddb)
+        pin.computeJointTorqueRegressor(model, data, q, dq - db, zero)
+        pin.computeJointJacobian(model, data, q, 7)
 
     figures = {}
     for name, f in (("plant_us", plant), ("regressor_us", regressor)):
@@ -158,7 +157,7 @@ def bench_joints(repeat: int) -> dict[str, object]:
     pin_figures = bench_pinocchio(repeat)
     if pin_figures is not None:
         print(f"Pinocchio, 7 joints: plant (4 ABA) {pin_figures['plant_us']:.1f} us/tick, "
-              f"Slotine-Li regressor (5 joint torque regressors) {pin_figures['regressor_us']:.1f} us/tick")
+              f"Slotine-Li regressor (2 joint torque regressors, a Jacobian) {pin_figures['regressor_us']:.1f} us/tick")
     return {"arms": rows, "pinocchio": pin_figures}
 
 
