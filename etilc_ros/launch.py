@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 
+from etilc_ros import stack_lock
 from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config, write_node_parameter_file
 from etilc_ros.summary import SummaryError, check_writable
 from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
@@ -262,9 +263,18 @@ def run(options: LaunchOptions) -> int:
     selected = select_nodes(options, with_sim)
     watching = options.nodes is None or "trial_manager" in selected or not selected  # this side starts the trial
     mine = {f"etilc_{n}" for n in selected} | ({"etilc_launcher"} if watching else set())
+    domain = env_extra["ROS_DOMAIN_ID"]
+    # On this host a lock decides at once (discovery can be slow on a loaded machine); the DDS
+    # probe then looks for a stack on other hosts of the domain.
+    locks, held = stack_lock.claim(domain, mine, exclusive_domain=options.nodes is None)
+    if held:
+        pids = ", ".join(sorted({str(pid) for pid in held.values()}))
+        raise LaunchError(f"ROS_DOMAIN_ID={domain} already has an etilc stack ({', '.join(sorted(held))}; etilc launch "
+                          f"PID {pids} on this host): stop it, or start this one on another domain with --domain-id")
     others = [n for n in etilc_nodes_on_domain() if n in mine or options.nodes is None]
     if others:
-        raise LaunchError(f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']} already has an etilc stack ({', '.join(others)}): "
+        locks.release()
+        raise LaunchError(f"ROS_DOMAIN_ID={domain} already has an etilc stack ({', '.join(others)}): "
                           f"stop it, or start this one on another domain with --domain-id")
 
     from etilc_ros.nodes.monitor import MonitorNode, spin_monitor
@@ -380,6 +390,7 @@ def run(options: LaunchOptions) -> int:
                 tail = log.read_text(errors="replace").splitlines()[-5:]
                 if tail:
                     print(f"--- last lines of {log}:", *tail, sep="\n", file=sys.stderr)
+    locks.release()  # every child has ended: the domain is free for another stack
     return status
 
 

@@ -23,6 +23,10 @@ pytestmark = pytest.mark.skipif(bool(missing_tools()), reason=missing_tools() or
 
 SUBNET = "etilc_launcher:\n  ros__parameters:\n    discovery: subnet\n"
 PATIENT = "/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n"
+# Realtime with loss shows lost states counted and learning going on; on a saturated machine the
+# scheduler's own stalls (runs of hundreds of late samples) would make every iteration invalid, and
+# that rule has its own tests (test_safety.py): here a stall is counted, not re-run.
+LOSSY_REALTIME = "/**:\n  ros__parameters:\n    trial: {max_retries: 10, max_bad_samples: 100000}\n"
 
 
 @pytest.fixture
@@ -88,7 +92,7 @@ def test_realtime_across_two_hosts_with_loss_completes(
 ) -> None:
     if subprocess.run(["which", "nft"], capture_output=True).returncode != 0:
         pytest.skip("nft (nftables) is not installed")
-    cfg = configs(tmp_path, PATIENT)
+    cfg = configs(tmp_path, LOSSY_REALTIME)
     hosts.drop(1)
     start_arm_side(procs, hosts, cfg, domain_id, "realtime")
     summary = tmp_path / "summary.json"
