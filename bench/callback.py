@@ -1,10 +1,11 @@
-"""The controller's per-sample path without the transport: `ControllerNode.on_joint_state` driven by hand.
+"""The controller's per-sample path without the transport: its state callback driven by hand.
 
     .venv/bin/python bench/callback.py [--baseline 25d9b61] [--rounds 3] [--config config/paper.yaml ...]
 
 One process, one `ControllerNode` (its own ROS domain in 200..232, nothing else on it), fed the
 states of a recorded offline trial as `sensor_msgs/JointState` messages stamped now, one
-iteration after another. Timed from outside, so that any revision can be timed the same way:
+iteration after another (a tree whose subscription is raw, `on_state_bytes`, gets each state
+as its CDR bytes, packed before the clock starts). Timed from outside, so that any revision can be timed the same way:
 the whole callback, the law's `update` inside it, and the `publish` call inside it (no subscriber:
 the transport's share is the floor's, `bench/pingpong.py`); "outside the law" is the callback
 minus those two: conversion, checks, clip, the command's fields, the bookkeeping after publish.
@@ -76,6 +77,11 @@ def measure(config_path: str, iterations: int) -> dict[str, float]:
         publish(msg)
         publish_s.append(clock() - start)
 
+    raw_writer = None
+    if hasattr(node, "on_state_bytes"):
+        from etilc_msgs_py.wire import JointStateWriter
+
+        raw_writer = JointStateWriter(names, (len(names),) * 3)
     node.law.update = timed_update  # type: ignore[method-assign]
     node.command_pub.publish = timed_publish  # type: ignore[method-assign]
     callback_s: list[float] = []
@@ -89,9 +95,14 @@ def measure(config_path: str, iterations: int) -> dict[str, float]:
         publish_s.clear()
         whole = []
         for msg in messages:
-            set_stamp(msg.header.stamp, time.time_ns())
-            start = clock()
-            node.on_joint_state(msg)
+            if raw_writer is not None:  # this tree takes the state's CDR bytes, as its subscription gives them
+                raw = raw_writer.pack(time.time_ns(), msg.position, msg.velocity, msg.effort)
+                start = clock()
+                node.on_state_bytes(raw)
+            else:
+                set_stamp(msg.header.stamp, time.time_ns())
+                start = clock()
+                node.on_joint_state(msg)
             whole.append(clock() - start)
         # the first sample starts the iteration, the last ends it: not per-sample work
         callback_s += whole[1:-1]

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 import time
-from array import array
 from pathlib import Path
 from typing import Sequence
 
@@ -23,7 +22,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
-from builtin_interfaces.msg import Time
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -36,11 +35,11 @@ from etilc_msgs_py.convert import (
     JointSelector,
     RejectedMessage,
     RejectionCounter,
-    effort_command,
-    forward_command,
+    StateSample,
     node_diagnostics,
     status,
 )
+from etilc_msgs_py.wire import Float64ArrayWriter, JointStateReader, JointStateWriter
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
@@ -90,15 +89,20 @@ class ControllerNode(Node):
         if self.checkpoint_dir is not None:
             self.resume_from_checkpoint()
 
-        self.command_msg = JointState(name=self.joint_names)  # reused every sample
-        self.forward_msg = forward_command(self.zero)  # the same, for an unstamped command
-        self.last_command: JointState | Float64MultiArray | None = None  # answers a repeated state
+        # The loop's messages as CDR bytes (etilc_msgs_py/wire.py): rclpy's own conversion of a
+        # JointState costs several times what the loop reads and writes of it.
+        n = len(self.joint_names)
+        self.state_reader = JointStateReader(self.joint_names)
+        self.command_writer = JointStateWriter(self.joint_names, (0, 0, n)) if self.arm.command_stamped \
+            else Float64ArrayWriter(n)
+        self.last_command: bytes | None = None  # answers a repeated state
         qos = command_qos(self.arm.command_reliable)
         command_type = JointState if self.arm.command_stamped else Float64MultiArray
         self.command_pub = self.create_publisher(command_type, self.arm.command_topic, qos)
         self.result_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_RESULT, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
-        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
+        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_state_bytes, LOOP_QOS,
+                                                  raw=True)
         self.graph_countdown = 0  # samples to the next graph check (more_than_one_publisher)
         # the loop's two topics, fully qualified once (count_publishers expands and validates per call)
         self.loop_topics = tuple(expand_topic_name(topic, self.get_name(), self.get_namespace())
@@ -177,43 +181,56 @@ class ControllerNode(Node):
         time.sleep(0.05)  # let a reliable writer hand the sample over before the node goes
 
     # -- the loop --------------------------------------------------------------------------
-    def publish_command(self, stamp_ns: int, tau: np.ndarray | list[float], stamp: Time | None = None) -> None:
-        """Command `tau` answering the state stamped `stamp_ns` (`stamp`: that state's own Time
-        message, copied as it is on the 1 kHz path)."""
-        self.command_pub.publish(self.command(stamp_ns, tau, stamp))
+    def publish_command(self, stamp_ns: int, tau: np.ndarray | list[float]) -> None:
+        """Command `tau` answering the state stamped `stamp_ns`."""
+        self.command_pub.publish(self.command(stamp_ns, tau))
 
-    def command(self, stamp_ns: int, tau: np.ndarray | list[float], stamp: Time | None = None) -> JointState | Float64MultiArray:
-        """The command message (reused) for `tau`, ready to publish; it becomes `last_command`."""
+    def command(self, stamp_ns: int, tau: np.ndarray | list[float]) -> bytes:
+        """The serialized command for `tau` (a JointState stamped `stamp_ns` with efforts only, or
+        a Float64MultiArray), ready to publish; it becomes `last_command`."""
         values = tau.tolist() if isinstance(tau, np.ndarray) else tau
         self._last_effort = values
         if self.arm.command_stamped:
-            msg = self.command_msg
-            if stamp is not None:
-                msg.header.stamp = stamp
-                msg.effort = array("d", values)
-            else:
-                effort_command(stamp_ns, self.joint_names, values, reuse=msg)
-            self.last_command = msg
+            self.last_command = self.command_writer.pack(stamp_ns, (), (), values)  # type: ignore[call-arg]
         else:
-            self.forward_msg.data = array("d", values)
-            self.last_command = self.forward_msg
+            self.last_command = self.command_writer.pack(values)  # type: ignore[call-arg]
         return self.last_command
 
     def on_joint_state(self, msg: JointState) -> None:
+        """`on_state_bytes` for a message object (tests drive the callback by hand with these)."""
+        self.on_state_bytes(bytes(serialize_message(msg)))
+
+    def checked_sample(self, raw: bytes) -> StateSample:
+        """A state outside the reader's fast path: deserialized and checked the slow way, which
+        names what is wrong (`RejectedMessage`); a state that passes teaches the reader its layout."""
+        try:
+            msg = deserialize_message(raw, JointState)
+        except Exception as err:  # noqa: BLE001 - whatever rclpy raises for bytes that are not a JointState
+            raise RejectedMessage(UNEXPECTED, f"not a sensor_msgs/JointState ({len(raw)} bytes): {err}") from err
+        sample = self.selector.sample(msg)
+        self.state_reader.learn(raw)
+        return sample
+
+    def on_state_bytes(self, raw: bytes) -> None:
         """A state in, a command out. Per sample, in this order: the message's checks (names,
         lengths, finite values, stamp skew, one publisher per loop topic), the sample index, the
         law, the torque's checks (finite, abort bound, effort and rate limits), the command's
-        fields, `publish`; after it, the bookkeeping (metrics, loop statistics). docs/per_sample.md
+        bytes, `publish`; after it, the bookkeeping (metrics, loop statistics). docs/per_sample.md
         lists what each costs."""
         if self.phase == IDLE:
             self.states_total += 1
             return
         started = time.perf_counter()
-        try:
-            sample = self.selector.sample(msg)
-        except RejectedMessage as err:
-            self.rejections.reject("joint state", err)
-            return
+        read = self.state_reader.read(raw)
+        if read is not None:
+            stamp_ns, q, dq = read
+            sample = StateSample(stamp_ns, np.array(q), np.array(dq))
+        else:
+            try:
+                sample = self.checked_sample(raw)
+            except RejectedMessage as err:
+                self.rejections.reject("joint state", err)
+                return
         self.states_total += 1
         now_ns = time.time_ns() if self.wall_stamps else self.get_clock().now().nanoseconds
         if abs(sample.stamp_ns - now_ns) > self.max_skew_ns:
@@ -273,8 +290,8 @@ class ControllerNode(Node):
         self.last_j = j
         self.last_stamp_ns = sample.stamp_ns
         end = j == self.n_ticks
-        command = self.command(sample.stamp_ns, self.zero.tolist() if end else self.limited_values(values),
-                               msg.header.stamp)  # zero effort once the iteration is over
+        command = self.command(sample.stamp_ns, self.zero.tolist() if end else self.limited_values(values))
+        # (zero effort once the iteration is over)
         computed = time.perf_counter()
         self.command_pub.publish(command)
         published = time.perf_counter()

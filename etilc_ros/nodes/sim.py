@@ -26,6 +26,7 @@ import rclpy
 import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -40,11 +41,10 @@ from etilc_msgs_py.convert import (
     RejectionCounter,
     command_from_forward,
     command_from_joint_state,
-    joint_state,
     node_diagnostics,
-    set_stamp,
     status,
 )
+from etilc_msgs_py.wire import Float64ArrayReader, JointStateReader, JointStateWriter, clock_bytes
 from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
 from etilc_ros.metrics import LoopStatistics, PublishedStates, percentile_or_nan, resident_memory_kb
@@ -97,17 +97,20 @@ class SimNode(Node):
         q0, dq0 = self.config.initial_state.draw(0, 0)
         self.sim.reset(q0, dq0, self.config.disturbance.phases(0, 0))
 
-        self.state_msg = JointState(name=self.joint_names)  # reused: one message object per topic
-        self.clock_msg = Clock()
+        # The loop's messages as CDR bytes (etilc_msgs_py/wire.py), as the controller sends them.
+        n = len(self.joint_names)
+        self.state_writer = JointStateWriter(self.joint_names, (n, n, n))
+        self.command_reader = JointStateReader(self.joint_names, ("effort",))
+        self.forward_reader = Float64ArrayReader(n)
         arm = self.shared.arm
         self.state_pub = self.create_publisher(JointState, arm.state_topic, LOOP_QOS)
         self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS) if self.lockstep else None
         if arm.command_stamped:
-            self.create_subscription(JointState, arm.command_topic, self.on_command, LOOP_QOS)
+            self.create_subscription(JointState, arm.command_topic, self.on_command_bytes, LOOP_QOS, raw=True)
         else:
-            self.create_subscription(Float64MultiArray, arm.command_topic, self.on_forward_command, LOOP_QOS)
+            self.create_subscription(Float64MultiArray, arm.command_topic, self.on_forward_bytes, LOOP_QOS, raw=True)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
             self.republish_after_s = REPUBLISH_MAX_S  # until round trips are measured
@@ -129,11 +132,10 @@ class SimNode(Node):
     # -- publishing ------------------------------------------------------------------------
     def publish_state(self) -> None:
         if self.clock_pub is not None:
-            set_stamp(self.clock_msg.clock, self.stamp_ns)
-            self.clock_pub.publish(self.clock_msg)
-        msg = joint_state(self.stamp_ns, self.joint_names, self.sim.q, self.sim.dq, self.applied, reuse=self.state_msg)
+            self.clock_pub.publish(clock_bytes(self.stamp_ns))
+        raw = self.state_writer.pack(self.stamp_ns, self.sim.q.tolist(), self.sim.dq.tolist(), self.applied.tolist())
         self.published.published(self.stamp_ns, time.monotonic())
-        self.state_pub.publish(msg)
+        self.state_pub.publish(raw)
 
     def publish_diagnostics(self) -> None:
         values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "trials": self.trials}
@@ -156,23 +158,37 @@ class SimNode(Node):
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
 
     # -- commands --------------------------------------------------------------------------
-    def on_command(self, msg: JointState) -> None:
+    def on_command_bytes(self, raw: bytes) -> None:
+        """A stamped command (a JointState with names and efforts): read from its bytes in the
+        layout seen last, else deserialized and checked the slow way (which names what is wrong)."""
         started = time.perf_counter()
-        try:
-            command = command_from_joint_state(msg, self.joint_names)
-        except RejectedMessage as err:
-            self.rejections.reject("command", err)
-            return
-        self.accept(command.stamp_ns, command.effort)
+        read = self.command_reader.read(raw)
+        if read is not None:
+            stamp_ns, effort = read
+            self.accept(stamp_ns, np.array(effort))
+        else:
+            try:
+                command = command_from_joint_state(_deserialized(raw, JointState), self.joint_names)
+            except RejectedMessage as err:
+                self.rejections.reject("command", err)
+                return
+            self.command_reader.learn(raw)
+            self.accept(command.stamp_ns, command.effort)
         if self.phase == RUNNING:
             self.command_s.append(time.perf_counter() - started)
 
-    def on_forward_command(self, msg: Float64MultiArray) -> None:
+    def on_forward_bytes(self, raw: bytes) -> None:
+        """An unstamped command (ros2_control's Float64MultiArray), as `on_command_bytes`."""
+        values = self.forward_reader.read(raw)
+        if values is not None:
+            self.accept(None, np.array(values))
+            return
         try:
-            command = command_from_forward(msg, len(self.joint_names))
+            command = command_from_forward(_deserialized(raw, Float64MultiArray), len(self.joint_names))
         except RejectedMessage as err:
             self.rejections.reject("command", err)
             return
+        self.forward_reader.learn(raw)
         self.accept(None, command.effort)
 
     def accept(self, stamp_ns: int | None, effort: np.ndarray) -> None:
@@ -377,6 +393,13 @@ class SimNode(Node):
         response.success = True
         response.message = f"{what}: q0={[float(v) for v in q0]} dq0={[float(v) for v in dq0]}"
         return response
+
+
+def _deserialized(raw: bytes, kind: type) -> object:
+    try:
+        return deserialize_message(raw, kind)
+    except Exception as err:  # noqa: BLE001 - whatever rclpy raises for bytes that are not a `kind`
+        raise RejectedMessage(UNEXPECTED, f"not a {kind.__name__} ({len(raw)} bytes): {err}") from err
 
 
 def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[[], None],

@@ -10,6 +10,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import rclpy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from etilc_msgs_py.convert import NON_FINITE, set_stamp
@@ -45,7 +46,7 @@ def test_a_non_finite_torque_in_any_joint_ends_the_iteration(controller: Control
     controller.law.update = lambda *args: np.array(bad)  # type: ignore[method-assign]
     controller.on_joint_state(state(t0 + 1_000_000, [1.0, 0.8]))
     assert controller.phase == IDLE and controller.rejections.counts[NON_FINITE] == 1
-    assert list(controller.last_command.effort) == [0.0, 0.0]  # zero effort commanded
+    assert list(deserialize_message(controller.last_command, JointState).effort) == [0.0, 0.0]  # zero effort commanded
 
 
 def test_the_float_clip_is_numpy_clip_twice(controller: ControllerNode) -> None:
