@@ -84,6 +84,8 @@ def measure(config_path: str, iterations: int) -> dict[str, float]:
         raw_writer = JointStateWriter(names, (len(names),) * 3)
     node.law.update = timed_update  # type: ignore[method-assign]
     node.command_pub.publish = timed_publish  # type: ignore[method-assign]
+    if hasattr(node, "publish_loop"):  # this tree publishes the command through this
+        node.publish_loop = timed_publish
     callback_s: list[float] = []
     compute_s: list[float] = []
     outside: list[float] = []

@@ -273,3 +273,9 @@ def clock_bytes(stamp_ns: int) -> bytes:
     """A serialized `rosgraph_msgs/Clock` at `stamp_ns`."""
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
     return _CLOCK.pack(ENCAPSULATION, sec, nanosec)
+
+
+def clock_ns(raw: bytes) -> int:
+    """The time of a serialized `rosgraph_msgs/Clock` (as `clock_bytes` packs it), in ns."""
+    _, sec, nanosec = _CLOCK.unpack_from(raw)
+    return sec * 1_000_000_000 + nanosec

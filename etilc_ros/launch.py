@@ -332,7 +332,10 @@ def run(options: LaunchOptions) -> int:
             scheduling = prepare_realtime(rt_priority)  # the whole process holds the loop
             rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
             try:
-                nodes = ([SimNode()] if with_sim else []) + [ControllerNode(), TrialManagerNode()]
+                from etilc_ros.nodes.intra import IntraProcessLink
+
+                link = IntraProcessLink() if with_sim else None  # state and command handed over in-process
+                nodes = ([SimNode(intra=link)] if with_sim else []) + [ControllerNode(intra=link), TrialManagerNode()]
                 nodes[0].get_logger().info(scheduling)
                 quiet_garbage_collector()
                 monitor = MonitorNode(config, say=say, processes=processes, wait_for_recorder=record_argv is not None)

@@ -136,6 +136,7 @@ def test_clock_bytes() -> None:
     msg = Clock()
     set_stamp(msg.clock, 1_734_000_000_123_456_789)
     same_as_rclpy(wire.clock_bytes(1_734_000_000_123_456_789), msg)
+    assert wire.clock_ns(bytes(serialize_message(msg))) == 1_734_000_000_123_456_789
 
 
 def test_the_states_the_simulator_built_before_equal_the_writers() -> None:

@@ -20,9 +20,11 @@ from typing import Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import ClockType
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.time import Time as RosTime
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -39,12 +41,13 @@ from etilc_msgs_py.convert import (
     node_diagnostics,
     status,
 )
-from etilc_msgs_py.wire import Float64ArrayWriter, JointStateReader, JointStateWriter
+from etilc_msgs_py.wire import Float64ArrayWriter, JointStateReader, JointStateWriter, clock_ns
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
 from etilc_ros.metrics import IterationMetrics, percentile_or_nan, proof_figures, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
+from etilc_ros.nodes.intra import IntraProcessLink
 from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
 
 IDLE, ARMED, HOMING, RUNNING = "idle", "armed", "homing", "running"
@@ -54,7 +57,8 @@ GRAPH_CHECK_EVERY = 10  # samples between two graph queries of the loop's topics
 class ControllerNode(Node):
     """Parameters: the `/**` and `etilc_controller` tables."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, *, intra: IntraProcessLink | None = None, **kwargs: object) -> None:
+        """`intra`: the link of a stack composed in one process (`etilc_ros/nodes/intra.py`)."""
         super().__init__(names.CONTROLLER_NODE, **kwargs)  # type: ignore[arg-type]
         self.shared = build_shared(declare_table(self, SHARED_PARAMS, SHARED))
         self.config = build_controller(declare_table(self, CONTROLLER_PARAMS, CONTROLLER), self.shared)
@@ -101,8 +105,17 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(command_type, self.arm.command_topic, qos)
         self.result_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_RESULT, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
-        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_state_bytes, LOOP_QOS,
-                                                  raw=True)
+        self.publish_loop = self.command_pub.publish  # the command: on DDS, or by the in-process link
+        self.dds_ignored = 0  # linked: states that came by DDS too (ours come by the link)
+        on_state = self.on_state_bytes
+        self.linked_clock_ns: int | None = None  # linked lockstep: the simulator's /clock, by the link
+        self._clock_set_ns = 0
+        if intra is not None:
+            intra.subscribe(names.CLOCK, self.on_linked_clock)
+            intra.subscribe(self.arm.state_topic, self.on_state_bytes)
+            self.publish_loop = intra.publisher(self.arm.command_topic, self.command_pub)
+            on_state = self.on_linked_dds_state
+        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, on_state, LOOP_QOS, raw=True)
         self.graph_countdown = 0  # samples to the next graph check (more_than_one_publisher)
         # the loop's two topics, fully qualified once (count_publishers expands and validates per call)
         self.loop_topics = tuple(expand_topic_name(topic, self.get_name(), self.get_namespace())
@@ -183,7 +196,7 @@ class ControllerNode(Node):
     # -- the loop --------------------------------------------------------------------------
     def publish_command(self, stamp_ns: int, tau: np.ndarray | list[float]) -> None:
         """Command `tau` answering the state stamped `stamp_ns`."""
-        self.command_pub.publish(self.command(stamp_ns, tau))
+        self.publish_loop(self.command(stamp_ns, tau))
 
     def command(self, stamp_ns: int, tau: np.ndarray | list[float]) -> bytes:
         """The serialized command for `tau` (a JointState stamped `stamp_ns` with efforts only, or
@@ -199,6 +212,21 @@ class ControllerNode(Node):
     def on_joint_state(self, msg: JointState) -> None:
         """`on_state_bytes` for a message object (tests drive the callback by hand with these)."""
         self.on_state_bytes(bytes(serialize_message(msg)))
+
+    def on_linked_clock(self, raw: bytes) -> None:
+        """Linked lockstep: the simulator's /clock by the link (DDS carries it only for others).
+        The stamp check reads it as it comes; the node's ROS clock follows every 10 ms of sim
+        time (setting it costs about what reading it does)."""
+        now_ns = clock_ns(raw)
+        self.linked_clock_ns = now_ns
+        if now_ns - self._clock_set_ns >= 10_000_000 or now_ns < self._clock_set_ns:
+            self._clock_set_ns = now_ns
+            self.get_clock().set_ros_time_override(RosTime(nanoseconds=now_ns, clock_type=ClockType.ROS_TIME))
+
+    def on_linked_dds_state(self, raw: bytes) -> None:
+        """Linked in one process, the arm's states come by the link; what DDS brings as well is
+        its copy for other subscribers, or a stranger's (which the publisher count catches)."""
+        self.dds_ignored += 1
 
     def checked_sample(self, raw: bytes) -> StateSample:
         """A state outside the reader's fast path: deserialized and checked the slow way, which
@@ -232,7 +260,10 @@ class ControllerNode(Node):
                 self.rejections.reject("joint state", err)
                 return
         self.states_total += 1
-        now_ns = time.time_ns() if self.wall_stamps else self.get_clock().now().nanoseconds
+        if self.wall_stamps:
+            now_ns = time.time_ns()
+        else:
+            now_ns = self.linked_clock_ns if self.linked_clock_ns is not None else self.get_clock().now().nanoseconds
         if abs(sample.stamp_ns - now_ns) > self.max_skew_ns:
             self.rejections.reject("joint state", RejectedMessage(
                 STALE, f"stamp {sample.stamp_ns} is {(sample.stamp_ns - now_ns) * 1e-9:+.3f} s from the controller's "
@@ -260,7 +291,7 @@ class ControllerNode(Node):
                 self.phase = RUNNING
             elif sample.stamp_ns == self.last_stamp_ns:
                 self.loop.resent += 1  # the same state again (its command was lost): the same answer
-                self.command_pub.publish(self.last_command)
+                self.publish_loop(self.last_command)
                 return
             elif sample.stamp_ns < self.last_stamp_ns:
                 raise RejectedMessage(STALE, f"state {sample.stamp_ns} is older than the last one ({self.last_stamp_ns})")
@@ -293,7 +324,7 @@ class ControllerNode(Node):
         command = self.command(sample.stamp_ns, self.zero.tolist() if end else self.limited_values(values))
         # (zero effort once the iteration is over)
         computed = time.perf_counter()
-        self.command_pub.publish(command)
+        self.publish_loop(command)
         published = time.perf_counter()
         # -- after the command left: bookkeeping
         age_ns = time.time_ns() - sample.stamp_ns if self.wall_stamps else None

@@ -49,6 +49,7 @@ from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
 from etilc_ros.metrics import LoopStatistics, PublishedStates, percentile_or_nan, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
+from etilc_ros.nodes.intra import IntraProcessLink
 from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
 from etilc_sim.simulation import ArmSimulation
 
@@ -58,14 +59,21 @@ LOCKSTEP_START_NS = 1_000_000_000  # sim time of the first state (s = 1)
 # again after a timeout that follows the measured round trip (4x its median, within these bounds:
 # a controller that is only slow, on a loaded machine, should rarely be asked twice).
 REPUBLISH_MIN_S, REPUBLISH_MAX_S = 0.01, 0.02
+# Linked in one process (etilc_ros/nodes/intra.py), a held arm's state (between iterations) is
+# republished this often: a controller armed for the next iteration starts it at the next one.
+# Over DDS it stays REPUBLISH_MAX_S: a round trip slower than the period would answer the held
+# state twice, and the second answer arrives after the release, as a stale command.
+REPUBLISH_HELD_LINKED_S = 0.005
 REPUBLISH_CHECK_S = 0.002  # how often the timeout is checked (wall time)
 
 
 class SimNode(Node):
     """One simulated arm; its parameters are the `/**` and `etilc_sim` tables."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, *, intra: IntraProcessLink | None = None, **kwargs: object) -> None:
+        """`intra`: the link of a stack composed in one process (`etilc_ros/nodes/intra.py`)."""
         super().__init__(names.SIM_NODE, **kwargs)  # type: ignore[arg-type]
+        self.intra = intra
         self.shared = build_shared(declare_table(self, SHARED_PARAMS, SHARED))
         self.config = build_sim(declare_table(self, SIM_PARAMS, SIM), self.shared)
         self.lockstep = self.config.mode == "lockstep"
@@ -107,13 +115,22 @@ class SimNode(Node):
         self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS) if self.lockstep else None
-        if arm.command_stamped:
-            self.create_subscription(JointState, arm.command_topic, self.on_command_bytes, LOOP_QOS, raw=True)
-        else:
-            self.create_subscription(Float64MultiArray, arm.command_topic, self.on_forward_bytes, LOOP_QOS, raw=True)
+        on_command = self.on_command_bytes if arm.command_stamped else self.on_forward_bytes
+        self.publish_loop = self.state_pub.publish  # the state: on DDS, or by the in-process link
+        self.dds_ignored = 0  # linked: commands that came by DDS too (ours come by the link)
+        self.publish_clock = self.clock_pub.publish if self.clock_pub is not None else None
+        if intra is not None:
+            intra.subscribe(arm.command_topic, on_command)
+            self.publish_loop = intra.publisher(arm.state_topic, self.state_pub)
+            if self.clock_pub is not None:  # the controller's clock by the link too; DDS for anyone else
+                self.publish_clock = intra.publisher(names.CLOCK, self.clock_pub)
+            on_command = self.on_linked_dds_command
+        self.create_subscription(JointState if arm.command_stamped else Float64MultiArray, arm.command_topic,
+                                 on_command, LOOP_QOS, raw=True)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
             self.republish_after_s = REPUBLISH_MAX_S  # until round trips are measured
+            self.republish_held_s = REPUBLISH_HELD_LINKED_S if intra is not None else REPUBLISH_MAX_S
             self.create_timer(REPUBLISH_CHECK_S, self.on_republish_timer, clock=steady_clock())
         else:
             self.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
@@ -131,11 +148,11 @@ class SimNode(Node):
 
     # -- publishing ------------------------------------------------------------------------
     def publish_state(self) -> None:
-        if self.clock_pub is not None:
-            self.clock_pub.publish(clock_bytes(self.stamp_ns))
+        if self.publish_clock is not None:
+            self.publish_clock(clock_bytes(self.stamp_ns))
         raw = self.state_writer.pack(self.stamp_ns, self.sim.q.tolist(), self.sim.dq.tolist(), self.applied.tolist())
         self.published.published(self.stamp_ns, time.monotonic())
-        self.state_pub.publish(raw)
+        self.publish_loop(raw)
 
     def publish_diagnostics(self) -> None:
         values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "trials": self.trials}
@@ -158,6 +175,12 @@ class SimNode(Node):
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
 
     # -- commands --------------------------------------------------------------------------
+    def on_linked_dds_command(self, raw: bytes) -> None:
+        """Linked in one process, the controller's commands come by the link; what DDS brings as
+        well is its copy for other subscribers, or a stranger's (the controller's graph check
+        names it)."""
+        self.dds_ignored += 1
+
     def on_command_bytes(self, raw: bytes) -> None:
         """A stamped command (a JointState with names and efforts): read from its bytes in the
         layout seen last, else deserialized and checked the slow way (which names what is wrong)."""
@@ -292,7 +315,7 @@ class SimNode(Node):
         """Lockstep over a best-effort loop: a held state, or one whose command was lost, is
         published again (same stamp); the controller answers a repeated state again."""
         waited = time.monotonic() - self.published.last_sent_s
-        if waited > self.republish_after_s or (self.phase == HELD and waited > REPUBLISH_MAX_S):
+        if waited > self.republish_after_s or (self.phase == HELD and waited > self.republish_held_s):
             self.publish_state()
             recent = self.stats.latencies_s[-200:]
             if len(recent) >= 20:  # adapt to the link: loopback ~0.3 ms, another host more
@@ -308,12 +331,16 @@ class SimNode(Node):
         keeps each tick within a few microseconds of its slot. The executor may hold other
         nodes too (`--in-process`).
         """
+        drain = self.intra.drain if self.intra is not None else None
         if self.lockstep:
             while rclpy.ok() and not done():
-                executor.spin_once(timeout_sec=0.05)
+                if drain is not None and drain():  # a batch of samples by the link, then the executor's turn
+                    executor.spin_once(timeout_sec=0.0)
+                else:
+                    executor.spin_once(timeout_sec=0.05)
             return
         self.tick_timer.cancel()
-        pace(executor, self.shared.grid.dt_s, self.on_tick, done)
+        pace(executor, self.shared.grid.dt_s, self.on_tick, done, drain)
 
     def tick(self, now_ns: int) -> None:
         """One period of the wall-clock loop at ROS time `now_ns`. A callback that runs late but
@@ -403,7 +430,7 @@ def _deserialized(raw: bytes, kind: type) -> object:
 
 
 def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[[], None],
-         done: Callable[[], bool]) -> None:
+         done: Callable[[], bool], drain: Callable[[], int] | None = None) -> None:
     """Serve messages until each tick is due, then `on_tick()`, every `period_s`, until `done()`.
 
     A stall past a whole period resynchronises the schedule (the tick counts the steps it
@@ -411,6 +438,8 @@ def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[
     """
     next_tick = time.monotonic()
     while rclpy.ok() and not done():
+        if drain is not None:
+            drain()  # what an in-process link queued: the state's answer comes at once
         remaining = next_tick - time.monotonic()
         if remaining > 0.0:
             executor.spin_once(timeout_sec=remaining)

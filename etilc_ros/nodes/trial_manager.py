@@ -190,6 +190,8 @@ class TrialManagerNode(Node):
     def send_pending(self) -> None:
         if self.pending is not None and self.pending.future is None and self.pending.ready():
             self.pending.future = self.pending.send()
+            # the answer is taken as it comes (the 10 ms timer only retries and times out)
+            self.pending.future.add_done_callback(lambda _future: self.on_timer())
 
     def wait_for_state(self, what: str) -> None:
         self.waiting_for = what

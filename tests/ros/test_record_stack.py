@@ -10,6 +10,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
 
 from etilc_msgs_py import names
@@ -32,11 +33,15 @@ def ns(stamp: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]
 
 
-def test_recorded_lockstep_run(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+@pytest.mark.parametrize("in_process", [False, True], ids=["multi-process", "in-process"])
+def test_recorded_lockstep_run(tmp_path: Path, ros_env: dict[str, str], domain_id: int, in_process: bool) -> None:
+    """In-process the loop's messages go by the intra-process link (etilc_ros/nodes/intra.py),
+    and on DDS as well because the recorder subscribes: the bag holds every one of them."""
     bag, summary = tmp_path / "bag", tmp_path / "summary.json"
     done = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations",
                                 str(ITERATIONS), "--domain-id", str(domain_id), "--record", str(bag), "--json",
-                                str(summary)), env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
+                                str(summary), *(["--in-process"] if in_process else [])),
+                          env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stdout + done.stderr
     runs = json.loads(summary.read_text())["iterations"]
     topics = read(bag)
@@ -68,6 +73,8 @@ def test_recorded_lockstep_run(tmp_path: Path, ros_env: dict[str, str], domain_i
     assert [int(r["k"]) for r in reports] == [r["k"] for r in runs]
     assert [float(r["J"]) for r in reports] == [r["J"] for r in runs]
 
+    if in_process:
+        return  # the report reads the bag the same way
     out = tmp_path / "report"
     done = subprocess.run(etilc("report", str(bag), "--out", str(out)), env=ros_env, cwd=REPO, capture_output=True,
                           text=True, timeout=120)
