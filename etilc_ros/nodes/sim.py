@@ -63,7 +63,7 @@ REPUBLISH_MIN_S, REPUBLISH_MAX_S = 0.01, 0.02
 # republished this often: a controller armed for the next iteration starts it at the next one.
 # Over DDS it stays REPUBLISH_MAX_S: a round trip slower than the period would answer the held
 # state twice, and the second answer arrives after the release, as a stale command.
-REPUBLISH_HELD_LINKED_S = 0.005
+REPUBLISH_HELD_LINKED_S = 0.002  # = REPUBLISH_CHECK_S: every check
 REPUBLISH_CHECK_S = 0.002  # how often the timeout is checked (wall time)
 
 
