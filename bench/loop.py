@@ -13,9 +13,11 @@
   memory and that of the simulator after the run and their growth per iteration, and the
   realtime J_k beside the lockstep J_k of the same seed (target: under 1 % apart).
 - **lockstep**, multi-process and in-process: wall time per simulated second beside the
-  offline core's (target: in-process <= 2x offline), and where the time goes: the offline core
-  (law, plant, metrics), the controller's and the simulator's compute per sample measured in
-  the nodes, and the rest (transport, executor, `/clock`).
+  offline core's, measured before and after the stack's runs (target: in-process <= 2x the
+  faster of the two), and where the time goes: the offline core (law, plant, metrics), the
+  controller's and the simulator's callbacks per sample measured in the nodes, and the rest
+  (multi-process: transport, executor, `/clock`; in-process the loop is linked without DDS,
+  etilc_ros/nodes/intra.py: the link's queue, the executor's turns, the resets).
 
 `--load N` runs N busy processes at normal priority beside the floors and the realtime runs.
 Each run gets its own ROS_DOMAIN_ID (200..232) and stays on this host; every process is ended
@@ -211,13 +213,19 @@ def main() -> int:
     if wants["lockstep"] or realtime_js:
         n = max(args.lockstep_iterations, args.iterations if realtime_js else 0)
         print(f"lockstep, {n} iterations each ...", flush=True)
+        # The offline core before and after the stack's runs (the machine's speed drifts): the
+        # ratio is taken against the faster of the two, which is the harder yardstick.
+        offline_before, offline_js = offline_figures(args.config, n)
         multi = launch(args.config, "lockstep", n)
         single = launch(args.config, "lockstep", n, in_process=True)
-        offline, offline_js = offline_figures(args.config, n)
+        offline_after, _ = offline_figures(args.config, n)
+        offline = min(offline_before, offline_after)
         walls = {"multi-process": wall_per_sim_second(multi, period), "in-process": wall_per_sim_second(single, period),
                  "offline core": offline}
         for name, value in walls.items():
             print(f"  {name:<14} {value:7.3f} s wall per simulated s = {1 / value:6.2f}x real time")
+        print(f"  (offline core before the stack's runs {offline_before:.3f} s, after them {offline_after:.3f} s: "
+              f"the faster is the yardstick)")
         ratio = walls["in-process"] / offline
         print(f"  in-process / offline wall {ratio:.2f} (target <= 2: {verdict(ratio <= 2.0)}); "
               f"multi-process / offline {walls['multi-process'] / offline:.2f}")
@@ -229,14 +237,33 @@ def main() -> int:
         for where, data in (("in-process", single), ("multi-process", multi)):
             loops = [it["loop"] for it in data["iterations"]]
             total = walls[where] * period / ticks * 1e6
-            work = (median_of(loops, "compute_p50_s") + median_of(loops, "sim_plant_p50_s")) * 1e6
-            split[where] = {"total": total, "floor": floors[where], "controller_compute": median_of(loops, "compute_p50_s") * 1e6,
-                            "law": median_of(loops, "law_p50_s") * 1e6, "plant": median_of(loops, "sim_plant_p50_s") * 1e6}
+            us = {key: median_of(loops, f"{key}_p50_s") * 1e6 for key in ("compute", "law", "callback", "sim_plant",
+                                                                           "sim_command")}
+            split[where] = {"total": total, "floor": floors[where], "controller_compute": us["compute"],
+                            "law": us["law"], "plant": us["sim_plant"], "controller_callback": us["callback"],
+                            "sim_command": us["sim_command"]}
+            if where == "in-process":
+                # linked (etilc_ros/nodes/intra.py): no transport in the loop; the two callbacks run back to back
+                rest = total - us["callback"] - us["sim_command"]
+                print(f"  split, in-process (linked), us per sample: total {total:.1f} = controller callback "
+                      f"{us['callback']:.1f} (compute {us['compute']:.1f}, of it the law {us['law']:.1f}; then the "
+                      f"bookkeeping) + simulator command callback {us['sim_command']:.1f} (the plant "
+                      f"{us['sim_plant']:.1f}, the state's bytes, the loop statistics) + the rest {rest:.1f} (the link's "
+                      f"queue, the executor's turns, the resets and reports between iterations); offline core "
+                      f"{core:.1f} (law, plant, metrics); over DDS the bare round trip alone would be "
+                      f"{floors[where]:.1f}")
+                continue
+            work = us["compute"] + us["sim_plant"]
             print(f"  split, {where}, us per sample: total {total:.1f} = floor (bare lockstep round trip with /clock, "
                   f"bench/pingpong.py --lockstep --clock) {floors[where]:.1f} + controller compute "
-                  f"{split[where]['controller_compute']:.1f} (law {split[where]['law']:.1f}) + plant "
-                  f"{split[where]['plant']:.1f} + the rest {total - floors[where] - work:.1f} (conversions, bookkeeping "
-                  f"after publish, resets); offline core {core:.1f}")
+                  f"{us['compute']:.1f} (law {us['law']:.1f}) + plant {us['sim_plant']:.1f} + the rest "
+                  f"{total - floors[where] - work:.1f} (conversions, bookkeeping after publish, resets); offline core "
+                  f"{core:.1f}")
+        for where, data in (("in-process", single), ("multi-process", multi)):
+            loops = [it["loop"] for it in data["iterations"]]
+            c, law = median_of(loops, "compute_p50_s"), median_of(loops, "law_p50_s")
+            print(f"  controller, lockstep {where}: compute p50 {c * 1e6:.1f} us, law alone {law * 1e6:.1f} us, "
+                  f"compute / law {c / law:.2f} (target <= 1.2: {verdict(c / law <= 1.2)})")
         lock_js = valid_j(single)
         exact = all(abs(lock_js[k] - offline_js[k]) <= 1e-9 for k in lock_js if k in offline_js)
         print(f"  lockstep J_k equal to offline to 1e-9: {exact}")

@@ -61,6 +61,22 @@ SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "answered", "unanswered",
                  "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
 
 
+def arm_side_lateness(loop: dict[str, str] | None) -> str:
+    """What the simulator saw of an invalid iteration, when most of its samples got no command in
+    time: the controller sees only the way in (a state's age when its command leaves), so a link
+    slow on the way back shows only here; '' otherwise."""
+    if not loop:
+        return ""
+    try:
+        late, ticks = int(loop.get("late", 0)), int(loop.get("ticks", 0))
+    except ValueError:
+        return ""
+    if ticks <= 0 or late <= ticks // 2:
+        return ""
+    return (f"; {names.SIM_NODE} applied no command in time in {late} of its {ticks} samples: a link too slow "
+            f"for the sample rate, or a stalled loop")
+
+
 @dataclass
 class Pending:
     """A request: sent once its service is ready, answered into `on_done`, or timed out."""
@@ -269,15 +285,19 @@ class TrialManagerNode(Node):
         values["wall_s"] = time.monotonic() - it.started
         j_k = float(it.result["J"])
         valid = it.result.get("valid", "True") == "True"
+        reason = str(it.result.get("reason", ""))
+        if not valid:
+            reason += arm_side_lateness(it.loop)
+            values["reason"] = reason
         text = f"iteration {it.k}: J={j_k:.6g} rad, max|tau|={float(it.result['max_abs_tau']):.4g} N m"
         if not valid:
-            text += f", invalid: {it.result.get('reason', '')}"
+            text += f", invalid: {reason}"
         self.report_pub.publish(status(names.TRIAL_MANAGER_NODE, text, values, OK if valid else WARN))
         if not valid:
             self.retries += 1
             if self.retries > self.shared.max_retries:
                 self.abort(f"iteration {it.k} was invalid {self.retries} times (trial.max_retries = "
-                           f"{self.shared.max_retries}): {it.result.get('reason', '')}")
+                           f"{self.shared.max_retries}): {reason}")
             else:
                 self.begin_iteration(it.k)  # its memory was not committed: the same k again
             return
