@@ -196,11 +196,15 @@ ARMS = (("2 joints (paper.yaml)", "paper.yaml"), ("7 joints (panda.yaml)", "pand
 
 def compare(args: argparse.Namespace, paths: list[str], laws: list[str]) -> int:
     """This tree beside `--baseline`, each measured `--rounds` times alternately; medians."""
-    common = ["--repeat", str(args.repeat), *[f"--law={law}" for law in laws]]
-    common += [f"--config={p}" for p in args.config or []] + ([] if args.laws_only else ["--with-joints"])
     runs: dict[str, list[dict]] = {"baseline": [], "now": []}
     with tempfile.TemporaryDirectory() as tmp:
         old = checkout(args.baseline, Path(tmp))
+        known = subprocess.run([sys.executable, "-c", "from etilc_ros.laws import LAW_NAMES; print(*LAW_NAMES)"],
+                               env={**os.environ, "PYTHONPATH": str(old)}, cwd=old, capture_output=True, text=True,
+                               check=True, timeout=120).stdout.split()
+        laws = [law for law in laws if law in known]  # the laws both trees have
+        common = ["--repeat", str(args.repeat), *[f"--law={law}" for law in laws]]
+        common += [f"--config={p}" for p in args.config or []] + ([] if args.laws_only else ["--with-joints"])
         for _ in range(args.rounds):
             runs["baseline"].append(measure_in(old, common))
             runs["now"].append(measure_in(HERE, common))
