@@ -4,32 +4,26 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import effort_command, joint_state, stamp_to_ns
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS
 from tests.ros.conftest import Procs, node
+from tests.ros.probe import TestNode
 
 JOINTS = ["joint1", "joint2"]
 
 
-class Probe:
-    """A node of the test's own, in a private context on the test's domain."""
+class Probe(TestNode):
+    """Reads the loop's topics and /diagnostics, publishes what the test sends."""
 
     def __init__(self, domain_id: int) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node("probe", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__(domain_id, "probe")
         self.states: list[JointState] = []
         self.commands: list[JointState] = []
         self.diagnostics: dict[str, dict[str, str]] = {}
@@ -40,27 +34,6 @@ class Probe:
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
             self.diagnostics[s.name] = {kv.key: kv.value for kv in s.values}
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 15.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
-            if condition():
-                return True
-        return False
-
-    def call(self, service: str) -> Trigger.Response:
-        client = self.node.create_client(Trigger, service)
-        assert client.wait_for_service(timeout_sec=15.0), service
-        future = client.call_async(Trigger.Request())
-        self.executor.spin_until_future_complete(future, timeout_sec=10.0)
-        assert future.done(), service
-        return future.result()
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture

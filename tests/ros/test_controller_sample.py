@@ -9,26 +9,18 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from etilc_msgs_py.convert import NON_FINITE, set_stamp
 from etilc_ros.nodes.controller import ARMED, IDLE, RUNNING, ControllerNode
-from tests.ros.conftest import REPO
+from tests.ros.probe import stack_node
 
 
 @pytest.fixture
 def controller(domain_id: int) -> Iterator[ControllerNode]:
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id,
-               args=["--ros-args", "--params-file", str(REPO / "config" / "paper.yaml")])
-    node = ControllerNode(context=context)
-    try:
+    with stack_node(ControllerNode, domain_id) as node:
         yield node
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def state(stamp_ns: int, q: list[float]) -> JointState:

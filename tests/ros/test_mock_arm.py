@@ -15,20 +15,18 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
 
 from etilc_sim.payload import PayloadProfile
 from etilc_sim.two_link import TwoLinkArm
 from tests.ros.conftest import Procs
+from tests.ros.probe import TestNode
 from tests.ros.mock_arm import ArmConstants, TwoLinkPlant
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -82,50 +80,26 @@ class MockProcess:
         return status, counts
 
 
-class Probe:
-    """A node in a private context on the test's domain: reads states, sends commands, calls home."""
+class Probe(TestNode):
+    """Reads states, sends commands, calls home."""
 
     def __init__(self, domain_id: int, state_topic: str = "/joint_states") -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node("mock_arm_probe", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__(domain_id, "mock_arm_probe", spin_step_s=0.02)
         self.states: list[JointState] = []
         self.node.create_subscription(JointState, state_topic, self.states.append, RELIABLE)
         self.command_pub = self.node.create_publisher(Float64MultiArray, COMMANDS, RELIABLE)
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-            if condition():
-                return True
-        return False
 
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, timeout=seconds)
 
     def first_state(self) -> JointState:
-        assert self.spin_until(lambda: len(self.states) > 0), "no state on /joint_states"
+        assert self.spin_until(lambda: len(self.states) > 0, timeout=10.0), "no state on /joint_states"
         return self.states[-1]
 
     def send(self, values: list[float]) -> None:
-        assert self.spin_until(lambda: self.command_pub.get_subscription_count() > 0), "no subscriber for " + COMMANDS
+        assert self.spin_until(lambda: self.command_pub.get_subscription_count() > 0, timeout=10.0), \
+            "no subscriber for " + COMMANDS
         self.command_pub.publish(Float64MultiArray(data=values))
-
-    def call(self, service: str) -> Trigger.Response:
-        client = self.node.create_client(Trigger, service)
-        assert client.wait_for_service(timeout_sec=10.0), service
-        future = client.call_async(Trigger.Request())
-        self.executor.spin_until_future_complete(future, timeout_sec=10.0)
-        assert future.done(), service
-        return future.result()
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture

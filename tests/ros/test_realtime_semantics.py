@@ -10,7 +10,6 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 
 from etilc_ros.config import load_config, make_law
@@ -19,21 +18,15 @@ from etilc_ros.metrics import IterationMetrics
 from etilc_ros.nodes.sim import SimNode
 from etilc_sim.simulation import ArmSimulation
 from tests.ros.conftest import REPO
+from tests.ros.probe import stack_node
 
 DT_NS = 1_000_000
 
 
 @pytest.fixture
 def sim(domain_id: int) -> Iterator[SimNode]:
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id,
-               args=["--ros-args", "--params-file", str(REPO / "config" / "paper.yaml")])
-    node = SimNode(context=context)
-    try:
+    with stack_node(SimNode, domain_id) as node:
         yield node
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def reset(sim: SimNode, k: int) -> None:
