@@ -98,16 +98,32 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+# The recorder's scheduling priority (nice), when the launcher may raise it: lockstep runs its
+# loop flat out, and a recorder starved of CPU on a loaded machine loses best-effort samples in
+# the middleware before its queue ever fills (tests/ros/test_record_stack.py beside two busy
+# processes lost 3 of 10002). Its work is bounded (about 10-20 % of a core), so it may go first.
+RECORDER_NICE = -10
+
+
+def _recorder_child() -> None:  # pragma: no cover - runs in the child
+    _die_with_parent()
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, RECORDER_NICE)
+    except OSError:
+        pass  # not allowed (no CAP_SYS_NICE): the recorder runs at the normal priority
+
+
 class Processes:
     """Child processes started by the launcher, ended by PID."""
 
     def __init__(self) -> None:
         self.children: dict[str, subprocess.Popen[bytes]] = {}
 
-    def start(self, name: str, argv: list[str], env: dict[str, str], log_dir: Path) -> None:
+    def start(self, name: str, argv: list[str], env: dict[str, str], log_dir: Path,
+              preexec: Callable[[], None] = _die_with_parent) -> None:
         log = open(log_dir / f"{name}.log", "wb")  # noqa: SIM115 - kept open for the child's life
         self.children[name] = subprocess.Popen(
-            argv, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent
+            argv, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=preexec
         )
         log.close()
 
@@ -321,7 +337,7 @@ def run(options: LaunchOptions) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if record_argv is not None:
-            processes.start("etilc_recorder", record_argv + ros_args, {**os.environ}, run_dir)
+            processes.start("etilc_recorder", record_argv + ros_args, {**os.environ}, run_dir, preexec=_recorder_child)
         if options.in_process:
             from etilc_ros.nodes.controller import ControllerNode
             from etilc_ros.nodes.sim import SimNode

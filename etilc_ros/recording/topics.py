@@ -21,8 +21,11 @@ from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
 from etilc_ros.recording.bag import RecorderError
 from etilc_ros.recording.core import DEFAULT_TOPICS, LOOP_TOPICS  # noqa: F401 - re-exported
 
-#: Samples a subscription holds while the recorder is busy (5 s at 1 kHz).
-DEEP_QUEUE = 5000
+#: Samples a subscription holds while the recorder is busy: a minute at 1 kHz. Lockstep runs
+#: flat out (2-15x real time) and on a loaded 2-CPU machine outran a 5000-sample queue by
+#: hundreds of samples in 10 s of sim time; the middleware allocates a sample only when it
+#: holds one (4 such subscriptions cost the same 3 MiB as with 5000).
+DEEP_QUEUE = 60000
 
 _KNOWN_TYPES: dict[str, str] = {e.name: e.type_name for e in (*names.TOPICS, *names.LOCKSTEP_TOPICS)}
 _CONTRACT_QOS: dict[str, QoSProfile] = {
