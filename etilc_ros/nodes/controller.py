@@ -392,8 +392,19 @@ class ControllerNode(Node):
             out.append(x)
         if out != tau:
             self.loop.clamped += 1
+            if not self.loop.first_clip:
+                self.loop.first_clip = self.describe_clip(tau, out)
             return out
         return tau
+
+    def describe_clip(self, tau: list[float], out: list[float]) -> str:
+        """Which joint the first clip of an iteration cut, to what, and which limit did it."""
+        for name, x, y, (_, high), last in zip(self.joint_names, tau, out, self._limits, self._last_effort):
+            if x != y:
+                limit = (f"limits.effort_nm {high:g}" if abs(x) > high else
+                         f"limits.effort_rate_nm_per_s from the last command {last:.4g}")
+                return f"first at sample {self.last_j}: {name} {x:.4g} -> {y:.4g} N m by {limit}"
+        return ""
 
     def home(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray) -> None:
         """arm.reset: homing: a joint-space PD move to the home pose, effort clipped per joint; once
@@ -469,6 +480,7 @@ class ControllerLoopStats:
         self.missing = 0
         self.late = 0  # commands that left more than one sample after their state
         self.clamped = 0
+        self.first_clip = ""  # the first clip of the iteration: joint, value, limit
         self.resent = 0
         self.gap_max_ns = 0
         self.bad_run = 0  # consecutive samples without a state or answered late, now ...
@@ -507,7 +519,7 @@ class ControllerLoopStats:
             return (f"{self.bad_run_max} consecutive samples without a state or answered late "
                     f"(trial.max_bad_samples = {max_bad_samples}): a stall, or a link too slow for the sample rate")
         if self.clamped:
-            return f"{self.clamped} commands clipped to the effort limits"
+            return f"{self.clamped} commands clipped to the effort limits ({self.first_clip})"
         return ""
 
     def as_dict(self) -> dict[str, float | int]:

@@ -4,6 +4,7 @@ that ran through a stall, is reported invalid, not committed, and run again."""
 from __future__ import annotations
 
 import json
+import re
 import sys
 import subprocess
 import time
@@ -39,6 +40,9 @@ def test_clipped_iterations_are_invalid_rerun_then_abort(tmp_path: Path, ros_env
     assert [(it["k"], it["valid"]) for it in data["iterations"]] == [(0, False), (0, False)]
     for it in data["iterations"]:
         assert it["loop"]["clamped"] > 0 and "clipped to the effort limits" in it["reason"]
+        first = re.search(r"\(first at sample (\d+): (joint[12]) (\S+) -> (\S+) N m by limits.effort_nm 5\)", it["reason"])
+        assert first is not None, it["reason"]  # where, which joint, what it asked and got, which limit
+        assert abs(float(first.group(3))) > 5.0 and abs(float(first.group(4))) == 5.0
         assert it["max_abs_tau"] > 5.0  # what the law asked for; the arm got at most 5 (the simulator checks)
     assert "iteration 0 was invalid 2 times (trial.max_retries = 1)" in data["reason"]
     assert not (tmp_path / "ck" / "etilc_memory.npz").exists()  # nothing invalid was committed
