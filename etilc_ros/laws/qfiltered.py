@@ -21,19 +21,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from etilc_ros.laws.base import LearningLaw, TrialGrid
+from etilc_ros.laws.base import TrialGrid
 from etilc_ros.laws.errors import LawError
-from etilc_ros.laws.feedback import PDGains
+from etilc_ros.laws.pdtype import PDTypeGains, PDTypeLaw
 from etilc_ros.laws.reference import CosineReference
 from etilc_sim.model import Vector
 
 
 @dataclass(frozen=True)
-class QFilteredGains:
-    """PD feedback, PD learning gains and the Q filter (Butterworth order, cut-off in Hz)."""
+class QFilteredGains(PDTypeGains):
+    """PD feedback, PD learning gains (as `pdtype`) and the Q filter (Butterworth order, cut-off in Hz)."""
 
-    feedback: PDGains
-    learning: PDGains
     cutoff_hz: float = 5.0
     order: int = 2
 
@@ -53,34 +51,24 @@ def apply_q_filter(sections: np.ndarray, signal: np.ndarray) -> np.ndarray:
     return sosfiltfilt(sections, signal, axis=0)
 
 
-class QFilteredLaw(LearningLaw):
-    """Memory `u_ff`: the feedforward of the next iteration on the sample grid."""
+class QFilteredLaw(PDTypeLaw):
+    """`pdtype`'s feedback and update, with Q applied to the update when the iteration ends.
+    Memory `u_ff`: the feedforward of the next iteration on the sample grid."""
 
     name = "qfiltered"
 
     def __init__(self, *, n_joints: int, reference: CosineReference, grid: TrialGrid, gains: QFilteredGains) -> None:
-        self.gains = gains
-        self._kp, self._kd = gains.feedback.arrays(n_joints, "feedback")
-        self._lp, self._ld = gains.learning.arrays(n_joints, f"{self.name}.learning")
         self._sections = q_filter_sections(gains.cutoff_hz, gains.order, grid.dt_s)
-        super().__init__(reference=reference, grid=grid, n_joints=n_joints)
+        super().__init__(n_joints=n_joints, reference=reference, grid=grid, gains=gains)
         self._reached = np.zeros(grid.n_samples, dtype=bool)
 
-    def signal_sizes(self) -> dict[str, int]:
-        return {"u_ff": self.n_joints}
-
     def _begin(self, q0: Vector, dq0: Vector) -> None:
-        self._feedforward = self.memory.signals["u_ff"]  # u_k on the grid
+        super()._begin(q0, dq0)
         self._reached = np.zeros(self.grid.n_samples, dtype=bool)
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
-        qd, dqd, _ = self._reference_on_grid
-        e = qd[j] - q
-        de = dqd[j] - dq
-        u = self._feedforward[j]
-        self._current["u_ff"][j] = u + self._lp * e + self._ld * de  # u_k + L e_k, filtered at the end
-        self._reached[j] = True
-        return u + self._kp * e + self._kd * de
+        self._reached[j] = True  # u_k + L e_k of this sample, filtered at the end
+        return super()._step(j, t, dt, q, dq, skipped)
 
     def end_iteration(self) -> None:
         """Apply Q to `u_k + L e_k` over the trial, then commit it as u_{k+1}."""
