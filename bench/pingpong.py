@@ -72,20 +72,22 @@ def _start_ros(rt_priority: int) -> str:
     return scheduling
 
 
-def run_echo(rt_priority: int) -> int:
-    """Answer every state with a command carrying its stamp; until SIGINT or SIGTERM."""
-    _start_ros(rt_priority)
-    import rclpy
+def _stop_on_signals() -> list[int]:
+    """A list that SIGINT and SIGTERM append to (the loops end when it is not empty)."""
+    stopping: list[int] = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, _frame: stopping.append(number))
+    return stopping
+
+
+def _echo_node(**kwargs: object):  # type: ignore[no-untyped-def]
+    """The echo: a node answering every state with a command carrying its stamp."""
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
     from etilc_msgs_py.qos import LOOP_QOS
-    from etilc_ros.nodes.common import make_executor, quiet_garbage_collector
 
-    stopping: list[int] = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda number, _frame: stopping.append(number))
-    node = Node("etilc_pingpong_echo")
+    node = Node("etilc_pingpong_echo", **kwargs)  # type: ignore[arg-type]
     reply = JointState(name=list(JOINTS))
     reply.effort = [0.0, 0.0]
     pub = node.create_publisher(JointState, COMMAND_TOPIC, LOOP_QOS)
@@ -95,6 +97,27 @@ def run_echo(rt_priority: int) -> int:
         pub.publish(reply)
 
     node.create_subscription(JointState, STATE_TOPIC, on_state, LOOP_QOS)
+    return node
+
+
+def _wait_for_echo(executor, arm, state_pub, timeout_s: float = 30.0) -> None:  # type: ignore[no-untyped-def]
+    """Spin until the echo subscribes to the states and publishes commands."""
+    deadline = time.monotonic() + timeout_s
+    while state_pub.get_subscription_count() < 1 or arm.count_publishers(COMMAND_TOPIC) < 1:
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > deadline:
+            raise SystemExit(f"pingpong: the echo did not appear within {timeout_s:g} s")
+
+
+def run_echo(rt_priority: int) -> int:
+    """Answer every state with a command carrying its stamp; until SIGINT or SIGTERM."""
+    _start_ros(rt_priority)
+    import rclpy
+
+    from etilc_ros.nodes.common import make_executor, quiet_garbage_collector
+
+    stopping = _stop_on_signals()
+    node = _echo_node()
     quiet_garbage_collector()
     executor = make_executor()
     executor.add_node(node)
@@ -140,11 +163,7 @@ def run_arm(ticks: int, rt_priority: int, out: Path) -> int:
     node.create_subscription(JointState, COMMAND_TOPIC, on_reply, LOOP_QOS)
     executor = make_executor()
     executor.add_node(node)
-    deadline = time.monotonic() + 30.0
-    while pub.get_subscription_count() < 1 or node.count_publishers(COMMAND_TOPIC) < 1:
-        executor.spin_once(timeout_sec=0.05)
-        if time.monotonic() > deadline:
-            raise SystemExit("pingpong: the echo did not appear within 30 s")
+    _wait_for_echo(executor, node, pub)
     quiet_garbage_collector()
 
     stats = LoopStatistics()
@@ -207,23 +226,11 @@ def run_lockstep(samples: int, clock: bool, role: str, out: Path) -> int:
     from etilc_msgs_py.qos import CLOCK_QOS, LOOP_QOS
     from etilc_ros.nodes.common import make_executor, quiet_garbage_collector
 
-    stopping: list[int] = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda number, _frame: stopping.append(number))
+    stopping = _stop_on_signals()
     executor = make_executor()
     nodes = []
     if role in ("both", "echo"):
-        echo = Node("etilc_pingpong_echo", parameter_overrides=[Parameter("use_sim_time", value=clock)])
-        reply = JointState(name=list(JOINTS))
-        reply.effort = [0.0, 0.0]
-        reply_pub = echo.create_publisher(JointState, COMMAND_TOPIC, LOOP_QOS)
-
-        def on_state(msg: JointState) -> None:
-            reply.header.stamp = msg.header.stamp
-            reply_pub.publish(reply)
-
-        echo.create_subscription(JointState, STATE_TOPIC, on_state, LOOP_QOS)
-        nodes.append(echo)
+        nodes.append(_echo_node(parameter_overrides=[Parameter("use_sim_time", value=clock)]))
     figures: dict[str, object] = {}
     if role in ("both", "arm"):
         arm = Node("etilc_pingpong_arm")
@@ -260,11 +267,7 @@ def run_lockstep(samples: int, clock: bool, role: str, out: Path) -> int:
             while rclpy.ok() and not stopping:
                 executor.spin_once(timeout_sec=0.1)
             return 0
-        deadline = time.monotonic() + 30.0
-        while state_pub.get_subscription_count() < 1 or arm.count_publishers(COMMAND_TOPIC) < 1:
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() > deadline:
-                raise SystemExit("pingpong: the echo did not appear within 30 s")
+        _wait_for_echo(executor, arm, state_pub)
         quiet_garbage_collector()
         total = WARMUP_TICKS + samples
         send()

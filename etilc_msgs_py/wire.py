@@ -98,7 +98,6 @@ class JointStateLayout:
         self.position = reader.doubles_at()
         self.velocity = reader.doubles_at()
         self.effort = reader.doubles_at()
-        self.size = reader.at
 
 
 def _doubles_struct(count: int) -> struct.Struct:

@@ -106,7 +106,6 @@ class ControllerNode(Node):
         self.result_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_RESULT, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.publish_loop = self.command_pub.publish  # the command: on DDS, or by the in-process link
-        self.dds_ignored = 0  # linked: states that came by DDS too (ours come by the link)
         on_state = self.on_state_bytes
         self.linked_clock_ns: int | None = None  # linked lockstep: the simulator's /clock, by the link
         self._clock_set_ns = 0
@@ -114,7 +113,7 @@ class ControllerNode(Node):
             intra.subscribe(names.CLOCK, self.on_linked_clock)
             intra.subscribe(self.arm.state_topic, self.on_state_bytes)
             self.publish_loop = intra.publisher(self.arm.command_topic, self.command_pub)
-            on_state = self.on_linked_dds_state
+            on_state = intra.ignore_dds
         self.state_sub = self.create_subscription(JointState, self.arm.state_topic, on_state, LOOP_QOS, raw=True)
         self.graph_countdown = 0  # samples to the next graph check (more_than_one_publisher)
         # the loop's two topics, fully qualified once (count_publishers expands and validates per call)
@@ -222,11 +221,6 @@ class ControllerNode(Node):
         if now_ns - self._clock_set_ns >= 10_000_000 or now_ns < self._clock_set_ns:
             self._clock_set_ns = now_ns
             self.get_clock().set_ros_time_override(RosTime(nanoseconds=now_ns, clock_type=ClockType.ROS_TIME))
-
-    def on_linked_dds_state(self, raw: bytes) -> None:
-        """Linked in one process, the arm's states come by the link; what DDS brings as well is
-        its copy for other subscribers, or a stranger's (which the publisher count catches)."""
-        self.dds_ignored += 1
 
     def checked_sample(self, raw: bytes) -> StateSample:
         """A state outside the reader's fast path: deserialized and checked the slow way, which

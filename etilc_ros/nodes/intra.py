@@ -44,6 +44,7 @@ class IntraProcessLink:
         self._queue: deque[tuple[Deliver, bytes]] = deque()
         self.delivered = 0  # messages handed over by the link
         self.also_on_dds = 0  # of them, sent on DDS too (someone outside listened)
+        self.ignored_on_dds = 0  # what the linked nodes received by DDS on a linked topic
 
     def subscribe(self, topic: str, deliver: Deliver) -> None:
         """`deliver(raw)` gets every message published on `topic` through the link."""
@@ -70,12 +71,11 @@ class IntraProcessLink:
 
         return publish
 
-    def linked(self, topic: str) -> bool:
-        return topic in self._subscribers
-
-    @property
-    def pending(self) -> int:
-        return len(self._queue)
+    def ignore_dds(self, raw: bytes) -> None:
+        """The DDS callback of a linked node on a linked topic: its own messages come by the
+        link, and what DDS brings as well is their copy for other subscribers, or a stranger's
+        (which the controller's publisher count and graph check catch)."""
+        self.ignored_on_dds += 1
 
     def drain(self, limit: int = DRAIN_BATCH) -> int:
         """Run up to `limit` queued deliveries (the ones they queue in turn included); how many ran."""

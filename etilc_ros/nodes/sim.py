@@ -117,14 +117,13 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS) if self.lockstep else None
         on_command = self.on_command_bytes if arm.command_stamped else self.on_forward_bytes
         self.publish_loop = self.state_pub.publish  # the state: on DDS, or by the in-process link
-        self.dds_ignored = 0  # linked: commands that came by DDS too (ours come by the link)
         self.publish_clock = self.clock_pub.publish if self.clock_pub is not None else None
         if intra is not None:
             intra.subscribe(arm.command_topic, on_command)
             self.publish_loop = intra.publisher(arm.state_topic, self.state_pub)
             if self.clock_pub is not None:  # the controller's clock by the link too; DDS for anyone else
                 self.publish_clock = intra.publisher(names.CLOCK, self.clock_pub)
-            on_command = self.on_linked_dds_command
+            on_command = intra.ignore_dds
         self.create_subscription(JointState if arm.command_stamped else Float64MultiArray, arm.command_topic,
                                  on_command, LOOP_QOS, raw=True)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
@@ -175,12 +174,6 @@ class SimNode(Node):
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
 
     # -- commands --------------------------------------------------------------------------
-    def on_linked_dds_command(self, raw: bytes) -> None:
-        """Linked in one process, the controller's commands come by the link; what DDS brings as
-        well is its copy for other subscribers, or a stranger's (the controller's graph check
-        names it)."""
-        self.dds_ignored += 1
-
     def on_command_bytes(self, raw: bytes) -> None:
         """A stamped command (a JointState with names and efforts): read from its bytes in the
         layout seen last, else deserialized and checked the slow way (which names what is wrong)."""
