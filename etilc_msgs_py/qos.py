@@ -18,6 +18,17 @@ LOOP_QOS = QoSProfile(
     reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
+# What the loop's own nodes subscribe with: the newest sample only. The loop answers the newest
+# state (and applies the newest command); after a stall an older one waiting behind it is
+# useless, and answering a backlog one by one at the rate new samples arrive would keep the loop
+# behind for good (issue 21: a 1.5 s SIGSTOP of the controller). Depth 1 drops what is
+# superseded; the loop counts the samples it never saw (`missing`).
+LOOP_SUBSCRIPTION_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,

@@ -113,7 +113,10 @@ class LoopStatistics:
     - `unanswered`: states of the trial that got no answer by its end (counted apart: they have
       no latency);
     - `stale`: commands that arrived after a newer state was published (late answers, counted
-      as commands; each is also in `answered` if it was the first answer to its state).
+      as commands; each is also in `answered` if it was the first answer to its state);
+      `stale_behind_max`: the most samples such a command's state was behind the newest one
+      (after a stall, a loop that answers the newest state is at most one behind; one that
+      works off a backlog is as far behind as the backlog is long).
     """
 
     def __init__(self) -> None:
@@ -121,6 +124,7 @@ class LoopStatistics:
 
     def reset(self) -> None:
         self.ticks = self.late = self.stale = self.watchdog = 0
+        self.stale_behind_max = 0
         self.answered = self.unanswered = 0
         self.latencies_s: list[float] = []
 
@@ -131,6 +135,12 @@ class LoopStatistics:
             self.late += 1
         if watchdog:
             self.watchdog += 1
+
+    def stale_answer(self, behind: int) -> None:
+        """A command arrived for a state `behind` samples older than the newest one published."""
+        self.stale += 1
+        if behind > self.stale_behind_max:
+            self.stale_behind_max = behind
 
     def answer(self, latency_s: float) -> None:
         """The first command answering a state of the trial arrived `latency_s` after the state left."""
@@ -145,6 +155,7 @@ class LoopStatistics:
             "ticks": self.ticks,
             "late": self.late,
             "stale": self.stale,
+            "stale_behind_max": self.stale_behind_max,
             "watchdog": self.watchdog,
             "answered": self.answered,
             "unanswered": self.unanswered,

@@ -42,7 +42,7 @@ from etilc_msgs_py.convert import (
     status,
 )
 from etilc_msgs_py.wire import Float64ArrayWriter, JointStateReader, JointStateWriter, clock_ns
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS, command_qos
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
 from etilc_ros.metrics import IterationMetrics, percentile_or_nan, proof_figures, resident_memory_kb
@@ -114,7 +114,8 @@ class ControllerNode(Node):
             intra.subscribe(self.arm.state_topic, self.on_state_bytes)
             self.publish_loop = intra.publisher(self.arm.command_topic, self.command_pub)
             on_state = intra.ignore_dds
-        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, on_state, LOOP_QOS, raw=True)
+        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, on_state, LOOP_SUBSCRIPTION_QOS,
+                                                  raw=True)
         self.graph_countdown = 0  # samples to the next graph check (more_than_one_publisher)
         # the loop's two topics, fully qualified once (count_publishers expands and validates per call)
         self.loop_topics = tuple(expand_topic_name(topic, self.get_name(), self.get_namespace())

@@ -45,7 +45,7 @@ from etilc_msgs_py.convert import (
     status,
 )
 from etilc_msgs_py.wire import Float64ArrayReader, JointStateReader, JointStateWriter, clock_bytes
-from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
+from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
 from etilc_ros.metrics import LoopStatistics, PublishedStates, percentile_or_nan, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
@@ -125,7 +125,7 @@ class SimNode(Node):
                 self.publish_clock = intra.publisher(names.CLOCK, self.clock_pub)
             on_command = intra.ignore_dds
         self.create_subscription(JointState if arm.command_stamped else Float64MultiArray, arm.command_topic,
-                                 on_command, LOOP_QOS, raw=True)
+                                 on_command, LOOP_SUBSCRIPTION_QOS, raw=True)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
             self.republish_after_s = REPUBLISH_MAX_S  # until round trips are measured
@@ -227,7 +227,7 @@ class SimNode(Node):
                 return
             self.published.answered(stamp_ns, now)  # its latency, whether it is late or not
             if stamp_ns < oldest:
-                self.stats.stale += 1
+                self.stats.stale_answer((self.stamp_ns - stamp_ns) // self.dt_ns)
                 self.rejections.reject(
                     "command", RejectedMessage(STALE, f"stamp {stamp_ns} answers an old state ({self.stamp_ns})")
                 )

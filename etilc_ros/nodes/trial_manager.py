@@ -44,7 +44,7 @@ from etilc_msgs_py.convert import (
     status,
     status_values,
 )
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_trial
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
@@ -57,8 +57,8 @@ CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_ru
 PROOF_KEYS = ("s_sq_integral", "theta_norm", "eta_norm")  # etilc_ros.metrics.ProofFigures
 REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
                *PROOF_KEYS, *CONTROLLER_LOOP_KEYS)  # from the controller's result
-SIM_LOOP_KEYS = ("ticks", "late", "stale", "watchdog", "answered", "unanswered", "latency_p50_s", "latency_p99_s",
-                 "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
+SIM_LOOP_KEYS = ("ticks", "late", "stale", "stale_behind_max", "watchdog", "answered", "unanswered", "latency_p50_s",
+                 "latency_p99_s", "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
 
 
 def arm_side_lateness(loop: dict[str, str] | None) -> str:
@@ -143,7 +143,8 @@ class TrialManagerNode(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TRIAL_STATUS, REPORT_QOS)
         # state.topic, only while waiting for the arm or a reset state; made now so that it is matched
         # with the arm's publisher before the trial starts
-        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
+        self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state,
+                                                  LOOP_SUBSCRIPTION_QOS)
         self.create_subscription(DiagnosticStatus, names.CONTROLLER_RESULT, self.on_result, REPORT_QOS)
         if self.with_sim:
             self.create_subscription(DiagnosticStatus, names.SIM_LOOP_STATS, self.on_loop_stats, REPORT_QOS)
@@ -214,7 +215,8 @@ class TrialManagerNode(Node):
         self.names_seen = None
         self.state_deadline = time.monotonic() + self.config.timeout_s
         if self.state_sub is None:
-            self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state, LOOP_QOS)
+            self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state,
+                                                  LOOP_SUBSCRIPTION_QOS)
 
     def begin_iteration(self, k: int) -> None:
         self.iteration = IterationState(k=k, started=time.monotonic())

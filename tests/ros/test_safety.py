@@ -52,40 +52,54 @@ def test_clipped_iterations_are_invalid_rerun_then_abort(tmp_path: Path, ros_env
     assert commanded.size > 1000 and np.max(np.abs(commanded)) <= 5.0  # what was sent never passed the limits
 
 
-@pytest.mark.parametrize("iterations", [3])
-def test_a_controller_stall_in_realtime_is_invalid_and_rerun(
-    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int, iterations: int
+RATE_250HZ = str(REPO / "config" / "250hz.yaml")  # a rate a noisy shared machine holds
+
+
+@pytest.mark.parametrize("stalled", ["controller", "sim"])
+def test_after_a_stall_in_realtime_the_loop_recovers(
+    procs: Procs, tmp_path: Path, domain_id: int, stalled: str
 ) -> None:
-    """A 1.5 s SIGSTOP of the controller in iteration 1: never beyond the limits, that iteration
-    invalid and run again, and the valid J_k within 5 % of the offline (= lockstep) run."""
+    """A 1.5 s SIGSTOP of the controller (or the simulator) in iteration 1, realtime at 250 Hz:
+    never beyond the limits; that iteration invalid and run again; the first command after the
+    stall answers the newest state (no backlog of old states in any queue: the simulator saw no
+    command answer a state more than one sample older than its newest); the next valid iteration
+    as late as the one before the stall; the valid J_k within 5 % of the offline run."""
+    iterations = 3
     extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n"
                               "    trial:\n      max_retries: 10\n")
     summary = tmp_path / "summary.json"
-    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", extra, "--mode", "realtime",
-                               "--iterations", str(iterations), "--seed", "3", "--domain-id", str(domain_id),
-                               "--json", str(summary)))
-    controller = child_pid(stack, "etilc_ros.nodes.controller")
-    # wait for iteration 0's line, then stall the controller in the middle of iteration 1
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", RATE_250HZ, "--config", extra,
+                               "--mode", "realtime", "--iterations", str(iterations), "--seed", "3",
+                               "--domain-id", str(domain_id), "--json", str(summary)))
+    pid = child_pid(stack, f"etilc_ros.nodes.{stalled}")
+    # wait for iteration 0's line, then stall the node in the middle of iteration 1
     lines = read_until(stack, f"1/{iterations}", skip="INVALID")
     time.sleep(2.0)
-    freeze(controller, 1.5)
-    out, _ = stack.communicate(timeout=120)
+    freeze(pid, 1.5)
+    out, _ = stack.communicate(timeout=150)
     out = "".join(lines) + out
     assert stack.returncode == 0, out
-    assert "INVALID, run again" in out
     data = json.loads(summary.read_text())
     entries = data["iterations"]
     valid = [it for it in entries if it["valid"]]
-    assert [it["k"] for it in valid] == list(range(iterations))
+    assert [it["k"] for it in valid] == list(range(iterations)), out
     invalid = [it for it in entries if not it["valid"]]
-    stalled = [it for it in invalid if it["k"] == 1]
-    assert stalled and "consecutive samples" in stalled[0]["reason"], invalid
+    stalled_runs = [it for it in invalid if it["k"] == 1 and "consecutive samples" in it["reason"]]
+    print(f"{stalled} stall: per entry (k, valid, late, stale, stale_behind_max)",
+          [(it["k"], it["valid"], it["loop"]["late"], it["loop"]["stale"], it["loop"]["stale_behind_max"])
+           for it in entries])
+    assert stalled_runs, invalid  # the stall was seen, and not learned from
+    assert stalled_runs[0]["loop"]["stale_behind_max"] <= 1, stalled_runs[0]["loop"]
     for it in entries:
         assert it["max_abs_tau"] <= 60.0 or not it["valid"]
-    offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=3)
+    before = next(it for it in valid if it["k"] == 0)["loop"]
+    after = next(it for it in valid if it["k"] == 1)["loop"]
+    # recovered: as late as before the stall (2x, and at least 1 % of the samples: noise, not a backlog)
+    assert after["late"] <= max(2 * before["late"], after["ticks"] // 100), (before, after)
+    config = load_config([REPO / "config" / "paper.yaml", RATE_250HZ])
+    offline = OfflineExperiment(config, seed=3)
     reference = [offline.run_iteration().j for _ in range(iterations)]
-    print("stall test: valid J_k", [round(it["J"], 6) for it in valid], "offline", [round(j, 6) for j in reference],
-          "invalid", [(it["k"], it["reason"]) for it in invalid])
+    print("valid J_k", [round(it["J"], 6) for it in valid], "offline", [round(j, 6) for j in reference])
     for it, want in zip(valid, reference):
         assert it["J"] == pytest.approx(want, rel=0.05), (it["J"], want)
 
