@@ -52,6 +52,10 @@ from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAM
 
 IDLE, ARMED, HOMING, RUNNING = "idle", "armed", "homing", "running"
 GRAPH_CHECK_EVERY = 10  # samples between two graph queries of the loop's topics (docs/safety.md)
+# How long a stranger's node name is waited for before the iteration ends naming what the graph
+# knows (discovery of a node's name can take seconds on a loaded machine); its states, and every
+# other on the topic, are rejected meanwhile.
+STRANGER_NAME_WAIT_S = 10.0
 
 
 class ControllerNode(Node):
@@ -268,7 +272,7 @@ class ControllerNode(Node):
             stranger = self.strangers()
             if stranger:  # nothing of a stranger reaches the law; the iteration ends once it is named
                 self.rejections.reject("joint state", RejectedMessage(UNEXPECTED, stranger))
-                if "UNKNOWN" not in stranger or time.monotonic() - self.stranger_since > 0.5:
+                if "UNKNOWN" not in stranger or time.monotonic() - self.stranger_since > STRANGER_NAME_WAIT_S:
                     self.fail(stranger)
                 return
         self.stranger_since = math.inf

@@ -85,6 +85,7 @@ class SimNode(Node):
         self.effort_limit = self.shared.limits.effort_nm  # the arm refuses (and counts) efforts beyond
         self.stats = LoopStatistics()
         self.trials = 0
+        self.states_published = 0  # every state published, republished ones too (liveness)
 
         self.phase = HELD
         self.can_start = True  # a trial may start (again false from T until the next reset)
@@ -152,9 +153,14 @@ class SimNode(Node):
         raw = self.state_writer.pack(self.stamp_ns, self.sim.q.tolist(), self.sim.dq.tolist(), self.applied.tolist())
         self.published.published(self.stamp_ns, time.monotonic())
         self.publish_loop(raw)
+        self.states_published += 1
 
     def publish_diagnostics(self) -> None:
-        values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "trials": self.trials}
+        # `published` moves while the arm publishes states, held or running: the trial manager's
+        # progress marker (a held arm's stamp stands still, and in lockstep so does a running arm's
+        # whose controller is frozen; that is the controller's fault, not the arm's)
+        values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "published": self.states_published,
+                  "trials": self.trials}
         text = f"{self.phase}, {self.rejections.total} rejected"
         self.diag_pub.publish(node_diagnostics(names.SIM_NODE, self.stamp_ns, text, values, self.rejections))
 

@@ -50,6 +50,8 @@ from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_node
 from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 
 OK, WARN, ERROR = 0, 1, 2
+TIMER_PERIOD_S = 0.01  # the state machine's timer
+SELF_STALL_S = 0.25  # a timer this much later than its period: the trial manager itself stalled
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
 CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "gap_max_s",
                         "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
@@ -152,7 +154,8 @@ class TrialManagerNode(Node):
         self.health: dict[str, Health] = {}
         self.create_service(Trigger, names.TRIAL_START, self.on_start_trial)
         self.create_service(Trigger, names.TRIAL_ABORT, self.on_abort_trial)
-        self.create_timer(0.01, self.on_timer, clock=steady_clock())
+        self.last_timer_s = time.monotonic()
+        self.create_timer(TIMER_PERIOD_S, self.on_timer, clock=steady_clock())
         self.rejections = RejectionCounter(log=self.get_logger().warning)  # none so far; on /diagnostics from the start
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
@@ -349,13 +352,13 @@ class TrialManagerNode(Node):
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         """Liveness: each node's /diagnostics, with a marker that moves while it works (the
-        simulator's stamp; the controller's count of states received, which moves while the arm
-        publishes)."""
+        simulator's count of states published, held states included; the controller's count of
+        states received, which moves while the arm publishes)."""
         now = time.monotonic()
         for s in msg.status:
             if s.name in (names.SIM_NODE, names.CONTROLLER_NODE):
                 values = status_values(s)
-                marker = values.get("stamp_ns", values.get("states", ""))
+                marker = values.get("published", values.get("states", ""))
                 health = self.health.setdefault(s.name, Health(heard=now, moved=now, marker=marker))
                 health.heard = now
                 if health.marker != marker:
@@ -386,9 +389,13 @@ class TrialManagerNode(Node):
 
     # -- the clock -------------------------------------------------------------------------
     def on_timer(self) -> None:
+        now = time.monotonic()
+        asleep = now - self.last_timer_s - TIMER_PERIOD_S
+        self.last_timer_s = now
         if self.state != "running":
             return
-        now = time.monotonic()
+        if asleep > SELF_STALL_S:
+            self.credit(asleep)
         if self.pending is not None:
             self.send_pending()
             if self.pending.future is not None and self.pending.future.done():
@@ -409,6 +416,18 @@ class TrialManagerNode(Node):
             return
         if self.iteration is not None:
             self.check_liveness(now)
+
+    def credit(self, asleep_s: float) -> None:
+        """The trial manager itself did not run for `asleep_s` (a loaded host, a stop): what the
+        others sent meanwhile may still wait in its queue, so that time counts against nobody's
+        deadline (else the first node looked at would be blamed for the watchdog's own stall)."""
+        for health in self.health.values():
+            health.heard += asleep_s
+            health.moved += asleep_s
+        if self.pending is not None:
+            self.pending.deadline += asleep_s
+        self.state_deadline += asleep_s
+        self.get_logger().warning(f"the trial manager did not run for {asleep_s:.3f} s: deadlines moved by as much")
 
     def no_state_reason(self) -> str:
         topic, timeout = self.arm.state_topic, self.config.timeout_s

@@ -4,7 +4,9 @@ The arm is tests/ros/mock_arm.py, a ros2_control-style driver: reliable QoS, Flo
 `/effort_controller/commands`, joints `shoulder`/`elbow` among others, a Trigger home service
 that lands near the start pose, a wall-clock 1 kHz loop with jitter and lost states, its own
 integrator and friction. `etilc launch` runs with `config/ros2_control.yaml`, as the README's
-real-arm section says, in realtime.
+real-arm section says, in realtime: arm and stack at 250 Hz (`config/250hz.yaml`), a rate a noisy
+shared machine holds (at 1 kHz such a machine makes every iteration invalid, which tests the
+machine, not the stack).
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ from tests.ros.faults import read_until
 from tests.ros.test_mock_arm import MockProcess
 
 OVERLAY = str(REPO / "config" / "ros2_control.yaml")
+RATE_250HZ = str(REPO / "config" / "250hz.yaml")
+ARM_250HZ = ("--period", "0.004")  # the mock arm's loop at the stack's rate
+SAMPLES = 1251  # T / dt + 1 states per iteration at 250 Hz (5 s)
 DRIVER_PRIORITY = ("--rt-priority", "40")  # as a real arm's driver runs (ignored without the privilege)
 # A loaded machine stalls now and then; such an iteration is invalid and run again (tests/ros/test_safety.py)
 PATIENT = "/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n"
@@ -31,7 +36,8 @@ PATIENT = "/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n"
 def launch(tmp_path: Path, env: dict[str, str], domain_id: int, iterations: int, extra: str = "",
            timeout_s: float = 240.0, *more: str) -> tuple[subprocess.CompletedProcess[str], dict | None]:
     summary = tmp_path / "summary.json"
-    argv = etilc("launch", "--config", "config/paper.yaml", "--config", OVERLAY, "--iterations", str(iterations),
+    argv = etilc("launch", "--config", "config/paper.yaml", "--config", OVERLAY, "--config", RATE_250HZ,
+                 "--iterations", str(iterations),
                  "--domain-id", str(domain_id), "--json", str(summary), *more)
     if extra:
         path = tmp_path / "extra.yaml"
@@ -44,7 +50,7 @@ def launch(tmp_path: Path, env: dict[str, str], domain_id: int, iterations: int,
 def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
 ) -> None:
-    arm = MockProcess(procs, "--drop", "0.01", "--jitter-us", "200", *DRIVER_PRIORITY)
+    arm = MockProcess(procs, "--drop", "0.01", "--jitter-us", "200", *ARM_250HZ, *DRIVER_PRIORITY)
     arm.wait_started()
     bag = tmp_path / "bag"
     done, summary = launch(tmp_path, ros_env, domain_id, 6, PATIENT, 400.0, "--record", str(bag))
@@ -62,7 +68,7 @@ def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
         loop = it["loop"]
         assert "late" not in loop  # nothing came from a simulator
         assert loop["missing"] > 0  # the arm drops 1 % of its states: counted, and the iteration still ends
-        assert loop["states"] + loop["missing"] == 5001
+        assert loop["states"] + loop["missing"] == SAMPLES
         assert 0.0 < loop["age_p50_s"] <= loop["age_p99_s"]
     # q0 is what the arm reported after each home: near (not at) the home pose, never twice the same
     q0 = [tuple(it["q0"]) for it in entries]
@@ -77,7 +83,7 @@ def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
     from etilc_ros.config import load_config
     from etilc_ros.report import read_bag
 
-    config = load_config([REPO / "config" / "paper.yaml", OVERLAY])
+    config = load_config([REPO / "config" / "paper.yaml", OVERLAY, RATE_250HZ])
     data = read_bag(bag, config.shared.joint_names, "/joint_states", "/effort_controller/commands")
     assert [it.k for it in data.complete] == [it["k"] for it in entries]
     for it, want in zip(data.complete, entries):
@@ -92,7 +98,7 @@ def test_homing_reset_drives_the_arm_home_before_each_iteration(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
 ) -> None:
     # Nothing homes the mock in this mode, so its vessel must stop filling to stay the same each iteration.
-    arm = MockProcess(procs, "--payload-rate", "0", "--no-home-service", *DRIVER_PRIORITY)
+    arm = MockProcess(procs, "--payload-rate", "0", "--no-home-service", *ARM_250HZ, *DRIVER_PRIORITY)
     arm.wait_started()
     extra = ("/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n    arm:\n      reset: homing\n"
              "      home_q_rad: [1.0, 0.8]\n      homing: {tolerance_rad: 0.01, tolerance_radps: 0.02}\n")
@@ -127,7 +133,7 @@ def test_a_broken_arm_is_refused_before_anything_moves(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int, mock_args: tuple[str, ...], extra: str,
     expected: str,
 ) -> None:
-    arm = MockProcess(procs, *mock_args)
+    arm = MockProcess(procs, *mock_args, *ARM_250HZ)
     arm.wait_started()
     done, summary = launch(tmp_path, ros_env, domain_id, iterations=2, extra=FAST_TIMEOUT + extra, timeout_s=90)
     assert done.returncode == 3, done.stdout + done.stderr
@@ -152,9 +158,10 @@ def test_ctrl_c_mid_iteration_leaves_the_arm_at_zero_effort(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
 ) -> None:
     """SIGINT to the launcher while the controller commands the arm: its shutdown commands zero."""
-    arm = MockProcess(procs, *DRIVER_PRIORITY)
+    arm = MockProcess(procs, *ARM_250HZ, *DRIVER_PRIORITY)
     arm.wait_started()
-    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", OVERLAY, "--iterations", "5",
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", OVERLAY, "--config", RATE_250HZ,
+                               "--iterations", "5",
                                "--domain-id", str(domain_id)))
     lines = read_until(stack, "1/5")
     time.sleep(2.0)  # iteration 1 runs: tens of N m on the arm

@@ -258,11 +258,13 @@ def test_drop_publishes_fewer_states_than_ticks_and_joints_follow_the_option(pro
     mock.wait_started()
     first = probe.first_state()
     assert list(first.name) == ["knee", "hip"]
-    probe.spin_until(lambda: len(probe.states) >= 500, timeout=10.0)
+    assert probe.spin_until(lambda: len(probe.states) >= 500, timeout=20.0)
     status, counts = mock.stop()
     assert status == 0
-    assert counts["ticks"] >= 1000  # at least 500 received at half the ticks
+    # Whatever the machine's speed: every tick publishes or drops, and about half are dropped
+    # (500 states received means about 1000 ticks: 0.4-0.6 is six standard deviations wide).
     assert counts["states_published"] + counts["states_dropped"] == counts["ticks"]
+    assert counts["states_published"] >= 500
     assert 0.4 < counts["states_dropped"] / counts["ticks"] < 0.6
     assert len(probe.states) <= counts["states_published"] < counts["ticks"]
 
