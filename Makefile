@@ -24,7 +24,7 @@ offline: $(STAMP)
 	$(BIN)/etilc offline --config config/paper.yaml --json $(RUN_DIR)/offline.json
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -rs
 
 bench: $(STAMP)
 	$(BIN)/python bench/offline.py

@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+from typing import NoReturn
 
 SUBNET = "10.231.{}.{}"
 
@@ -22,6 +23,19 @@ def missing_tools() -> str:
     if shutil.which("ip") is None:
         return "`ip` (iproute2) is not installed"
     return ""
+
+
+REQUIRE = "ETILC_REQUIRE_TWO_HOSTS"  # set by .ci/run (root, the network tools installed): no skips
+
+
+def unavailable(reason: str) -> NoReturn:
+    """Skip a two-host test that cannot run here, saying why; fail instead where the two hosts
+    are required (CI), so that a missing tool never passes for a test that ran."""
+    import pytest
+
+    if os.environ.get(REQUIRE) == "1":
+        pytest.fail(f"{reason} ({REQUIRE}=1: this machine must run the two-host tests)", pytrace=False)
+    pytest.skip(reason)
 
 
 def _run(*argv: str) -> None:

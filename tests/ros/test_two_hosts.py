@@ -17,9 +17,13 @@ from etilc_ros.config import load_config
 from etilc_ros.experiment import OfflineExperiment
 from tests.ros.faults import read_until
 from tests.ros.conftest import REPO, Procs
-from tests.ros.netns import TwoHosts, missing_tools
+from tests.ros.netns import TwoHosts, missing_tools, unavailable
 
-pytestmark = pytest.mark.skipif(bool(missing_tools()), reason=missing_tools() or "two hosts available")
+
+@pytest.fixture(autouse=True)
+def _two_hosts_available() -> None:
+    if missing_tools():
+        unavailable(missing_tools())
 
 SUBNET = "etilc_launcher:\n  ros__parameters:\n    discovery: subnet\n"
 PATIENT = "/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n"
@@ -72,7 +76,7 @@ def test_lockstep_across_two_hosts_equals_offline(
     hosts: TwoHosts, procs: Procs, net_env: dict[str, str], tmp_path: Path, domain_id: int, loss: int
 ) -> None:
     if loss and subprocess.run(["which", "nft"], capture_output=True).returncode != 0:
-        pytest.skip("nft (nftables) is not installed")
+        unavailable("nft (nftables) is not installed")
     cfg = configs(tmp_path)
     if loss:
         hosts.drop(loss)
@@ -91,7 +95,7 @@ def test_realtime_across_two_hosts_with_loss_completes(
     hosts: TwoHosts, procs: Procs, net_env: dict[str, str], tmp_path: Path, domain_id: int
 ) -> None:
     if subprocess.run(["which", "nft"], capture_output=True).returncode != 0:
-        pytest.skip("nft (nftables) is not installed")
+        unavailable("nft (nftables) is not installed")
     cfg = configs(tmp_path, LOSSY_REALTIME)
     hosts.drop(1)
     start_arm_side(procs, hosts, cfg, domain_id, "realtime")
@@ -141,8 +145,11 @@ def test_a_link_too_slow_for_1khz_ends_the_trial_naming_it_before_any_torque_lim
     """500 µs each way: no command can arrive within its sample. Every iteration is invalid (never
     learned from), and after trial.max_retries the trial ends naming the link."""
     if subprocess.run(["which", "iptables-legacy"], capture_output=True).returncode != 0:
-        pytest.skip("iptables-legacy (iptables) is not installed")
-    pytest.importorskip("netfilterqueue", reason="the delayer needs NetfilterQueue (pip) and libnetfilter-queue")
+        unavailable("iptables-legacy (iptables) is not installed")
+    try:
+        import netfilterqueue  # noqa: F401
+    except ImportError:
+        unavailable("the delayer needs NetfilterQueue (pip) and libnetfilter-queue")
     cfg = configs(tmp_path, "/**:\n  ros__parameters:\n    trial: {max_retries: 1}\n")
     hosts.delay(procs, 500.0)
     start_arm_side(procs, hosts, cfg, domain_id, "realtime")
