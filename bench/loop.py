@@ -120,6 +120,45 @@ def memory_lines(data: dict) -> list[str]:
     return lines
 
 
+def phase_lines(data: dict) -> tuple[list[str], bool]:
+    """Where in the iteration things go wrong (issue 21: nothing of the stack may stall the loop at
+    a fixed phase): per 10 ms bin of trial time over all iterations, the controller's slowest
+    callback and oldest state (mean over the iterations of each bin's largest), and the bad
+    samples (controller) and late samples (simulator) counted. Target, on a quiet machine: no
+    bin's slowest callback or oldest state above 3x the median bin's."""
+    phases = [it["phases"] for it in data["iterations"] if it.get("phases", {}).get("callback_max_s")]
+    if not phases:
+        return ["(no phase figures in the summary)"], False
+    bin_s = phases[0]["bin_s"]
+    n = min(len(p["callback_max_s"]) for p in phases)
+    lines, ok = [], True
+    for key, what in (("callback_max_s", "slowest controller callback"), ("age_max_s", "oldest state answered")):
+        rows = [p[key][:n] for p in phases if len(p.get(key, [])) >= n]
+        if not rows:
+            continue
+        per_bin = [statistics.fmean(r[b] for r in rows) for b in range(n)]
+        median = statistics.median(per_bin)
+        worst = max(range(n), key=per_bin.__getitem__)
+        ratio = per_bin[worst] / median if median > 0 else float("inf")
+        ok = ok and ratio <= 3.0
+        top = sorted(range(n), key=per_bin.__getitem__, reverse=True)[:3]
+        lines.append(f"{what} per bin (mean of {len(rows)} iterations): median bin {median * 1e6:.0f} us, worst "
+                     f"{per_bin[worst] * 1e6:.0f} us at t = {worst * bin_s:.2f} s, {ratio:.2f}x the median "
+                     f"(target <= 3: {verdict(ratio <= 3.0)}); next "
+                     f"{', '.join(f'{b * bin_s:.2f} s {per_bin[b] * 1e6:.0f} us' for b in top[1:])}")
+    for key, what in (("bad", "controller's bad samples (no state, or answered late)"),
+                      ("sim_late", "simulator's late samples")):
+        counts: dict[int, int] = {}
+        for p in phases:
+            for b, c in p.get(key, {}).items():
+                counts[int(b)] = counts.get(int(b), 0) + int(c)
+        total = sum(counts.values())
+        top = sorted(counts, key=counts.__getitem__, reverse=True)[:5]
+        where = ", ".join(f"{b * bin_s:.2f} s: {counts[b]}" for b in top) or "none"
+        lines.append(f"{what}: {total} in {len(counts)} of {n} bins; most at {where}")
+    return lines, ok
+
+
 def valid_j(data: dict) -> dict[int, float]:
     return {int(it["k"]): float(it["J"]) for it in data["iterations"] if it.get("valid", True)}
 
@@ -176,6 +215,8 @@ def realtime_case(config: str, iterations: int, rt_priority: str, load: int, in_
           f"integrated on arrival: {rt['sim_plant_p50_us']:.1f} us); tick (publish) p50 {rt['sim_tick_p50_us']:.1f} us")
     for line in memory_lines(data):
         print(f"  memory                  {line}")
+    for line in phase_lines(data)[0]:
+        print(f"  phase (10 ms bins)      {line}")
     return {"floor": floor, "realtime": rt, "data": data}
 
 

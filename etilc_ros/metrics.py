@@ -125,14 +125,16 @@ class LoopStatistics:
     def reset(self) -> None:
         self.ticks = self.late = self.stale = self.watchdog = 0
         self.stale_behind_max = 0
+        self.late_samples: list[int] = []  # the sample index of each late one (where in the iteration)
         self.answered = self.unanswered = 0
         self.latencies_s: list[float] = []
 
     def step(self, on_time: bool, watchdog: bool = False) -> None:
         """One sample of the trial: answered on time, or not (late); with zero effort or not."""
-        self.ticks += 1
         if not on_time:
             self.late += 1
+            self.late_samples.append(self.ticks)
+        self.ticks += 1
         if watchdog:
             self.watchdog += 1
 
@@ -223,6 +225,61 @@ class PublishedStates:
                 stats.answer(latency)
             else:
                 stats.unanswered += 1
+
+
+PHASE_BIN_S = 0.01  # where in the iteration something happened: 10 ms bins of trial time
+
+
+def phase_bin_count(period_s: float, bin_s: float = PHASE_BIN_S) -> int:
+    """How many bins of `bin_s` cover [0, T] (the last holds sample N)."""
+    return int(math.floor(period_s / bin_s + 1e-9)) + 1
+
+
+def count_by_phase(samples: list[int], dt_s: float, bin_s: float = PHASE_BIN_S) -> dict[int, int]:
+    """How many of `samples` (sample indices, a sample counted once per listing) fall in each bin
+    of `bin_s` trial time; bins without any are left out."""
+    counts: dict[int, int] = {}
+    for j in samples:
+        b = int(math.floor(j * dt_s / bin_s + 1e-9))
+        counts[b] = counts.get(b, 0) + 1
+    return counts
+
+
+def max_by_phase(samples: list[int], values: list[float], dt_s: float, n_bins: int,
+                 bin_s: float = PHASE_BIN_S) -> list[float]:
+    """The largest of `values` (one per sample of `samples`) in each of `n_bins` bins; 0 where
+    a bin has none."""
+    out = [0.0] * n_bins
+    for j, value in zip(samples, values):
+        b = min(int(math.floor(j * dt_s / bin_s + 1e-9)), n_bins - 1)
+        if value > out[b]:
+            out[b] = value
+    return out
+
+
+def encode_counts(counts: dict[int, int]) -> str:
+    """`{3: 2, 40: 1}` as `"3:2,40:1"` (a diagnostic value; '' for none)."""
+    return ",".join(f"{b}:{c}" for b, c in sorted(counts.items()))
+
+
+def decode_counts(text: str) -> dict[int, int]:
+    """The inverse of `encode_counts`."""
+    out: dict[int, int] = {}
+    for item in text.split(","):
+        if item.strip():
+            b, c = item.split(":")
+            out[int(b)] = int(c)
+    return out
+
+
+def encode_micros(values: list[float]) -> str:
+    """Seconds as whole microseconds, comma separated (a diagnostic value)."""
+    return ",".join(str(int(round(v * 1e6))) for v in values)
+
+
+def decode_micros(text: str) -> list[float]:
+    """The inverse of `encode_micros`, in seconds."""
+    return [int(v) * 1e-6 for v in text.split(",") if v.strip()]
 
 
 def resident_memory_kb() -> int:

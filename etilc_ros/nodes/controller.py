@@ -45,7 +45,17 @@ from etilc_msgs_py.wire import Float64ArrayWriter, JointStateReader, JointStateW
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
 from etilc_ros.laws import IterationMemory, LawError
-from etilc_ros.metrics import IterationMetrics, percentile_or_nan, proof_figures, resident_memory_kb
+from etilc_ros.metrics import (
+    IterationMetrics,
+    count_by_phase,
+    encode_counts,
+    encode_micros,
+    max_by_phase,
+    percentile_or_nan,
+    phase_bin_count,
+    proof_figures,
+    resident_memory_kb,
+)
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.nodes.intra import IntraProcessLink
 from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
@@ -328,9 +338,9 @@ class ControllerNode(Node):
         # -- after the command left: bookkeeping
         age_ns = time.time_ns() - sample.stamp_ns if self.wall_stamps else None
         if last_j >= 0:
-            self.loop.observe_gap(j - last_j - 1, sample.stamp_ns - last_stamp_ns)
+            self.loop.observe_gap(last_j + 1, j - last_j - 1, sample.stamp_ns - last_stamp_ns)
         self.metrics.observe(j * self.dt, sample.q, values)
-        self.loop.observe_sample(computed - started, age_ns, age_ns is not None and age_ns > self.dt * 1e9,
+        self.loop.observe_sample(j, computed - started, age_ns, age_ns is not None and age_ns > self.dt * 1e9,
                                  law_s=law_s, publish_s=published - computed,
                                  callback_s=time.perf_counter() - started)
         if end:
@@ -453,6 +463,7 @@ class ControllerNode(Node):
             "q0": [float(v) for v in self.q0],
             "dq0": [float(v) for v in self.dq0],
             **self.loop.as_dict(),
+            **self.loop.phases(self.dt, self.grid.period_s),
             "rejected": self.rejections.total,
             "checkpoint": saved,
             **{key: value for key, value in proof.items() if value is not None},
@@ -489,15 +500,21 @@ class ControllerLoopStats:
         self.callback_s: list[float] = []  # the whole callback, the bookkeeping after publish included
         self.law_s: list[float] = []  # the law's update alone
         self.age_ns: list[int] = []
+        self.samples: list[int] = []  # the sample index of each answered state
+        self.bad_samples: list[int] = []  # samples without a state or answered late (where in the iteration)
 
-    def observe_gap(self, skipped: int, gap_ns: int) -> None:
+    def observe_gap(self, first: int, skipped: int, gap_ns: int) -> None:
+        """Samples `first .. first + skipped - 1` got no state; `gap_ns` between the two stamps."""
         self.missing += skipped
         self.bad_run += skipped
+        self.bad_samples.extend(range(first, first + skipped))
         if gap_ns > self.gap_max_ns:
             self.gap_max_ns = gap_ns
 
-    def observe_sample(self, compute_s: float, age_ns: int | None, late: bool, *, law_s: float = math.nan,
+    def observe_sample(self, j: int, compute_s: float, age_ns: int | None, late: bool, *, law_s: float = math.nan,
                        publish_s: float = math.nan, callback_s: float = math.nan) -> None:
+        """Sample `j` was answered: what it cost, its state's age when the command left, whether late."""
+        self.samples.append(j)
         self.compute_s.append(compute_s)
         self.law_s.append(law_s)
         self.publish_s.append(publish_s)
@@ -507,6 +524,7 @@ class ControllerLoopStats:
         self.bad_run_max = max(self.bad_run_max, self.bad_run)
         if late:
             self.late += 1
+            self.bad_samples.append(j)
             self.bad_run += 1
             self.bad_run_max = max(self.bad_run_max, self.bad_run)
         else:
@@ -520,6 +538,16 @@ class ControllerLoopStats:
         if self.clamped:
             return f"{self.clamped} commands clipped to the effort limits ({self.first_clip})"
         return ""
+
+    def phases(self, dt_s: float, period_s: float) -> dict[str, str]:
+        """Where in the iteration the bad samples and the slowest callbacks fell (10 ms bins of
+        trial time, `etilc_ros.metrics.PHASE_BIN_S`): the count of bad samples per bin, and the
+        slowest callback and the oldest state (its age when the command left) of each bin."""
+        n_bins = phase_bin_count(period_s)
+        ages = [a * 1e-9 for a in self.age_ns] if len(self.age_ns) == len(self.samples) else []
+        return {"bad_bins": encode_counts(count_by_phase(self.bad_samples, dt_s)),
+                "callback_max_bins_us": encode_micros(max_by_phase(self.samples, self.callback_s, dt_s, n_bins)),
+                "age_max_bins_us": encode_micros(max_by_phase(self.samples, ages, dt_s, n_bins)) if ages else ""}
 
     def as_dict(self) -> dict[str, float | int]:
         ages = np.asarray(self.age_ns, dtype=float) * 1e-9

@@ -47,7 +47,14 @@ from etilc_msgs_py.convert import (
 from etilc_msgs_py.wire import Float64ArrayReader, JointStateReader, JointStateWriter, clock_bytes
 from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_sim
-from etilc_ros.metrics import LoopStatistics, PublishedStates, percentile_or_nan, resident_memory_kb
+from etilc_ros.metrics import (
+    LoopStatistics,
+    PublishedStates,
+    count_by_phase,
+    encode_counts,
+    percentile_or_nan,
+    resident_memory_kb,
+)
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.nodes.intra import IntraProcessLink
 from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
@@ -175,7 +182,8 @@ class SimNode(Node):
                   "sim_command_p50_s": percentile_or_nan(self.command_s, 50),
                   "sim_tick_p50_s": percentile_or_nan(self.tick_s, 50),
                   "sim_plant_p50_s": percentile_or_nan(self.plant_s, 50),
-                  "sim_rss_kb": resident_memory_kb()}
+                  "sim_rss_kb": resident_memory_kb(),
+                  "sim_late_bins": encode_counts(count_by_phase(self.stats.late_samples, self.shared.grid.dt_s))}
         text = f"trial {self.trials}: {self.stats.ticks} ticks, {self.stats.late} late"
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
 

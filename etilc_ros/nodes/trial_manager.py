@@ -46,6 +46,7 @@ from etilc_msgs_py.convert import (
 )
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_trial
+from etilc_ros.metrics import PHASE_BIN_S, decode_counts, decode_micros
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 
@@ -57,8 +58,11 @@ CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_ru
                         "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
                         "publish_p50_s", "callback_p50_s", "callback_p99_s", "controller_rss_kb")
 PROOF_KEYS = ("s_sq_integral", "theta_norm", "eta_norm")  # etilc_ros.metrics.ProofFigures
+# where in the iteration (10 ms bins): the controller's bad samples, slowest callback and oldest state per bin
+CONTROLLER_PHASE_KEYS = ("bad_bins", "callback_max_bins_us", "age_max_bins_us")
+SIM_PHASE_KEYS = ("sim_late_bins",)  # the simulator's late samples per bin
 REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
-               *PROOF_KEYS, *CONTROLLER_LOOP_KEYS)  # from the controller's result
+               *PROOF_KEYS, *CONTROLLER_LOOP_KEYS, *CONTROLLER_PHASE_KEYS)  # from the controller's result
 SIM_LOOP_KEYS = ("ticks", "late", "stale", "stale_behind_max", "watchdog", "answered", "unanswered", "latency_p50_s",
                  "latency_p99_s", "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
 
@@ -285,7 +289,7 @@ class TrialManagerNode(Node):
         values: dict[str, object] = {"k": it.k}
         for key in REPORT_KEYS:
             values[key] = it.result.get(key, "")
-        for key in SIM_LOOP_KEYS:
+        for key in (*SIM_LOOP_KEYS, *SIM_PHASE_KEYS):
             values[key] = it.loop.get(key, "") if it.loop is not None else ""
         values["wall_s"] = time.monotonic() - it.started
         j_k = float(it.result["J"])
@@ -477,6 +481,11 @@ def parse_report(values: dict[str, str]) -> dict[str, object]:
         if values.get(key, "").startswith("["):
             out[key] = [float(v) for v in values[key].strip("[]").split(",") if v.strip()]
     out["loop"] = {key: parse_number(values[key]) for key in loop_keys if values.get(key, "") != ""}
+    out["phases"] = {"bin_s": PHASE_BIN_S,
+                     "bad": decode_counts(values.get("bad_bins", "")),
+                     "sim_late": decode_counts(values.get("sim_late_bins", "")),
+                     "callback_max_s": decode_micros(values.get("callback_max_bins_us", "")),
+                     "age_max_s": decode_micros(values.get("age_max_bins_us", ""))}
     out["wall_s"] = float(values.get("wall_s", "nan"))
     return out
 
