@@ -6,6 +6,13 @@ sample would be late anyway. In lockstep a lost message is recovered: the simula
 an unanswered state after a timeout that follows the round trip (10-20 ms) and the controller
 answers a repeated state again. A long queue would only deliver stale samples. Reports are transient-local so that a late joiner
 (`ros2 topic echo`, the recorder) still gets the iterations already finished.
+
+A recorded lockstep run (`loop.reliable`, set by `etilc launch --record` in lockstep) publishes the
+loop's topics with `RECORDED_LOOP_QOS` instead: reliable, transient-local, a deep history. DDS
+then resends what a starved recorder missed (and replays the history to a recorder the
+publisher matched late), so the bag is complete; the loop's own best-effort, volatile
+subscriptions still match and see no difference. Realtime keeps best effort: a reliable publish
+costs several times a best-effort one, and a late sample is useless to the loop.
 """
 
 from __future__ import annotations
@@ -39,6 +46,28 @@ COMMAND_RELIABLE_QOS = QoSProfile(
 )  # rclcpp's SystemDefaultsQoS as forward_command_controller subscribes with it
 
 
-def command_qos(reliable: bool) -> QoSProfile:
-    """The command publisher's QoS: `command.reliable` (a best-effort subscriber matches either)."""
+def command_qos(reliable: bool, recorded: bool = False) -> QoSProfile:
+    """The command publisher's QoS: `command.reliable` (a best-effort subscriber matches either);
+    `RECORDED_LOOP_QOS` with `loop.reliable` (`recorded`), which a reliable subscriber matches too."""
+    if recorded:
+        return RECORDED_LOOP_QOS
     return COMMAND_RELIABLE_QOS if reliable else LOOP_QOS
+
+
+#: Samples a `loop.reliable` publisher keeps for resending: 10 s at 1 kHz (lockstep runs 2-15x
+#: real time, so 0.7-5 s of a starved recorder). Allocated as samples are written, not up front.
+RECORDED_LOOP_DEPTH = 10000
+RECORDED_LOOP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=RECORDED_LOOP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+def loop_qos(recorded: bool = False) -> QoSProfile:
+    """The state publisher's QoS: `LOOP_QOS`, or `RECORDED_LOOP_QOS` with `loop.reliable`."""
+    return RECORDED_LOOP_QOS if recorded else LOOP_QOS
+
+
+def clock_qos(recorded: bool = False) -> QoSProfile:
+    """The /clock publisher's QoS: `CLOCK_QOS`, or `RECORDED_LOOP_QOS` with `loop.reliable`."""
+    return RECORDED_LOOP_QOS if recorded else CLOCK_QOS

@@ -24,6 +24,7 @@ from typing import Any, Callable, Sequence
 
 from etilc_ros import stack_lock
 from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config, write_node_parameter_file
+from etilc_ros.params import LOOP_RELIABLE
 from etilc_ros.summary import SummaryError, check_writable
 from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
 
@@ -261,6 +262,8 @@ def run(options: LaunchOptions) -> int:
     first = check_checkpoint_dir(checkpoints, config)
     over["etilc_controller"]["checkpoint_dir"] = str(checkpoints)
     over["etilc_trial_manager"]["first_iteration"] = first
+    if options.record_dir is not None and config.sim.mode == "lockstep":  # the loop can wait: record it all
+        over.setdefault("/**", {})[LOOP_RELIABLE] = True  # reliable loop publishers (docs/recording.md)
     config = load_config(options.config_paths, over)
     env_extra = ros_environment(config, options.domain_id)
     os.environ.update(env_extra)

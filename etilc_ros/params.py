@@ -146,6 +146,7 @@ def _fa(name: str, default: list[float], description: str, low: float | None = N
 
 
 SHARED = "/**"
+LOOP_RELIABLE = "loop.reliable"  # the one shared key the node shells read directly (publisher QoS)
 # The learning laws (etilc_ros.laws.LAW_NAMES) and the controller keys each reads; every other
 # controller key is common (law, checkpoint_dir), every other section is read by every run.
 LAW_CHOICES = ("etilc", "ptype", "rectified", "robust", "iteration_domain", "time_domain", "pdtype", "qfiltered")
@@ -195,6 +196,9 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
     ParamSpec("command.reliable", "bool", None, "Publish commands reliable (true) or best effort (false); unset: "
               "reliable exactly when command.stamped is false, as forward_command_controller subscribes reliable"),
+    ParamSpec("loop.reliable", "bool", False, "Publish the loop's state, command and /clock reliable and "
+              "transient-local with a deep history (etilc_msgs_py.qos.RECORDED_LOOP_QOS), so that a reliable subscriber "
+              "(the recorder) gets every sample: etilc launch --record sets it in lockstep; realtime keeps best effort"),
     ParamSpec("state.topic", "str", "/joint_states", "Topic of the arm's sensor_msgs/JointState; joints are taken "
               "by name, the message may carry more joints than joint_names"),
     _f("state.max_stamp_skew_s", 1.0, "A state stamped further than this from the controller's clock is rejected "

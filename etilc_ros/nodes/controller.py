@@ -48,7 +48,7 @@ from etilc_ros.laws import IterationMemory, LawError
 from etilc_ros.metrics import IterationMetrics, percentile_or_nan, proof_figures, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.nodes.intra import IntraProcessLink
-from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
+from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, LOOP_RELIABLE, SHARED, SHARED_PARAMS
 
 IDLE, ARMED, HOMING, RUNNING = "idle", "armed", "homing", "running"
 GRAPH_CHECK_EVERY = 10  # samples between two graph queries of the loop's topics (docs/safety.md)
@@ -100,7 +100,7 @@ class ControllerNode(Node):
         self.command_writer = JointStateWriter(self.joint_names, (0, 0, n)) if self.arm.command_stamped \
             else Float64ArrayWriter(n)
         self.last_command: bytes | None = None  # answers a repeated state
-        qos = command_qos(self.arm.command_reliable)
+        qos = command_qos(self.arm.command_reliable, bool(self.get_parameter(LOOP_RELIABLE).value))  # loop.reliable
         command_type = JointState if self.arm.command_stamped else Float64MultiArray
         self.command_pub = self.create_publisher(command_type, self.arm.command_topic, qos)
         self.result_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_RESULT, REPORT_QOS)

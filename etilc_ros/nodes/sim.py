@@ -45,12 +45,12 @@ from etilc_msgs_py.convert import (
     status,
 )
 from etilc_msgs_py.wire import Float64ArrayReader, JointStateReader, JointStateWriter, clock_bytes
-from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS, clock_qos, loop_qos
 from etilc_ros.config import build_shared, build_sim
 from etilc_ros.metrics import LoopStatistics, PublishedStates, percentile_or_nan, resident_memory_kb
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.nodes.intra import IntraProcessLink
-from etilc_ros.params import SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
+from etilc_ros.params import LOOP_RELIABLE, SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
 from etilc_sim.simulation import ArmSimulation
 
 HELD, RUNNING = "held", "running"
@@ -111,10 +111,11 @@ class SimNode(Node):
         self.command_reader = JointStateReader(self.joint_names, ("effort",))
         self.forward_reader = Float64ArrayReader(n)
         arm = self.shared.arm
-        self.state_pub = self.create_publisher(JointState, arm.state_topic, LOOP_QOS)
+        recorded = bool(self.get_parameter(LOOP_RELIABLE).value)  # loop.reliable: a recorder gets every sample
+        self.state_pub = self.create_publisher(JointState, arm.state_topic, loop_qos(recorded))
         self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
-        self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS) if self.lockstep else None
+        self.clock_pub = self.create_publisher(Clock, names.CLOCK, clock_qos(recorded)) if self.lockstep else None
         on_command = self.on_command_bytes if arm.command_stamped else self.on_forward_bytes
         self.publish_loop = self.state_pub.publish  # the state: on DDS, or by the in-process link
         self.publish_clock = self.clock_pub.publish if self.clock_pub is not None else None

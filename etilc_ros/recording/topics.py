@@ -17,7 +17,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from etilc_msgs_py import names
-from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, REPORT_QOS
+from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, RECORDED_LOOP_QOS, REPORT_QOS
 from etilc_ros.recording.bag import RecorderError
 from etilc_ros.recording.core import DEFAULT_TOPICS, LOOP_TOPICS  # noqa: F401 - re-exported
 
@@ -61,8 +61,12 @@ class TopicSpec:
         """The QoS the contract's publishers offer (reliable/volatile for the status topics)."""
         return _CONTRACT_QOS.get(self.name, LOOP_QOS if self.type_name in LOOP_TYPES else DIAGNOSTICS_QOS)
 
-    def subscription_qos(self, depth: int = DEEP_QUEUE) -> QoSProfile:
-        base = self.contract_qos
+    def subscription_qos(self, depth: int = DEEP_QUEUE, loop_reliable: bool = False) -> QoSProfile:
+        """The contract's reliability and durability with a deep queue; with `loop_reliable` (the
+        publishers' `loop.reliable`) the loop topics' reliable and transient-local, to match
+        `RECORDED_LOOP_QOS`: DDS then resends what the recorder missed, and replays the history
+        to a recorder the publisher matched late."""
+        base = RECORDED_LOOP_QOS if loop_reliable and self.type_name in LOOP_TYPES else self.contract_qos
         return QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
             depth=max(depth, base.depth),
