@@ -1,7 +1,14 @@
 """The launcher's own node: waits for the stack, starts the trial, prints progress, collects
 the iteration reports for the JSON summary, and notices a node process that died, a trial
 manager or a recorder that went silent. With a recorder, a trial that ends (done or aborted)
-is finished only once the recorder confirms that its bag lists every report (`flush`)."""
+is finished only once the recorder confirms that its bag lists every report (`flush`).
+
+With a recorder, each progress line also says what the bag lost of its iteration (`bag lost S
+states, C commands`): the recorder publishes each part's stats once metadata.yaml lists it
+(`/etilc_recorder/part_stats`, transient-local; it closes an iteration's part when the next
+iteration's first loop message comes, at most 0.5 s after the report). A line waits for its
+iteration's count up to `RECORDER_COUNT_WAIT_S` and then prints `bag ?`; a count that comes later
+still goes into the summary's entry (`"recorded"`), which is written at the end."""
 
 from __future__ import annotations
 
@@ -26,6 +33,31 @@ if TYPE_CHECKING:
 
 RECORDER_SILENCE_S = 3.0  # the recorder beats every 0.5 s; silent this long, it stalled or died
 FLUSH_TIMEOUT_S = 15.0  # for the recorder to confirm the final report at the end
+RECORDER_COUNT_WAIT_S = 1.5  # how long a progress line waits for the bag's count of its iteration
+
+
+def recorded_counts(values: dict[str, str], state_topic: str, command_topic: str) -> dict[str, int]:
+    """A part's stats message (the recorder's `PART_STATS_TOPIC`) as the summary's `"recorded"`
+    entry: the part, the loop messages it holds, and those that never reached the bag (sequence gaps)."""
+    def number(key: str) -> int:
+        try:
+            return int(values.get(key, "0") or 0)
+        except ValueError:
+            return 0
+
+    return {"part": number("part"), "states": number(f"messages.{state_topic}"),
+            "commands": number(f"messages.{command_topic}"),
+            "states_missing": number(f"sequence_gaps.{state_topic}"),
+            "commands_missing": number(f"sequence_gaps.{command_topic}"),
+            "clock_missing": number(f"sequence_gaps.{names.CLOCK}")}
+
+
+def bag_text(recorded: dict[str, int] | None) -> str:
+    """The progress line's word on the bag: `bag lost S states, C commands[, K clock]`, or `bag ?`."""
+    if recorded is None:
+        return "bag ?"
+    text = f"bag lost {recorded['states_missing']} states, {recorded['commands_missing']} commands"
+    return text + (f", {recorded['clock_missing']} clock" if recorded.get("clock_missing") else "")
 
 
 class MonitorNode(Node):
@@ -50,6 +82,10 @@ class MonitorNode(Node):
         self.recorder_ready = not wait_for_recorder
         self.recorder_future = None
         self.recorder_said = ""
+        self.flushed_at: float | None = None  # the recorder confirmed every report; waiting for the last counts
+        # progress lines waiting for their iteration's count from the recorder: (entry, line, deadline)
+        self.pending_lines: list[tuple[dict[str, object], str, float]] = []
+        self.unmatched_counts: dict[int, list[dict[str, int]]] = {}  # counts that came before their report
         self.config = config
         self.say = say
         self.processes = processes
@@ -68,6 +104,10 @@ class MonitorNode(Node):
         self.create_subscription(DiagnosticStatus, names.ITERATION_REPORT, self.on_report, REPORT_QOS)
         self.create_subscription(DiagnosticStatus, names.TRIAL_STATUS, self.on_status, REPORT_QOS)
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
+        if wait_for_recorder:
+            from etilc_ros.recording.core import PART_STATS_TOPIC
+
+            self.create_subscription(DiagnosticStatus, PART_STATS_TOPIC, self.on_part_stats, REPORT_QOS)
         self.trial_manager_heard: float | None = None  # its last /diagnostics (it watches the others)
         self.create_timer(0.05, self.on_timer, clock=steady_clock())
 
@@ -108,9 +148,15 @@ class MonitorNode(Node):
             self.flush_future = None
             self.recorder_counts = parse_counts(answer.message)
             if answer.success and self.recorder_counts.get("reports", -1) >= len(self.iterations):
+                self.flushed_at = time.monotonic()
+        if self.flushed_at is not None:
+            # the last parts' counts are published with the answer: wait briefly for them
+            if all("recorded" in it for it in self.iterations) or \
+                    time.monotonic() - self.flushed_at > RECORDER_COUNT_WAIT_S:
                 self.flushing = None
                 self.finished, self.exit_status, self.reason = True, status, reason
-                return
+                self.print_lines(force=True)
+            return
         if time.monotonic() > deadline:
             self.flushing = None
             self.finished, self.exit_status = True, EXIT_ERROR
@@ -128,6 +174,7 @@ class MonitorNode(Node):
         return heard is not None and time.monotonic() - heard > RECORDER_SILENCE_S
 
     def on_timer(self) -> None:
+        self.print_lines()
         if self.finished:
             return
         if self.recorder_silent():
@@ -202,10 +249,42 @@ class MonitorNode(Node):
         # the simulator counts late steps; with any arm the controller counts samples that got no state
         timing = f"late {loop['late']}" if "late" in loop else f"missing {loop.get('missing', '?')}"
         verdict = "" if entry.get("valid", True) else f"  INVALID, run again: {entry.get('reason', '')}"
-        self.say(
-            f"{int(entry['k']) + 1:>4}/{n}  J_{entry['k']} = {float(entry['J']):.6f} rad  "  # type: ignore[arg-type]
-            f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  {timing}  wall {wall:7.2f} s{verdict}"  # type: ignore[arg-type]
-        )
+        line = (f"{int(entry['k']) + 1:>4}/{n}  J_{entry['k']} = {float(entry['J']):.6f} rad  "  # type: ignore[arg-type]
+                f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  {timing}  wall {wall:7.2f} s")  # type: ignore[arg-type]
+        if self.flush_client is None:
+            self.say(line + verdict)
+            return
+        early = self.unmatched_counts.get(int(entry["k"]), [])  # type: ignore[call-overload]
+        if early:
+            entry["recorded"] = early.pop(0)
+        self.pending_lines.append((entry, line + "  {bag}" + verdict, time.monotonic() + RECORDER_COUNT_WAIT_S))
+        self.print_lines()
+
+    def on_part_stats(self, msg: DiagnosticStatus) -> None:
+        """A part of the bag was listed: its counts go to the entry of the part's (last) report."""
+        values = status_values(msg)
+        ks = [int(k) for k in values.get("report_k", "").split(",") if k.strip().lstrip("-").isdigit()]
+        if not ks:
+            return  # a part without a report: between iterations or after the trial
+        arm = self.config.shared.arm
+        counts = recorded_counts(values, arm.state_topic, arm.command_topic)
+        k = ks[-1]
+        entry = next((it for it in self.iterations if it["k"] == k and "recorded" not in it), None)
+        if entry is None:
+            self.unmatched_counts.setdefault(k, []).append(counts)  # the report is still on its way here
+        else:
+            entry["recorded"] = counts
+        self.print_lines()
+
+    def print_lines(self, force: bool = False) -> None:
+        """Print the waiting progress lines, in order, whose count came or whose wait is over."""
+        now = time.monotonic()
+        while self.pending_lines:
+            entry, line, deadline = self.pending_lines[0]
+            if "recorded" not in entry and now < deadline and not force:
+                return
+            self.pending_lines.pop(0)
+            self.say(line.replace("{bag}", bag_text(entry.get("recorded"))))  # type: ignore[arg-type]
 
     def on_status(self, msg: DiagnosticStatus) -> None:
         values = status_values(msg)
@@ -232,6 +311,7 @@ def spin_monitor(monitor: MonitorNode, nodes: Sequence[Node]) -> int:
         deadline = time.monotonic() + 0.2
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
+        monitor.print_lines(force=True)  # an interrupted run: what is known of the bag so far
     finally:
         for node in nodes:
             shutdown = getattr(node, "on_shutdown", None)

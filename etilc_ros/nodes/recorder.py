@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
@@ -38,9 +38,10 @@ from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import RejectionCounter, node_diagnostics
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, REPORT_QOS
+from etilc_ros.params import LOOP_RELIABLE
 from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter, recover_bag
-from etilc_ros.recording.core import BagRecorder
+from etilc_ros.recording.core import PART_STATS_TOPIC, BagRecorder
 from etilc_ros.recording.topics import DEEP_QUEUE, LOOP_TYPES, TopicSpec, offered_qos, parse_topics
 
 READY_LINE = "etilc_recorder: recording"
@@ -102,8 +103,12 @@ class RecorderNode(Node):
         poll_period_s: float = 0.01,
         fsync: bool = True,
         threaded: bool = True,
+        loop_reliable: bool | None = None,
         **node_kwargs: Any,
     ) -> None:
+        """`loop_reliable`: subscribe the loop topics reliable and transient-local, matching publishers
+        with `loop.reliable` (None: the node's `loop.reliable` parameter, e.g. from the launcher's
+        parameter file; default false)."""
         specs = parse_topics(topics)  # validate before touching the disk or the graph
         for spec in specs:
             spec.msg_class()
@@ -112,6 +117,9 @@ class RecorderNode(Node):
             custom_data={"etilc.recorder": names.RECORDER_NODE, "etilc.split": "iteration_report"},
         )
         super().__init__(names.RECORDER_NODE, **node_kwargs)
+        if loop_reliable is None:
+            loop_reliable = bool(self.declare_parameter(LOOP_RELIABLE, False).value)
+        self.loop_reliable = loop_reliable
         self.out = Path(out)
         self.specs = specs
         self.recorder = BagRecorder(
@@ -128,8 +136,9 @@ class RecorderNode(Node):
         self._declared: set[str] = set()
         self._group = _PolledGroup()
         self._subs = [
-            (spec, self.create_subscription(spec.msg_class(), spec.name, _never_called, spec.subscription_qos(depth),
-                                            raw=True, callback_group=self._group))
+            (spec, self.create_subscription(spec.msg_class(), spec.name, _never_called,
+                                            spec.subscription_qos(depth, loop_reliable), raw=True,
+                                            callback_group=self._group))
             for spec in specs
         ]
         self._closed = False
@@ -139,11 +148,14 @@ class RecorderNode(Node):
         self._ready_srv = self.create_service(Trigger, READY_SERVICE, self._on_ready)
         self._flush_srv = self.create_service(Trigger, FLUSH_SERVICE, self._on_flush)
         self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        # each listed part's stats (the iteration's counts, missed messages per topic): transient-local
+        self._parts_pub = self.create_publisher(DiagnosticStatus, PART_STATS_TOPIC, REPORT_QOS)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._storage = storage
         self.get_logger().info(
-            f"recording {len(specs)} topics to {self.out} ({storage}): {', '.join(s.name for s in specs)}"
+            f"recording {len(specs)} topics to {self.out} ({storage}, loop topics "
+            f"{'reliable' if loop_reliable else 'best effort'}): {', '.join(s.name for s in specs)}"
         )
 
     def poll(self) -> int:
@@ -158,7 +170,20 @@ class RecorderNode(Node):
             except Exception:  # noqa: BLE001 - the writer's error, already logged
                 pass
             raise SystemExit(1)
-        return self._drain()
+        taken = self._drain()
+        self.publish_parts()
+        return taken
+
+    def publish_parts(self) -> int:
+        """Publish the stats message of every part listed since the last call on
+        `PART_STATS_TOPIC` (transient-local); returns how many."""
+        parts = self.recorder.take_announced()
+        for part in parts:
+            try:
+                self._parts_pub.publish(part.cdr)  # the bytes written into the bag
+            except Exception:  # noqa: BLE001 - after a ROS shutdown: the bag still holds them
+                pass
+        return len(parts)
 
     def _drain(self) -> int:
         with self._drain_lock:  # close() may come from another thread than the executor's
@@ -221,6 +246,7 @@ class RecorderNode(Node):
             return self.recorder.error is None, self.counts()
         self._drain()
         done = self.recorder.flush(timeout_s)
+        self.publish_parts()  # before the answer: the launcher has the last iteration's counts with it
         return done, self.counts()
 
     def _on_flush(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -292,6 +318,7 @@ class RecorderNode(Node):
             self._closed = True
             try:
                 self.recorder.stop()
+                self.publish_parts()
             finally:
                 for _, sub in self._subs:
                     self.destroy_subscription(sub)

@@ -6,12 +6,13 @@ writer thread and applies the split rule (both without ROS); the ROS node is
 """
 
 from etilc_ros.recording.bag import RecorderError, SplitBagWriter, jazzy_typestore
-from etilc_ros.recording.core import DEFAULT_TOPICS, LOOP_TOPICS, BagRecorder, RecorderStats
+from etilc_ros.recording.core import DEFAULT_TOPICS, LOOP_TOPICS, BagRecorder, PartStats, RecorderStats
 
 __all__ = [
     "DEFAULT_TOPICS",
     "LOOP_TOPICS",
     "BagRecorder",
+    "PartStats",
     "RecorderError",
     "RecorderStats",
     "SplitBagWriter",

@@ -16,7 +16,9 @@ arrival order:
 Each part ends with one message on `PART_STATS_TOPIC` (diagnostic_msgs/DiagnosticStatus): the
 part's messages and publication-sequence gaps per topic, the iteration reports (k) it holds and
 the totals so far, so that loss is visible in the bag itself, also in one whose recorder was
-killed. The counts in `stats` that say what the bag holds (`parts`, `reports`,
+killed. Once metadata.yaml lists the part, the same message is offered as a `PartStats`
+(`take_announced()`), which the node publishes on `PART_STATS_TOPIC` for the launcher's progress
+line and summary. The counts in `stats` that say what the bag holds (`parts`, `reports`,
 `last_report_k`, `committed`) grow only once metadata.yaml lists the part: they are the
 recorder's promise, kept across a SIGKILL at any later instant.
 """
@@ -59,6 +61,23 @@ _SPLIT = 2
 _STOP = 3
 _BATCH = 4
 _FLUSH = 5
+
+
+@dataclass(frozen=True)
+class PartStats:
+    """One closed part (an iteration): what it holds and what never reached the recorder, per
+    topic. `gaps` are publications missed (sequence gaps), counted in the part of the message that
+    revealed them; `cdr` is the part's stats message (DiagnosticStatus) as written into the bag."""
+
+    part: int
+    report_ks: tuple[int, ...]  # the iteration reports in the part (k), in arrival order
+    messages: dict[str, int]
+    gaps: dict[str, int]
+    cdr: bytes
+
+    def missing(self, topic: str) -> int:
+        """Publications on `topic` that are not in the part (0 when none were missed)."""
+        return self.gaps.get(topic, 0)
 
 
 @dataclass
@@ -136,6 +155,7 @@ class BagRecorder:
         self._part_reports: list[int | None] = []
         self._part_gaps: dict[str, int] = {}
         self._part_written = 0
+        self._announced: queue.SimpleQueue[PartStats] = queue.SimpleQueue()
 
     # -- any thread -------------------------------------------------------------------------
     def start(self) -> None:
@@ -214,6 +234,15 @@ class BagRecorder:
         self.stats.unwritten = max(0, self.stats.received - self.stats.committed)
         if self._error is not None:
             raise self._error
+
+    def take_announced(self) -> list[PartStats]:
+        """The parts listed in metadata.yaml since the last call (any thread), in part order."""
+        out: list[PartStats] = []
+        while True:
+            try:
+                out.append(self._announced.get_nowait())
+            except queue.Empty:
+                return out
 
     @property
     def queued(self) -> int:
@@ -322,7 +351,7 @@ class BagRecorder:
         started = time.perf_counter()
         index = self.stats.parts
         reports = [k for k in self._part_reports if k is not None]
-        self._write_part_stats(index, reports)
+        part = self._write_part_stats(index, reports)
         written = self._part_written
         totals = self.stats
         custom = {
@@ -340,9 +369,10 @@ class BagRecorder:
             totals.last_report_k = max(totals.last_report_k, max(reports))
         totals.last_split_ms = (time.perf_counter() - started) * 1e3
         self._part_reports, self._part_gaps, self._part_written = [], {}, 0
+        self._announced.put(part)
         self.writer.fault_hook("announced", index)
 
-    def _write_part_stats(self, index: int, reports: list[int]) -> None:
+    def _write_part_stats(self, index: int, reports: list[int]) -> PartStats:
         """The part's last message: what it holds and what went missing, for a bag read without us."""
         from etilc_ros.recording.bag import jazzy_typestore
 
@@ -355,10 +385,11 @@ class BagRecorder:
             "total.sequence_gaps": self.stats.sequence_gaps, "total.reports": self.stats.reports + len(self._part_reports),
             "queued": self.queued,
         }
+        messages: dict[str, int] = {}
         for topic in sorted(self.writer.topics):
             n = self.writer.part_count(topic)
             if n:
-                values[f"messages.{topic}"] = n
+                values[f"messages.{topic}"] = messages[topic] = n
         for topic, n in sorted(self._part_gaps.items()):
             values[f"sequence_gaps.{topic}"] = n
         gaps = values["sequence_gaps"]
@@ -366,4 +397,6 @@ class BagRecorder:
         msg = T[STATUS_TYPE](level=0 if not gaps else 1, name=names.RECORDER_NODE, message=text, hardware_id="",
                              values=[T["diagnostic_msgs/msg/KeyValue"](key=k, value=str(v)) for k, v in values.items()])
         # logged at the part's last message: it sorts last and keeps the part's time span
-        self.writer.write(PART_STATS_TOPIC, self.writer.part_end_ns, bytes(ts.serialize_cdr(msg, STATUS_TYPE)))
+        cdr = bytes(ts.serialize_cdr(msg, STATUS_TYPE))
+        self.writer.write(PART_STATS_TOPIC, self.writer.part_end_ns, cdr)
+        return PartStats(part=index, report_ks=tuple(reports), messages=messages, gaps=dict(self._part_gaps), cdr=cdr)
