@@ -320,7 +320,8 @@ def run(options: LaunchOptions) -> int:
     if "recorder" in selected:
         from etilc_ros.recording.topics import arm_topics
 
-        record_argv = [sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", options.record_dir]
+        record_argv = [sys.executable, "-m", "etilc_ros.nodes.recorder", "--out", options.record_dir,
+                       "--ready-after", arm.state_topic]  # a state came: the arm's publisher sends to the recorder
         for topic in arm_topics(arm.state_topic, arm.command_topic, arm.command_stamped):
             record_argv += ["--topic", topic]
     status, reason = EXIT_ERROR, ""

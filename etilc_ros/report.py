@@ -14,7 +14,11 @@ controller only commands during a trial, and each command carries the stamp of i
 at each /etilc/iteration_report by receive time: the commands received before report k and
 after report k-1 belong to iteration k; what follows the last report is the iteration in
 progress (incomplete, not plotted). Without reports, command stamps are cut at gaps (> 5 dt)
-or resets (a stamp going back). Trial time t = state stamp - the iteration's first stamp.
+or resets (a stamp going back); a command received after its report (resent by DDS) goes back
+to the iteration its stamp is in. Trial time t = state stamp - the iteration's first stamp.
+Per iteration the states and commands missing from the bag are counted twice: from the bag's
+content against the controller's `samples`, and the recorder's own count of publications it
+never received (`/etilc_recorder/part_stats`); `etilc report` prints both as a table.
 J_k in the table is the trial manager's (the report's "J"); "J from bag" recomputes
 max over t >= t_eps of sum_i |q~_i(t)| from the recorded states as a check.
 """
@@ -27,12 +31,13 @@ import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from etilc_msgs_py import names
 from etilc_ros.exit_status import EXIT_ERROR
+from etilc_ros.recording.core import PART_STATS_TOPIC
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"
 
@@ -63,6 +68,29 @@ class Iteration:
         have = set(np.round(self.t * 1e9).astype(np.int64).tolist())
         return sum(1 for t in np.round(self.t_cmd * 1e9).astype(np.int64).tolist() if t not in have)
 
+    @property
+    def samples(self) -> int | None:
+        """The controller's sample count of the iteration (its report's `samples`), or None."""
+        value = (self.report or {}).get("samples", "")
+        return int(value) if value.isdigit() else None
+
+    @property
+    def command_stamps(self) -> int:
+        """Distinct commanded stamps (a state answered twice counts once)."""
+        return len(set(np.round(self.t_cmd * 1e9).astype(np.int64).tolist()))
+
+    @property
+    def states_missing(self) -> int:
+        """States of the iteration not in the bag: commanded stamps without a state, or fewer states
+        than the controller's samples, whichever is more."""
+        short = self.samples - self.t.size if self.samples is not None else 0
+        return max(self.missing_states, short, 0)
+
+    @property
+    def commands_missing(self) -> int:
+        """Commands of the iteration not in the bag: the controller's samples less the commanded stamps."""
+        return max(self.samples - self.command_stamps, 0) if self.samples is not None else 0
+
     def sample_times(self, grid: object) -> np.ndarray:
         """The trial time the controller gave each state: j dt with j from the stamps by
         `TrialGrid.sample_after` (the stamps themselves when they sit on the grid)."""
@@ -88,6 +116,16 @@ class BagData:
     iterations: list[Iteration] = field(default_factory=list)
     reports: list[dict[str, str]] = field(default_factory=list)
     label: str = ""
+    parts: list[dict[str, str]] = field(default_factory=list)  # the recorder's part stats messages
+
+    def recorder_lost(self, k: int, topic: str) -> int | None:
+        """Publications on `topic` the recorder never received in the part of iteration k's report
+        (a gap counts in the part of the message that revealed it), or None without part stats."""
+        for values in self.parts:
+            ks = [x for x in values.get("report_k", "").split(",") if x.strip()]
+            if ks and ks[-1] == str(k):
+                return int(values.get(f"sequence_gaps.{topic}", "0") or 0)
+        return None
 
     @property
     def complete(self) -> list[Iteration]:
@@ -153,10 +191,12 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
     state_log: list[int] = []
     reports: list[tuple[int, dict[str, str], str]] = []
     statuses: list[str] = []
+    parts: list[dict[str, str]] = []
     try:
         with AnyReader([path]) as reader:
             wanted = [c for c in reader.connections
-                      if c.topic in (state_topic, command_topic, names.ITERATION_REPORT, names.TRIAL_STATUS)]
+                      if c.topic in (state_topic, command_topic, names.ITERATION_REPORT, names.TRIAL_STATUS,
+                                     PART_STATS_TOPIC)]
             for conn, log_ns, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == state_topic:
@@ -176,6 +216,8 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
                         commands.append((log_ns, _stamp_ns(msg.header.stamp), tau))
                 elif conn.topic == names.ITERATION_REPORT:
                     reports.append((log_ns, {kv.key: kv.value for kv in msg.values}, msg.message))
+                elif conn.topic == PART_STATS_TOPIC:
+                    parts.append({kv.key: kv.value for kv in msg.values})
                 else:
                     statuses.append(msg.message)
     except (AnyReaderError, ReaderError, OSError, KeyError, ValueError) as err:
@@ -189,7 +231,7 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
     reports.sort(key=lambda r: r[0])
     report_values = [r[1] for r in reports]
     law = _law_from(report_values, [r[2] for r in reports] + statuses) or path.name
-    data = BagData(path=path, law=law, reports=report_values)
+    data = BagData(path=path, law=law, reports=report_values, parts=parts)
     for k, (cmd_group, report, complete) in enumerate(_cut(commands, reports)):
         it = _iteration(k, cmd_group, states, report, complete, n)
         if it is not None:
@@ -229,14 +271,30 @@ def _cut(commands: list[tuple[int, int, np.ndarray]], reports: list[tuple[int, d
             yield [commands[i] for i in group], None, True
         return
     i = 0
-    for log_ns, values, _ in reports:
+    groups: list[list[tuple[int, int, np.ndarray]]] = []
+    for log_ns, _, _ in reports:
         group = []
         while i < len(commands) and commands[i][0] <= log_ns:
             group.append(commands[i])
             i += 1
+        groups.append(group)
+    groups.append(commands[i:])  # after the last report: the iteration in progress
+    # A command received after its iteration's report (DDS resent it late) goes back by its stamp:
+    # stamps before the next iteration's sample 0 (or up to the last one before the report) are k's.
+    starts = [int(r[1]["stamp0_ns"]) if r[1].get("stamp0_ns", "").isdigit() else None for r in reports]
+    for g in range(1, len(groups)):
+        if starts[g - 1] is None or not groups[g]:
+            continue
+        end = starts[g] if g < len(starts) and starts[g] is not None else None
+        last = max((c[1] for c in groups[g - 1]), default=-1)
+        late = [c for c in groups[g] if c[1] >= starts[g - 1] and (c[1] < end if end is not None else c[1] <= last)]
+        if late:
+            groups[g - 1] = sorted(groups[g - 1] + late, key=lambda c: c[0])
+            groups[g] = [c for c in groups[g] if not any(c is x for x in late)]
+    for group, (_, values, _) in zip(groups, reports):
         yield group, values, True
-    if i < len(commands):
-        yield commands[i:], None, False
+    if groups[-1]:
+        yield groups[-1], None, False
 
 
 def _iteration(k: int, cmds: list[tuple[int, int, np.ndarray]], states: list[tuple[int, np.ndarray, np.ndarray]],
@@ -406,6 +464,22 @@ def plot_bag(data: BagData, out_dir: Path, config: object) -> list[Path]:
 
 
 # -- summary ------------------------------------------------------------------------------
+def missing_table(data: BagData, state_topic: str = names.JOINT_STATES,
+                  command_topic: str = names.EFFORT_COMMAND) -> list[str]:
+    """Per completed iteration: samples, the states and commands in the bag and missing from it
+    (from the bag's content against the controller's `samples`), and what the recorder counted as
+    never received (its part stats: states / commands / clock; `-` in a bag without them)."""
+    lines = [f"{'k':>5} {'samples':>8} {'states':>7} {'commands':>9} {'states missing':>15} "
+             f"{'commands missing':>17}  recorder lost (states/commands/clock)"]
+    for it in data.complete:
+        lost = [data.recorder_lost(it.k, t) for t in (state_topic, command_topic, names.CLOCK)]
+        lost_text = "-" if lost[0] is None else "/".join(str(n) for n in lost)
+        samples = "-" if it.samples is None else str(it.samples)
+        lines.append(f"{it.k:>5} {samples:>8} {it.t.size:>7} {it.command_stamps:>9} {it.states_missing:>15} "
+                     f"{it.commands_missing:>17}  {lost_text}")
+    return lines
+
+
 def _ms(values: dict[str, str] | None, key: str) -> str:
     v = _float(values, key)
     return f"{v * 1e3:.3f}" if math.isfinite(v) else "-"
@@ -443,9 +517,9 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
                          f"| {_cell(r, 'late')} | {_ms(r, 'latency_p50_s')} | {_ms(r, 'latency_p99_s')} "
                          f"| {_ms(r, 'latency_max_s')} | {it.t.size} / {it.t_cmd.size} |")
             rows += 1
-            if it.missing_states:
-                notes.append(f"iteration {it.k}: {it.missing_states} commanded states are not in the bag "
-                             "(the recorder missed them); its J_k from bag and q~(0) are approximate.")
+            if it.states_missing or it.commands_missing:
+                notes.append(f"iteration {it.k}: {it.states_missing} states and {it.commands_missing} commands are "
+                             "not in the bag (the recorder missed them); its J_k from bag and q~(0) are approximate.")
         if not rows:
             for i, r in enumerate(data.reports):
                 lines.append(f"| {_cell(r, 'k') if r.get('k') else i} | {_cell(r, 'J')} | - | {_cell(r, 'max_abs_tau')} "
@@ -454,6 +528,10 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
         lines.append("")
         if notes:
             lines += [f"Note: {n}" for n in notes] + [""]
+        if done:
+            arm = config.shared.arm  # type: ignore[attr-defined]
+            lines += ["Missing from the bag, per iteration:", "", "```",
+                      *missing_table(data, arm.state_topic, arm.command_topic), "```", ""]
         if figures.get(data.label):
             lines.append("Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figures[data.label]))
             lines.append("")
@@ -471,11 +549,12 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
 
 
 def write_report(bags: Sequence[Path], out_dir: Path, config: object | None = None,
-                 config_paths: Sequence[str | Path] | None = None) -> Path:
+                 config_paths: Sequence[str | Path] | None = None, say: Callable[[str], None] | None = None) -> Path:
     """Read `bags`, write the figures and `summary.md` into `out_dir`; returns the summary's path.
 
     `config` is an `ExperimentConfig` (reference, t_eps, joint names); else it is loaded from
-    `config_paths` (default config/paper.yaml). Raises `ReportError` on a missing or invalid
+    `config_paths` (default config/paper.yaml). `say` gets each bag's table of missing states and
+    commands per iteration (`missing_table`), line by line. Raises `ReportError` on a missing or invalid
     bag, `etilc_ros.params.ConfigError` on a bad config.
     """
     if not bags:
@@ -502,13 +581,18 @@ def write_report(bags: Sequence[Path], out_dir: Path, config: object | None = No
         compare = _j_plot(out_dir / "J_compare.png", "J_k of " + ", ".join(d.label for d in datas), curves)
     summary = out_dir / "summary.md"
     summary.write_text(_summary(datas, figures, compare, config, out_dir), encoding="utf-8")
+    for d in datas:
+        if say is not None and d.complete:
+            say(f"{d.label}: states and commands missing from {d.path}, per iteration")
+            for line in missing_table(d, arm.state_topic, arm.command_topic):
+                say(line)
     return summary
 
 
 # -- command line -------------------------------------------------------------------------
 def cmd_report(args: argparse.Namespace) -> int:
     try:
-        path = write_report([Path(b) for b in args.bags], Path(args.out), config_paths=args.config)
+        path = write_report([Path(b) for b in args.bags], Path(args.out), config_paths=args.config, say=print)
     except ReportError as err:
         print(f"ERROR: {err}", file=sys.stderr)
         return EXIT_ERROR

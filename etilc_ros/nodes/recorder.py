@@ -104,11 +104,14 @@ class RecorderNode(Node):
         fsync: bool = True,
         threaded: bool = True,
         loop_reliable: bool | None = None,
+        ready_after: Sequence[str] = (),
         **node_kwargs: Any,
     ) -> None:
         """`loop_reliable`: subscribe the loop topics reliable and transient-local, matching publishers
         with `loop.reliable` (None: the node's `loop.reliable` parameter, e.g. from the launcher's
-        parameter file; default false)."""
+        parameter file; default false). `ready_after`: topics that must also have delivered a message
+        before `is_ready` says yes (a publisher that the recorder matched may not have matched the
+        recorder yet: what it sends until then is lost unseen, no sequence gap shows it)."""
         specs = parse_topics(topics)  # validate before touching the disk or the graph
         for spec in specs:
             spec.msg_class()
@@ -120,6 +123,7 @@ class RecorderNode(Node):
         if loop_reliable is None:
             loop_reliable = bool(self.declare_parameter(LOOP_RELIABLE, False).value)
         self.loop_reliable = loop_reliable
+        self.ready_after = tuple(ready_after)
         self.out = Path(out)
         self.specs = specs
         self.recorder = BagRecorder(
@@ -134,6 +138,7 @@ class RecorderNode(Node):
             raise
         self._last_seq: dict[str, int] = {s.name: 0 for s in specs}
         self._declared: set[str] = set()
+        self._heard: set[str] = set()  # topics that delivered a message
         self._group = _PolledGroup()
         self._subs = [
             (spec, self.create_subscription(spec.msg_class(), spec.name, _never_called,
@@ -211,6 +216,7 @@ class RecorderNode(Node):
                     order += 1
                     taken += 1
             if taken:
+                self._heard.add(topic)
                 self._last_seq[topic] = last_seq
                 if topic not in self._declared:
                     self._declare(spec)
@@ -228,11 +234,14 @@ class RecorderNode(Node):
     def is_ready(self) -> tuple[bool, str]:
         """Ready to record a trial: /joint_states and /etilc/effort_command (when recorded) have a
         matched publisher, and every publisher the graph shows on a recorded topic is matched.
-        Start the trial only then, or its first samples may be missed (discovery is not instant)."""
+        Start the trial only then, or its first samples may be missed (discovery is not instant).
+        With `ready_after`, those topics must also have delivered a message."""
         counts = self.matched()
         ok = all(counts[t][0] > 0 for t in REQUIRED_TOPICS if t in counts)
         ok = ok and all(m >= g for m, g in counts.values())
-        return ok, " ".join(f"{t}={m}/{g}" for t, (m, g) in counts.items())
+        silent = [t for t in self.ready_after if t not in self._heard]
+        text = " ".join(f"{t}={m}/{g}" for t, (m, g) in counts.items())
+        return ok and not silent, text + "".join(f" {t}=nothing-received" for t in silent)
 
     def _on_ready(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = self.is_ready()
@@ -347,6 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="split a part open longer than this even without a report (0: never)")
     parser.add_argument("--split-grace-s", type=float, default=0.5,
                         help="close the iteration's part at most this long after its report")
+    parser.add_argument("--ready-after", action="append", default=[], metavar="TOPIC",
+                        help="ready only once TOPIC delivered a message (the launcher: the state topic); repeat")
     parser.add_argument("--no-fsync", action="store_true", help="do not fsync closed parts (faster, not power-safe)")
     return parser
 
@@ -387,7 +398,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         node = RecorderNode(
             args.out, storage=args.storage, topics=args.topics, max_part_s=args.max_part_s,
-            split_grace_s=args.split_grace_s, fsync=not args.no_fsync,
+            split_grace_s=args.split_grace_s, fsync=not args.no_fsync, ready_after=args.ready_after,
         )
         print(f"{READY_LINE} {node.out}", flush=True)
         executor = SingleThreadedExecutor()
