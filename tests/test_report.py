@@ -287,3 +287,90 @@ def test_report_on_a_recorded_bag(tmp_path: Path) -> None:
     want = [report_values(k, iteration_samples(k, 500, 0.01), "rectified") for k in range(3)]
     assert [r[1] for r in rows] == [repr(float(v["J"])) for v in want]
     assert [r[9] for r in rows] == ["500 / 500"] * 3
+
+
+# -- what the bag lost --------------------------------------------------------------------
+def test_report_prints_the_states_and_commands_missing_per_iteration(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """A bag whose recorder missed samples 100-149 (states and commands) of iteration 1 and three
+    states of iteration 2: `etilc report` prints per iteration what is missing, from the bag against
+    the controller's samples and from the recorder's own count (its part stats, sequence gaps)."""
+    from etilc_ros.recording import BagRecorder
+    from etilc_ros.recording.core import PART_STATS_TOPIC
+
+    writer = SplitBagWriter(tmp_path / "bag", fsync=False)
+    recorder = BagRecorder(writer, threaded=False)
+    recorder.start()
+    for topic, msgtype in ((names.JOINT_STATES, JS), (names.EFFORT_COMMAND, JS), (names.ITERATION_REPORT, DS)):
+        recorder.declare(topic, msgtype, [])
+    dropped = {1: {names.JOINT_STATES: range(100, 150), names.EFFORT_COMMAND: range(100, 150)},
+               2: {names.JOINT_STATES: range(497, 500)}}  # the last three states: the gap shows in the next part
+    log = 10**18
+    gap = {names.JOINT_STATES: 0, names.EFFORT_COMMAND: 0}
+    for k in range(3):
+        samples = iteration_samples(k, 500, 0.01)
+        for i, s in enumerate(samples):
+            for topic, data in ((names.JOINT_STATES, _js(s.stamp_ns, s.q, s.dq, s.tau)),
+                                (names.EFFORT_COMMAND, _js(s.stamp_ns, [], [], s.tau))):
+                log += 1000
+                if i in dropped.get(k, {}).get(topic, ()):
+                    gap[topic] += 1
+                    continue
+                recorder.put_batch([(topic, log, data, gap[topic])])
+                gap[topic] = 0
+        log += 10**6
+        recorder.put(names.ITERATION_REPORT, log, _status(f"iteration {k}", report_values(k, samples, "etilc")))
+    log += 1000  # the held arm's next state reveals iteration 2's lost tail
+    recorder.put_batch([(names.JOINT_STATES, log, _js(log, np.zeros(2), np.zeros(2), np.zeros(2)), gap[names.JOINT_STATES])])
+    recorder.stop()
+    parts = recorder.take_announced()
+    assert [(p.part, p.report_ks) for p in parts] == [(0, (0,)), (1, (1,)), (2, (2,)), (3, ())]
+    assert [p.missing(names.JOINT_STATES) for p in parts] == [0, 50, 0, 3]
+    assert [p.missing(names.EFFORT_COMMAND) for p in parts] == [0, 50, 0, 0]
+    assert parts[1].messages[names.JOINT_STATES] == 450
+
+    data = read_bag(tmp_path / "bag", JOINTS)
+    assert [(it.k, it.states_missing, it.commands_missing) for it in data.complete] == [(0, 0, 0), (1, 50, 50), (2, 3, 0)]
+    assert data.recorder_lost(1, names.EFFORT_COMMAND) == 50 and data.recorder_lost(2, names.JOINT_STATES) == 0
+    assert len(data.parts) == 4 and all(PART_STATS_TOPIC not in it.report for it in data.complete)  # type: ignore[operator]
+
+    out = tmp_path / "report"
+    assert main([str(tmp_path / "bag"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in printed.splitlines() if line.strip()[:1].isdigit()}
+    # k, samples, states, commands, states missing, commands missing, recorder lost states/commands/clock
+    assert rows["0"] == ["0", "500", "500", "500", "0", "0", "0/0/0"]
+    assert rows["1"] == ["1", "500", "450", "450", "50", "50", "50/50/0"]
+    assert rows["2"] == ["2", "500", "497", "500", "3", "0", "0/0/0"]  # its tail's gap showed in the next part
+    summary = (out / "summary.md").read_text()
+    assert "iteration 1: 50 states and 50 commands are not in the bag" in summary
+    assert "Missing from the bag, per iteration:" in summary
+
+
+def test_a_command_received_after_its_report_stays_in_its_iteration(tmp_path: Path) -> None:
+    """DDS resent a lost command after the iteration's report had arrived: the report cuts by
+    receive time, then gives the command back to the iteration its stamp belongs to."""
+    writer = SplitBagWriter(tmp_path / "bag", fsync=False)
+    writer.open()
+    for topic, msgtype in ((names.JOINT_STATES, JS), (names.EFFORT_COMMAND, JS), (names.ITERATION_REPORT, DS)):
+        writer.add_topic(topic, msgtype)
+    log, late = 10**18, None
+    for k in range(2):
+        samples = iteration_samples(k, 200, 0.01)
+        for i, s in enumerate(samples):
+            log += 1000
+            writer.write(names.JOINT_STATES, log, _js(s.stamp_ns, s.q, s.dq, s.tau))
+            if k == 0 and i == 150:
+                late = _js(s.stamp_ns, [], [], s.tau)  # arrives after report 0
+                continue
+            log += 1000
+            writer.write(names.EFFORT_COMMAND, log, _js(s.stamp_ns, [], [], s.tau))
+        log += 10**6
+        values = {**report_values(k, samples, "etilc"), "stamp0_ns": samples[0].stamp_ns}
+        writer.write(names.ITERATION_REPORT, log, _status(f"iteration {k}", values))
+        if k == 0:
+            log += 1000
+            writer.write(names.EFFORT_COMMAND, log, late)  # type: ignore[arg-type]
+    writer.close()
+    data = read_bag(tmp_path / "bag", JOINTS)
+    assert [(it.k, it.t_cmd.size, it.commands_missing) for it in data.complete] == [(0, 200, 0), (1, 200, 0)]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import signal
 import time
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
@@ -68,8 +68,9 @@ class MonitorNode(Node):
         say: Callable[[str], None],
         processes: Processes | None,
         wait_for_recorder: bool = False,
+        **node_kwargs: Any,
     ) -> None:
-        super().__init__("etilc_launcher")
+        super().__init__("etilc_launcher", **node_kwargs)
         from etilc_ros.nodes.recorder import FLUSH_SERVICE, READY_SERVICE
 
         # With --record the trial starts only once the recorder has matched every publisher.

@@ -71,7 +71,7 @@ def report_values(k: int, samples: list[Sample], law: str) -> dict[str, object]:
     return {
         "k": k, "law": law, "J": iteration_j(samples),
         "max_abs_tau": float(max(np.max(np.abs(s.tau)) for s in samples)),
-        "ticks": len(samples), "late": 0,
+        "ticks": len(samples), "samples": len(samples), "late": 0,
         "latency_p50_s": 1.0e-4, "latency_p99_s": 2.0e-4, "latency_max_s": 5.0e-4,
     }
 

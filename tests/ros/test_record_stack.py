@@ -88,3 +88,41 @@ def test_recorded_lockstep_run(tmp_path: Path, ros_env: dict[str, str], domain_i
     for run in runs:
         row = re.search(rf"^\| {run['k']} \| ([^ |]+) \|", table, flags=re.MULTILINE)
         assert row is not None and float(row.group(1)) == run["J"]
+
+
+def test_recorded_lockstep_run_loses_nothing(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+    """Lockstep with --record: the loop's publishers are reliable and transient-local (loop.reliable),
+    so the bag holds every state and command of every iteration, the progress lines and the summary
+    say so, and `etilc report` finds nothing missing (docs/recording.md, "What is lossless when")."""
+    iterations, n = 3, 1000
+    overlay = tmp_path / "short.yaml"
+    overlay.write_text("/**:\n  ros__parameters:\n    trial:\n      period_s: 1.0\n")
+    bag, summary = tmp_path / "bag", tmp_path / "summary.json"
+    done = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--config", str(overlay), "--mode",
+                                "lockstep", "--iterations", str(iterations), "--domain-id", str(domain_id), "--record",
+                                str(bag), "--json", str(summary)),
+                          env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    lines = [line for line in done.stdout.splitlines() if f"/{iterations}  J_" in line]
+    assert len(lines) == iterations and all(line.endswith("bag lost 0 states, 0 commands") for line in lines), lines
+    out = json.loads(summary.read_text())
+    assert out["config"]["/**"]["loop.reliable"] is True
+    assert [it["recorded"]["states_missing"] + it["recorded"]["commands_missing"] for it in out["iterations"]] == \
+        [0] * iterations
+    meta = (bag / "metadata.yaml").read_text()
+    assert "etilc.sequence_gaps: '0'" in meta
+
+    topics = read(bag)
+    stamps = sorted({ns(m.header.stamp) for m in topics[names.EFFORT_COMMAND]})  # type: ignore[attr-defined]
+    state_stamps = {ns(m.header.stamp) for m in topics[names.JOINT_STATES]}  # type: ignore[attr-defined]
+    assert len(stamps) == iterations * (n + 1)
+    for group in np.split(np.array(stamps), iterations):
+        expected = [int(group[0]) + j * DT_NS for j in range(n + 1)]
+        assert group.tolist() == expected  # every command ...
+        assert set(expected) <= state_stamps  # ... and every state
+    report = subprocess.run(etilc("report", str(bag), "--out", str(tmp_path / "report"), "--config", "config/paper.yaml",
+                                  "--config", str(overlay)), env=ros_env, cwd=REPO, capture_output=True, text=True,
+                            timeout=120)
+    assert report.returncode == 0, report.stdout + report.stderr
+    rows = [line.split() for line in report.stdout.splitlines() if line.strip()[:1].isdigit()]
+    assert [r[1:] for r in rows] == [[str(n + 1), str(n + 1), str(n + 1), "0", "0", "0/0/0"]] * iterations, report.stdout
