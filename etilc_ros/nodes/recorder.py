@@ -13,7 +13,10 @@ Ctrl-C and a launcher send them) close the bag and exit 0.
 
 For a launcher: `/etilc_recorder/ready` (start the trial once it succeeds), `/diagnostics`
 (a heartbeat with the counts, every 0.5 s), `/etilc_recorder/flush` (at the end: do you hold
-the report of iteration k?). See docs/recording.md, "Starting the recorder from a launcher".
+the report of iteration k?), `/etilc_recorder/part_stats` (each listed part's counts: what the bag
+lost of that iteration). With `loop.reliable` (a recorded lockstep run) the loop topics are
+subscribed reliable and transient-local, to match the publishers: nothing is lost. See
+docs/recording.md, "What is lossless when" and "Starting the recorder from a launcher".
 """
 
 from __future__ import annotations
