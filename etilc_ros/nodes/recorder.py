@@ -13,7 +13,10 @@ Ctrl-C and a launcher send them) close the bag and exit 0.
 
 For a launcher: `/etilc_recorder/ready` (start the trial once it succeeds), `/diagnostics`
 (a heartbeat with the counts, every 0.5 s), `/etilc_recorder/flush` (at the end: do you hold
-the report of iteration k?). See docs/recording.md, "Starting the recorder from a launcher".
+the report of iteration k?), `/etilc_recorder/part_stats` (each listed part's counts: what the bag
+lost of that iteration). With `loop.reliable` (a recorded lockstep run) the loop topics are
+subscribed reliable and transient-local, to match the publishers: nothing is lost. See
+docs/recording.md, "What is lossless when" and "Starting the recorder from a launcher".
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
@@ -38,9 +41,10 @@ from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import RejectionCounter, node_diagnostics
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, REPORT_QOS
+from etilc_ros.params import LOOP_RELIABLE
 from etilc_ros.recording.bag import STORAGES, RecorderError, SplitBagWriter, recover_bag
-from etilc_ros.recording.core import BagRecorder
+from etilc_ros.recording.core import PART_STATS_TOPIC, BagRecorder
 from etilc_ros.recording.topics import DEEP_QUEUE, LOOP_TYPES, TopicSpec, offered_qos, parse_topics
 
 READY_LINE = "etilc_recorder: recording"
@@ -102,8 +106,15 @@ class RecorderNode(Node):
         poll_period_s: float = 0.01,
         fsync: bool = True,
         threaded: bool = True,
+        loop_reliable: bool | None = None,
+        ready_after: Sequence[str] = (),
         **node_kwargs: Any,
     ) -> None:
+        """`loop_reliable`: subscribe the loop topics reliable and transient-local, matching publishers
+        with `loop.reliable` (None: the node's `loop.reliable` parameter, e.g. from the launcher's
+        parameter file; default false). `ready_after`: topics that must also have delivered a message
+        before `is_ready` says yes (a publisher that the recorder matched may not have matched the
+        recorder yet: what it sends until then is lost unseen, no sequence gap shows it)."""
         specs = parse_topics(topics)  # validate before touching the disk or the graph
         for spec in specs:
             spec.msg_class()
@@ -112,6 +123,10 @@ class RecorderNode(Node):
             custom_data={"etilc.recorder": names.RECORDER_NODE, "etilc.split": "iteration_report"},
         )
         super().__init__(names.RECORDER_NODE, **node_kwargs)
+        if loop_reliable is None:
+            loop_reliable = bool(self.declare_parameter(LOOP_RELIABLE, False).value)
+        self.loop_reliable = loop_reliable
+        self.ready_after = tuple(ready_after)
         self.out = Path(out)
         self.specs = specs
         self.recorder = BagRecorder(
@@ -126,10 +141,12 @@ class RecorderNode(Node):
             raise
         self._last_seq: dict[str, int] = {s.name: 0 for s in specs}
         self._declared: set[str] = set()
+        self._heard: set[str] = set()  # topics that delivered a message
         self._group = _PolledGroup()
         self._subs = [
-            (spec, self.create_subscription(spec.msg_class(), spec.name, _never_called, spec.subscription_qos(depth),
-                                            raw=True, callback_group=self._group))
+            (spec, self.create_subscription(spec.msg_class(), spec.name, _never_called,
+                                            spec.subscription_qos(depth, loop_reliable), raw=True,
+                                            callback_group=self._group))
             for spec in specs
         ]
         self._closed = False
@@ -139,11 +156,14 @@ class RecorderNode(Node):
         self._ready_srv = self.create_service(Trigger, READY_SERVICE, self._on_ready)
         self._flush_srv = self.create_service(Trigger, FLUSH_SERVICE, self._on_flush)
         self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        # each listed part's stats (the iteration's counts, missed messages per topic): transient-local
+        self._parts_pub = self.create_publisher(DiagnosticStatus, PART_STATS_TOPIC, REPORT_QOS)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._storage = storage
         self.get_logger().info(
-            f"recording {len(specs)} topics to {self.out} ({storage}): {', '.join(s.name for s in specs)}"
+            f"recording {len(specs)} topics to {self.out} ({storage}, loop topics "
+            f"{'reliable' if loop_reliable else 'best effort'}): {', '.join(s.name for s in specs)}"
         )
 
     def poll(self) -> int:
@@ -158,7 +178,20 @@ class RecorderNode(Node):
             except Exception:  # noqa: BLE001 - the writer's error, already logged
                 pass
             raise SystemExit(1)
-        return self._drain()
+        taken = self._drain()
+        self.publish_parts()
+        return taken
+
+    def publish_parts(self) -> int:
+        """Publish the stats message of every part listed since the last call on
+        `PART_STATS_TOPIC` (transient-local); returns how many."""
+        parts = self.recorder.take_announced()
+        for part in parts:
+            try:
+                self._parts_pub.publish(part.cdr)  # the bytes written into the bag
+            except Exception:  # noqa: BLE001 - after a ROS shutdown: the bag still holds them
+                pass
+        return len(parts)
 
     def _drain(self) -> int:
         with self._drain_lock:  # close() may come from another thread than the executor's
@@ -186,6 +219,7 @@ class RecorderNode(Node):
                     order += 1
                     taken += 1
             if taken:
+                self._heard.add(topic)
                 self._last_seq[topic] = last_seq
                 if topic not in self._declared:
                     self._declare(spec)
@@ -203,11 +237,14 @@ class RecorderNode(Node):
     def is_ready(self) -> tuple[bool, str]:
         """Ready to record a trial: /joint_states and /etilc/effort_command (when recorded) have a
         matched publisher, and every publisher the graph shows on a recorded topic is matched.
-        Start the trial only then, or its first samples may be missed (discovery is not instant)."""
+        Start the trial only then, or its first samples may be missed (discovery is not instant).
+        With `ready_after`, those topics must also have delivered a message."""
         counts = self.matched()
         ok = all(counts[t][0] > 0 for t in REQUIRED_TOPICS if t in counts)
         ok = ok and all(m >= g for m, g in counts.values())
-        return ok, " ".join(f"{t}={m}/{g}" for t, (m, g) in counts.items())
+        silent = [t for t in self.ready_after if t not in self._heard]
+        text = " ".join(f"{t}={m}/{g}" for t, (m, g) in counts.items())
+        return ok and not silent, text + "".join(f" {t}=nothing-received" for t in silent)
 
     def _on_ready(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = self.is_ready()
@@ -221,6 +258,7 @@ class RecorderNode(Node):
             return self.recorder.error is None, self.counts()
         self._drain()
         done = self.recorder.flush(timeout_s)
+        self.publish_parts()  # before the answer: the launcher has the last iteration's counts with it
         return done, self.counts()
 
     def _on_flush(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -292,6 +330,7 @@ class RecorderNode(Node):
             self._closed = True
             try:
                 self.recorder.stop()
+                self.publish_parts()
             finally:
                 for _, sub in self._subs:
                     self.destroy_subscription(sub)
@@ -320,6 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="split a part open longer than this even without a report (0: never)")
     parser.add_argument("--split-grace-s", type=float, default=0.5,
                         help="close the iteration's part at most this long after its report")
+    parser.add_argument("--ready-after", action="append", default=[], metavar="TOPIC",
+                        help="ready only once TOPIC delivered a message (the launcher: the state topic); repeat")
     parser.add_argument("--no-fsync", action="store_true", help="do not fsync closed parts (faster, not power-safe)")
     return parser
 
@@ -360,7 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         node = RecorderNode(
             args.out, storage=args.storage, topics=args.topics, max_part_s=args.max_part_s,
-            split_grace_s=args.split_grace_s, fsync=not args.no_fsync,
+            split_grace_s=args.split_grace_s, fsync=not args.no_fsync, ready_after=args.ready_after,
         )
         print(f"{READY_LINE} {node.out}", flush=True)
         executor = SingleThreadedExecutor()
