@@ -103,8 +103,10 @@ class LoopStatistics:
     construction (`step` is the only way to count one):
 
     - `ticks`: samples of the trial's time axis the arm went through (one per `dt`);
-    - `late`: of those, samples that had no command answering the state before them (the held
-      command, or zero effort, was used instead), the samples held at the start included;
+    - `late`: of those, samples whose command did not come within one sample of its state's
+      stamp (the controller's notion of late, seen from the arm), the samples held at the start
+      included; `held`: of those, the steps that had no command answering the state before them
+      at all (the previous command, or zero effort, was used instead); `held <= late`;
     - `watchdog`: of those, samples integrated with zero effort because no command came for
       `watchdog_timeout_s`;
     - `answered`: states of the trial that got a command answering them, on time or not; the
@@ -125,15 +127,20 @@ class LoopStatistics:
     def reset(self) -> None:
         self.ticks = self.late = self.stale = self.watchdog = 0
         self.stale_behind_max = 0
+        self.held = 0
         self.late_samples: list[int] = []  # the sample index of each late one (where in the iteration)
         self.answered = self.unanswered = 0
         self.latencies_s: list[float] = []
 
-    def step(self, on_time: bool, watchdog: bool = False) -> None:
-        """One sample of the trial: answered on time, or not (late); with zero effort or not."""
+    def step(self, on_time: bool, watchdog: bool = False, applied: bool = False) -> None:
+        """One sample of the trial: answered on time, or not (late); a late one whose command was
+        still `applied` (it came after its deadline, before the step) is not `held`; with zero
+        effort or not."""
         if not on_time:
             self.late += 1
             self.late_samples.append(self.ticks)
+            if not applied:
+                self.held += 1
         self.ticks += 1
         if watchdog:
             self.watchdog += 1
@@ -157,6 +164,7 @@ class LoopStatistics:
             "ticks": self.ticks,
             "late": self.late,
             "stale": self.stale,
+            "held": self.held,
             "stale_behind_max": self.stale_behind_max,
             "watchdog": self.watchdog,
             "answered": self.answered,

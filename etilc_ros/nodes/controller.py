@@ -533,7 +533,7 @@ class ControllerLoopStats:
     def invalid_reason(self, max_bad_samples: int) -> str:
         """Why the iteration must not be learned from, or ''."""
         if self.bad_run_max > max_bad_samples:
-            return (f"{self.bad_run_max} consecutive samples without a state or answered late "
+            return (f"the controller saw {self.bad_run_max} consecutive samples without a state or answered late "
                     f"(trial.max_bad_samples = {max_bad_samples}): a stall, or a link too slow for the sample rate")
         if self.clamped:
             return f"{self.clamped} commands clipped to the effort limits ({self.first_clip})"

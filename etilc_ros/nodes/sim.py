@@ -105,6 +105,7 @@ class SimNode(Node):
         self.tick_s: list[float] = []  # realtime, per tick of a running trial: integrate and publish
         self.plant_s: list[float] = []  # per step integrated on a command's arrival: the plant alone
         self.pending: tuple[int | None, np.ndarray] | None = None  # newest accepted command
+        self.pending_late = False  # it came after its state's stamp + dt (the controller's notion of late)
         # realtime: (effort, state before, tick before) of the step integrated when its command came
         self.prepared: tuple[np.ndarray, np.ndarray, int] | None = None
         self.held_effort = np.zeros(len(self.joint_names))
@@ -251,6 +252,9 @@ class SimNode(Node):
             self.release_origin_ns = self.stamp_ns if stamp_ns is None else stamp_ns
         self.last_command_wall = now
         self.pending = (stamp_ns, effort)
+        # Late, for the arm as for the controller: the command came more than one sample after
+        # the state it answers was stamped (a tick that itself runs late still applies it).
+        self.pending_late = time.time_ns() - self.stamp_ns > self.dt_ns
         if self.lockstep:
             self.lockstep_step()
         elif self.phase == RUNNING and stamp_ns in (None, self.stamp_ns):
@@ -367,14 +371,15 @@ class SimNode(Node):
             self.release()
         if self.phase == RUNNING:
             started = time.perf_counter()
-            on_time = pending is not None and pending[0] in (None, self.stamp_ns)
+            answered = pending is not None and pending[0] in (None, self.stamp_ns)
+            on_time = answered and not self.pending_late
             if pending is not None:
                 self.held_effort = pending[1]
             zeroed = time.monotonic() - self.last_command_wall > self.config.watchdog_timeout_s
             if zeroed:
                 self.held_effort = np.zeros(len(self.joint_names))
             for step in range(steps):  # each step one sample of the trial: late <= ticks
-                self.stats.step(on_time and step == 0, zeroed)
+                self.stats.step(on_time and step == 0, zeroed, applied=answered and step == 0)
                 self.integrate(self.held_effort)
                 if self.trial_tick() >= self.n_ticks:
                     break

@@ -63,24 +63,31 @@ CONTROLLER_PHASE_KEYS = ("bad_bins", "callback_max_bins_us", "age_max_bins_us")
 SIM_PHASE_KEYS = ("sim_late_bins",)  # the simulator's late samples per bin
 REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
                *PROOF_KEYS, *CONTROLLER_LOOP_KEYS, *CONTROLLER_PHASE_KEYS)  # from the controller's result
-SIM_LOOP_KEYS = ("ticks", "late", "stale", "stale_behind_max", "watchdog", "answered", "unanswered", "latency_p50_s",
+SIM_LOOP_KEYS = ("ticks", "late", "held", "stale", "stale_behind_max", "watchdog", "answered", "unanswered", "latency_p50_s",
                  "latency_p99_s", "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
 
 
 def arm_side_lateness(loop: dict[str, str] | None) -> str:
-    """What the simulator saw of an invalid iteration, when most of its samples got no command in
-    time: the controller sees only the way in (a state's age when its command leaves), so a link
-    slow on the way back shows only here; '' otherwise."""
+    """What the simulator saw of an invalid iteration: its late samples (the same notion as the
+    controller's: a command more than one sample after its state's stamp, seen where it arrives)
+    and of them the steps that held the previous command; '' when it saw none late, or for an
+    external arm. The controller sees only the way in (a state's age when its command leaves), so
+    a link slow on the way back shows only here: when most samples were late, the note says so."""
     if not loop:
         return ""
     try:
         late, ticks = int(loop.get("late", 0)), int(loop.get("ticks", 0))
+        held = int(loop["held"]) if loop.get("held", "") != "" else None
     except ValueError:
         return ""
-    if ticks <= 0 or late <= ticks // 2:
+    if ticks <= 0 or late <= 0:
         return ""
-    return (f"; {names.SIM_NODE} applied no command in time in {late} of its {ticks} samples: a link too slow "
-            f"for the sample rate, or a stalled loop")
+    note = f"; {names.SIM_NODE} saw {late} of its {ticks} samples late"
+    if held is not None:
+        note += f" ({held} of them held the previous command)"
+    if late > ticks // 2:
+        note += ": a link too slow for the sample rate, or a stalled loop"
+    return note
 
 
 @dataclass
