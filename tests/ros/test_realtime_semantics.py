@@ -29,6 +29,13 @@ def sim(domain_id: int) -> Iterator[SimNode]:
         yield node
 
 
+def ticks_from(sim: SimNode) -> int:
+    """Where the test's ticks start: its own clock, a minute ahead of the wall clock, so that a
+    command sent before the next tick is also within one sample of its state's stamp (the arm's
+    deadline, taken on the wall clock) however slowly the test itself runs."""
+    return sim.get_clock().now().nanoseconds + 60 * 10**9
+
+
 def reset(sim: SimNode, k: int) -> None:
     sim.set_parameters([Parameter("reset.seed", value=0), Parameter("reset.iteration", value=k)])
     response = sim.on_reset(None, type("R", (), {"success": False, "message": ""})())  # type: ignore[arg-type]
@@ -69,7 +76,7 @@ def test_on_time_realtime_equals_lockstep(sim: SimNode) -> None:
     expected = [offline.run_iteration().j for _ in range(2)]
     law = make_law(config.controller, config.shared)
     metrics = IterationMetrics(config.shared.reference, config.shared.t_eps_s)
-    now = sim.get_clock().now().nanoseconds
+    now = ticks_from(sim)
     for k in range(2):
         reset(sim, k)
         now = run_iteration(sim, law, metrics, now, late_at=set())
@@ -84,8 +91,8 @@ def test_a_late_command_is_counted_and_the_previous_one_held(sim: SimNode) -> No
     law = make_law(config.controller, config.shared)
     metrics = IterationMetrics(config.shared.reference, config.shared.t_eps_s)
     reset(sim, 0)
-    run_iteration(sim, law, metrics, sim.get_clock().now().nanoseconds, late_at={100})
-    assert sim.stats.late == 1 and sim.stats.stale == 1
+    run_iteration(sim, law, metrics, ticks_from(sim), late_at={100})
+    assert sim.stats.late == 1 and sim.stats.held == 1 and sim.stats.stale == 1
     assert np.array_equal(sim.applied, sim.held_effort)  # step 100 used the command of sample 99
     # the late answer still has its latency; the state published at the late tick has none yet
     t0 = sim.origin_ns
@@ -98,7 +105,7 @@ def test_held_samples_are_ticks_and_late_never_exceeds_ticks(sim: SimNode) -> No
     late and one of the trial's ticks; a stall of 3 periods adds 3 late ticks; at T, ticks = N."""
     zero = np.zeros(2)
     reset(sim, 0)
-    now = sim.get_clock().now().nanoseconds + DT_NS
+    now = ticks_from(sim) + DT_NS
     sim.tick(now)  # the held initial state: sample 0
     t0 = sim.stamp_ns
     now += DT_NS
@@ -124,7 +131,7 @@ def test_a_newer_command_for_the_same_state_is_the_one_integrated(sim: SimNode) 
     """The step integrated when the first command came is undone when a second one answers the
     same state before the tick: the state published is the second command's."""
     reset(sim, 0)
-    now = sim.get_clock().now().nanoseconds + DT_NS
+    now = ticks_from(sim) + DT_NS
     sim.tick(now)
     sim.accept(sim.stamp_ns, np.zeros(2))  # releases the trial at the next tick
     now += DT_NS
@@ -142,3 +149,24 @@ def test_a_newer_command_for_the_same_state_is_the_one_integrated(sim: SimNode) 
     arm.tick = 1
     arm.step(second)
     assert np.array_equal(sim.sim.x, arm.x)
+
+
+def test_a_command_after_its_deadline_but_before_the_step_is_late_and_still_applied(
+    sim: SimNode, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Late is the controller's notion (more than one sample after the state's stamp): with the
+    wall clock 10 s ahead of the ticks' every command is late, yet each came before its step, so
+    none held the previous one and the arm integrated exactly what lockstep does."""
+    import time
+
+    config = load_config([REPO / "config" / "paper.yaml"])
+    expected = OfflineExperiment(config, seed=0).run_iteration().j
+    law = make_law(config.controller, config.shared)
+    metrics = IterationMetrics(config.shared.reference, config.shared.t_eps_s)
+    reset(sim, 0)
+    start = ticks_from(sim)
+    wall = time.time_ns
+    monkeypatch.setattr(time, "time_ns", lambda: wall() + 70 * 10**9)  # 10 s past the ticks' clock
+    run_iteration(sim, law, metrics, start, late_at=set())
+    assert sim.stats.ticks == sim.n_ticks and sim.stats.late == sim.n_ticks and sim.stats.held == 0
+    assert metrics.j_k == expected  # bit for bit
