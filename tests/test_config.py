@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import re
 from pathlib import Path
 
 import pytest
+
+from tests import domains
 
 from etilc_ros.config import load_config, load_ros_yaml, make_law, node_parameter_document, rcl_scalar
 from etilc_ros.laws import (
@@ -286,7 +287,7 @@ def test_scalars_are_typed_as_rcl_types_them(tmp_path: Path) -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     context = Context()
     rclpy.init(args=["test", "--ros-args", "--params-file", str(path)], context=context,
-               domain_id=random.randrange(100, 200))
+               domain_id=domains.claim(100, 200))
     try:
         node = Node("probe", context=context, automatically_declare_parameters_from_overrides=True)
         theirs = {f"k{i}": node.get_parameter(f"k{i}").value for i in range(len(RCL_SCALARS))}
@@ -348,7 +349,7 @@ def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     context = Context()
     rclpy.init(args=["test", "--ros-args", "--params-file", str(generated)], context=context,
-               domain_id=random.randrange(100, 200))
+               domain_id=domains.claim(100, 200))
     try:
         for node_name in ("etilc_sim", "etilc_controller", "etilc_trial_manager"):
             node = Node(node_name, context=context)

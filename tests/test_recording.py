@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import queue
-import random
 import signal
 import subprocess
 import sys
@@ -20,6 +19,8 @@ from typing import Iterator
 
 import numpy as np
 import pytest
+
+from tests import domains
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader
@@ -89,8 +90,7 @@ def read_messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
 
 
 def ros_env() -> dict[str, str]:
-    rng = random.Random(os.getpid() * 1_000_003 + time.time_ns())
-    return {**os.environ, "ROS_DOMAIN_ID": str(rng.randrange(100, 200)),
+    return {**os.environ, "ROS_DOMAIN_ID": str(domains.claim(100, 200)),  # held until the run ends
             "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
 
 

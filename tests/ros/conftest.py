@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -13,17 +12,21 @@ from pathlib import Path
 
 import pytest
 
+from tests import domains
+
 REPO = Path(__file__).resolve().parents[2]
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 @pytest.fixture
-def domain_id() -> int:
-    """A domain for this test alone: random in 1..99 (42, `make run`'s, excluded)."""
-    while True:
-        candidate = 1 + (os.getpid() * 7 + random.randrange(1000)) % 99
-        if candidate != 42:
-            return candidate
+def domain_id() -> Iterator[int]:
+    """A domain for this test alone: random in 1..99 (42, `make run`'s, excluded), held by a file
+    lock on this host for the test's duration (tests/domains.py)."""
+    domain = domains.claim(1, 100)
+    try:
+        yield domain
+    finally:
+        domains.release(domain)
 
 
 @pytest.fixture

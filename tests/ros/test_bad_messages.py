@@ -63,11 +63,13 @@ def test_simulator_rejects_bad_commands(procs: Procs, probe: Probe) -> None:
         effort_command(held + 5_000_000, JOINTS, [0.0, 0.0]),  # a state not yet published
     ]
     bad[1].effort = [0.0]
-    for msg in bad:
+    # one at a time: the loop's subscriptions hold the newest sample only (LOOP_SUBSCRIPTION_QOS)
+    for n, msg in enumerate(bad, 1):
         pub.publish(msg)
+        assert probe.spin_until(lambda n=n: sum(counts(probe, names.SIM_NODE).values()) == n), probe.diagnostics
     expected = {"rejected.wrong_joint_names": 1, "rejected.wrong_length": 1, "rejected.non_finite": 1,
                 "rejected.stale_stamp": 1, "rejected.unexpected": 1}
-    assert probe.spin_until(lambda: counts(probe, names.SIM_NODE) == expected), probe.diagnostics
+    assert counts(probe, names.SIM_NODE) == expected, probe.diagnostics
     stamps = {stamp_to_ns(s.header.stamp) for s in probe.states}
     assert stamps == {held}  # nothing moved the arm
 
@@ -88,8 +90,11 @@ def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
     wrong_length = joint_state(t0, JOINTS, q, dq)
     wrong_length.velocity = [0.0]
     not_finite = joint_state(t0, JOINTS, [math.inf, 0.8], dq)
-    for msg in (wrong_names, wrong_length, not_finite):
+    # one at a time: the loop's subscriptions hold the newest sample only (LOOP_SUBSCRIPTION_QOS)
+    for n, msg in enumerate((wrong_names, wrong_length, not_finite), 1):
         pub.publish(msg)
+        assert probe.spin_until(lambda n=n: sum(counts(probe, names.CONTROLLER_NODE).values()) == n), probe.diagnostics
+    t0 = time.time_ns() // 1_000_000 * 1_000_000  # the good states: near the controller's clock again
     pub.publish(joint_state(t0, JOINTS, q, dq))  # sample 0 of the iteration
     assert probe.spin_until(lambda: len(probe.commands) == 1)
     assert stamp_to_ns(probe.commands[0].header.stamp) == t0

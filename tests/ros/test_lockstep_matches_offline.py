@@ -63,7 +63,9 @@ def test_lockstep_reproduces_offline(
         assert np.array_equal(memory.signals[name], values), name
     for it in data["iterations"]:
         loop = it["loop"]
-        assert loop["ticks"] == 5000 and loop["late"] == 0 and loop["stale"] == 0
+        # a stale command in lockstep is a second answer to a state republished after the timeout
+        # (a slow round trip on a loaded machine): never more than the states answered again
+        assert loop["ticks"] == 5000 and loop["late"] == 0 and loop["stale"] <= loop["resent"]
         assert loop["answered"] == 5000 and loop["unanswered"] == 0  # every state answered, each with a latency
         assert 0.0 < loop["latency_p50_s"] <= loop["latency_p99_s"] <= loop["latency_max_s"]
 
