@@ -91,6 +91,7 @@ class LearningLaw(ABC):
             signals={k: np.zeros(shape) for k, shape in self.memory_shapes().items()},
         )
         self._current: dict[str, np.ndarray] = {}
+        self._prepared = False  # prepare_iteration() ran for the next iteration
         self._active = False
         self._last_j = -1
         self._s_sq_integral = 0.0
@@ -99,6 +100,10 @@ class LearningLaw(ABC):
     @abstractmethod
     def signal_sizes(self) -> dict[str, int]:
         """Name and width of each signal learned per sample."""
+
+    def _prepare(self) -> None:  # noqa: B027 - a hook: most laws prepare nothing of their own
+        """What iteration k needs that does not depend on its initial state (on the whole grid,
+        from the memory); `_begin` does the rest at sample 0."""
 
     @abstractmethod
     def _begin(self, q0: Vector, dq0: Vector) -> None:
@@ -121,6 +126,18 @@ class LearningLaw(ABC):
     def active(self) -> bool:
         return self._active
 
+    def prepare_iteration(self) -> None:
+        """Do now what iteration k needs before its first sample and that does not depend on its
+        initial state (copies of the memory, arrays on the whole grid): a node calls it when it
+        is armed, so that sample 0 costs about what any sample costs. `start_iteration` calls it
+        when nobody did; the numbers are the same either way."""
+        if self._active:
+            raise LawError("prepare_iteration() called during an iteration")
+        # A sample the loop misses keeps what the last iteration learned there.
+        self._current = {k: v.copy() for k, v in self.memory.signals.items()}
+        self._prepare()
+        self._prepared = True
+
     def start_iteration(self, q0: Vector, dq0: Vector) -> None:
         """Begin iteration k at the measured initial state `(q_k(0), dq_k(0))`."""
         q0 = np.asarray(q0, dtype=float)
@@ -129,8 +146,9 @@ class LearningLaw(ABC):
             raise LawError(f"initial state must have {self.n_joints} joints, got {q0.shape}, {dq0.shape}")
         if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(dq0))):
             raise LawError("initial state is not finite")
-        # A sample the loop misses keeps what the last iteration learned there.
-        self._current = {k: v.copy() for k, v in self.memory.signals.items()}
+        if not self._prepared:
+            self.prepare_iteration()
+        self._prepared = False
         self._last_j = -1
         self._s_sq_integral = 0.0
         self._begin(q0, dq0)
@@ -163,9 +181,11 @@ class LearningLaw(ABC):
         self._active = False
 
     def abort_iteration(self) -> None:
-        """Drop what the running iteration learned; the memory stays that of iteration k - 1."""
+        """Drop what the running (or prepared) iteration learned; the memory stays that of
+        iteration k - 1."""
         self._current = {}
         self._active = False
+        self._prepared = False
 
     # -- what the convergence proof tracks -----------------------------------------------------
     @property
@@ -188,3 +208,4 @@ class LearningLaw(ABC):
             raise LawError("cannot load a memory during an iteration")
         memory.check_fits(self.name, self.memory_shapes())
         self.memory = memory
+        self._prepared = False  # what was prepared came from the memory replaced

@@ -89,29 +89,40 @@ class EtilcLaw(LearningLaw):
             raise RuntimeError("no iteration started")
         return self._error_trajectory
 
+    def _prepare(self) -> None:
+        # theta_{k-1}(t) of (14) and sat(eta_{k-1}(t)) of (15) on the whole grid, once per iteration
+        self._theta_previous = self.memory.signals["theta"]
+        self._eta_previous = saturate(self.memory.signals["eta"], self.gains.eta_bar)
+        self._p_previous = np.hstack((self._theta_previous, self._eta_previous))
+        # what this iteration learns, [theta(t_j), eta(t_j)] per row; the memory's signals are views
+        self._learned = np.hstack([self._current[k] for k in ("theta", "eta")])
+        self._current["theta"] = self._learned[:, : self._n_theta]
+        self._current["eta"] = self._learned[:, self._n_theta :]
+        # from t_eps on the desired error trajectory is zero, so r = q_d there whatever q0 is:
+        # s and [dq_z, ddq_z] of every sample are known now; `_begin` overwrites those before t_eps
+        qd, dqd, ddqd = self._reference_on_grid
+        lam = self.gains.lam
+        self._s_reference = dqd + lam * qd
+        self._z_reference = np.hstack((self._s_reference, ddqd + lam * dqd))
+        self._n_blend = int(np.count_nonzero(self.grid.times() < self.gains.t_eps_s))
+
     def _begin(self, q0: Vector, dq0: Vector) -> None:
         qd, dqd, _ = self.reference.evaluate(0.0)
         self._error_trajectory = desired_error_trajectory(q0 - qd, dq0 - dqd, self.gains.t_eps_s)
         self._p[:] = 0.0
         self._theta[:] = self.memory.signals["theta"][-1]  # theta_k(0) = theta_{k-1}(T)
-        # theta_{k-1}(t) of (14) and sat(eta_{k-1}(t)) of (15) on the whole grid, once per iteration
-        self._theta_previous = self.memory.signals["theta"]
-        self._eta_previous = saturate(self.memory.signals["eta"], self.gains.eta_bar)
-        self._p_previous = np.hstack((self._theta_previous, self._eta_previous))
-        # q~d, dq~d, ddq~d of this iteration at every sample, once
-        self._error_on_grid = self._error_trajectory.sample(self.grid.times())
-        # per sample j, once per iteration, with r = q_d + q~d: s = dq + lambda q - (dr + lambda r)
-        # and [dq_z, ddq_z] = [dr + lambda r, ddr + lambda dr] - lambda [q, dq] (eq. 7 and after (9))
-        qd, dqd, ddqd = self._reference_on_grid
-        e_d, de_d, dde_d = self._error_on_grid
+        # q~d, dq~d, ddq~d of this iteration on the samples before t_eps (zero after), once; per
+        # sample j, with r = q_d + q~d: s = dq + lambda q - (dr + lambda r) and
+        # [dq_z, ddq_z] = [dr + lambda r, ddr + lambda dr] - lambda [q, dq] (eq. 7 and after (9))
+        n = self._n_blend
+        self._error_blend = self._error_trajectory.sample(self.grid.times()[:n])
+        e_d, de_d, dde_d = self._error_blend
+        qd, dqd, ddqd = (x[:n] for x in self._reference_on_grid)
         lam = self.gains.lam
         r, dr, ddr = qd + e_d, dqd + de_d, ddqd + dde_d
-        self._s_reference = dr + lam * r
-        self._z_reference = np.hstack((self._s_reference, ddr + lam * dr))
-        # what this iteration learns, [theta(t_j), eta(t_j)] per row; the memory's signals are views
-        self._learned = np.hstack([self._current[k] for k in ("theta", "eta")])
-        self._current["theta"] = self._learned[:, : self._n_theta]
-        self._current["eta"] = self._learned[:, self._n_theta :]
+        self._s_reference[:n] = dr + lam * r
+        self._z_reference[:n, : self.n_joints] = self._s_reference[:n]
+        self._z_reference[:n, self.n_joints :] = ddr + lam * dr
 
     def _stack_regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`[Phi | W]` for a model that gives only `regressors`."""
@@ -126,8 +137,11 @@ class EtilcLaw(LearningLaw):
     def _tracking_terms_at(self, j: int, q: Vector, dq: Vector) -> TrackingTerms:
         """`tracking_terms` at sample j of the grid, with q_d and q~d looked up (the same numbers)."""
         qd, dqd, ddqd = self._reference_on_grid
-        e_d, de_d, dde_d = self._error_on_grid
-        return self._terms(q, dq, qd[j], dqd[j], ddqd[j], e_d[j], de_d[j], dde_d[j])
+        if j < self._n_blend:
+            e_d, de_d, dde_d = (x[j] for x in self._error_blend)
+        else:
+            e_d = de_d = dde_d = np.zeros(self.n_joints)  # q~d is zero from t_eps on
+        return self._terms(q, dq, qd[j], dqd[j], ddqd[j], e_d, de_d, dde_d)
 
     def _terms(
         self, q: Vector, dq: Vector, qd: Vector, dqd: Vector, ddqd: Vector, e_d: Vector, de_d: Vector, dde_d: Vector

@@ -42,8 +42,11 @@ class PDTypeLaw(LearningLaw):
     def signal_sizes(self) -> dict[str, int]:
         return {"u_ff": self.n_joints}
 
-    def _begin(self, q0: Vector, dq0: Vector) -> None:
+    def _prepare(self) -> None:
         self._feedforward = self.memory.signals["u_ff"]  # u_k on the grid
+
+    def _begin(self, q0: Vector, dq0: Vector) -> None:
+        pass  # nothing of u_k depends on the initial state
 
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
         qd, dqd, _ = self._reference_on_grid

@@ -85,18 +85,20 @@ class RectifiedLaw(LearningLaw):
     def signal_sizes(self) -> dict[str, int]:
         return {"theta": self._n_theta}
 
+    def _prepare(self) -> None:
+        # sat(theta_{k-1}(t)) of (52) on the whole grid, once per iteration
+        self._theta_previous = saturate(self.memory.signals["theta"], self.gains.theta_bar)
+        # q_{k,r}, dq_{k,r}, ddq_{k,r} on the grid: q_d from t_eps on, whatever q0 is; `_begin`
+        # writes the blend (53) before t_eps
+        self._rectified_on_grid = tuple(r.copy() for r in self._reference_on_grid)
+        self._n_blend = int(np.count_nonzero(self.grid.times() < self.gains.t_eps_s))
+
     def _begin(self, q0: Vector, dq0: Vector) -> None:
         qd, dqd, ddqd = self.reference.evaluate(self.gains.t_eps_s)
         self._blend = quintic_blend(q0, dq0, self.gains.t_eps_s, qd, dqd, ddqd)
-        # sat(theta_{k-1}(t)) of (52) on the whole grid, once per iteration
-        self._theta_previous = saturate(self.memory.signals["theta"], self.gains.theta_bar)
-        # q_{k,r}, dq_{k,r}, ddq_{k,r} of this iteration at every sample, once
-        times = self.grid.times()
-        blend = self._blend.sample(times)
-        rectifying = times < self.gains.t_eps_s
-        self._rectified_on_grid = tuple(
-            np.where(rectifying[:, None], b, r) for b, r in zip(blend, self._reference_on_grid)
-        )
+        n = self._n_blend
+        for rectified, blend in zip(self._rectified_on_grid, self._blend.sample(self.grid.times()[:n])):
+            rectified[:n] = blend
 
     def rectified_reference(self, t: float) -> tuple[Vector, Vector, Vector]:
         """q_{k,r}, its rate and acceleration (53)-(54)."""

@@ -49,8 +49,8 @@ class RobustLaw(EtilcLaw):
     def signal_sizes(self) -> dict[str, int]:
         return {**super().signal_sizes(), "d_hat": self.n_joints}
 
-    def _begin(self, q0: Vector, dq0: Vector) -> None:
-        super()._begin(q0, dq0)
+    def _prepare(self) -> None:
+        super()._prepare()
         # sat(d^_{k-1}(t)) of (60) on the whole grid, once per iteration
         self._d_previous = saturate(self.memory.signals["d_hat"], self.robust.d_bar)
 

@@ -161,6 +161,7 @@ class ControllerNode(Node):
             response.message = f"a trial is running: iteration {self.law.iteration} is {self.phase}"
             return response
         response.success = True
+        self.law.prepare_iteration()  # the grid-wide work now, not at sample 0 (docs/per_sample.md)
         if self.arm.homing is not None:
             self.phase = HOMING
             self.homing_deadline = time.monotonic() + self.arm.homing.timeout_s
