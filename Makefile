@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 RUN_DIR := runs/$(shell date +%Y%m%d-%H%M%S)
 
 run: $(STAMP)
-	$(BIN)/etilc launch --config config/paper.yaml --mode realtime --json $(RUN_DIR)/summary.json \
+	$(BIN)/etilc launch --config config/paper.yaml --json $(RUN_DIR)/summary.json \
 		--record $(RUN_DIR)/bag --checkpoint-dir $(RUN_DIR)/checkpoints
 	$(BIN)/etilc report $(RUN_DIR)/bag --out $(RUN_DIR)/report
 	@echo "run: $(RUN_DIR) (summary.json, bag/, checkpoints/, report/summary.md)"

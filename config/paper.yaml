@@ -62,3 +62,7 @@ etilc_launcher:
   ros__parameters:
     domain_id: 42
     discovery: localhost     # localhost | subnet | static (with static_peers): README, "Two hosts"
+    floor:                   # before a realtime trial: the bare round trip at 1/dt (etilc_ros/floor.py) ...
+      duration_s: 3.0
+      max_late_fraction: 0.02  # ... holds the rate with at most 2 % of its ticks late ...
+      max_stall_fraction: 0.5  # ... and no run of late ticks as long as 0.5 x trial.max_bad_samples (10)

@@ -1,7 +1,9 @@
 """`etilc offline | launch | report | sweep`: the command line.
 
 Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2;
-a usage error (unknown option, bad option value) prints the usage and exits 64 (`EXIT_USAGE`).
+`launch` exits 3 when the trial is aborted (a bound passed, or a node that stopped answering);
+a usage error (unknown option, bad option value such as `--iterations 0`, `--domain-id 300` or
+`--rt-priority 100`) prints the usage and exits 64 (`EXIT_USAGE`).
 """
 
 from __future__ import annotations
@@ -9,10 +11,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import NoReturn, Sequence
+from typing import Callable, NoReturn, Sequence
 
 from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_USAGE
-from etilc_ros.params import LAUNCHER, LAUNCHER_PARAMS, LAW_CHOICES, ConfigError
+from etilc_ros.params import LAUNCHER, LAW_CHOICES, TABLES, TRIAL, ConfigError
 
 
 class UsageParser(argparse.ArgumentParser):
@@ -37,25 +39,50 @@ def node_list(text: str) -> tuple[str, ...]:
     return names
 
 
-def domain_id(text: str) -> int:
-    """`--domain-id`: checked like the config key `etilc_launcher.domain_id` (ROS allows 0..232)."""
-    spec = next(s for s in LAUNCHER_PARAMS if s.name == "domain_id")
+def table_integer(section: str, name: str) -> Callable[[str], int]:
+    """An option's argparse type, checked like the config key `section.name` (its range, its
+    message): a value out of range is a usage error (exit 64), before anything starts."""
+    spec = next(s for s in TABLES[section] if s.name == name)
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer in {spec.range_text()}, got {text!r}") from None
+        try:
+            return int(spec.validate(value, section))  # type: ignore[arg-type]
+        except ConfigError:
+            raise argparse.ArgumentTypeError(f"must be in {spec.range_text()} (as {section}.{name}), got {value}") from None
+
+    parse.__name__ = name
+    return parse
+
+
+domain_id = table_integer(LAUNCHER, "domain_id")  # `--domain-id`: ROS allows 0..232
+iterations = table_integer(TRIAL, "iterations")  # `--iterations` of offline, launch and sweep: at least 1
+seed = table_integer(TRIAL, "seed")
+RT_PRIORITY_RANGE = (0, 99)  # SCHED_FIFO's 1..99; 0 asks for normal scheduling (prepare_realtime)
+
+
+def rt_priority(text: str) -> int:
+    """`--rt-priority`: a SCHED_FIFO priority 1..99, or 0 for normal scheduling."""
+    low, high = RT_PRIORITY_RANGE
     try:
         value = int(text, 10)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer in {spec.range_text()}, got {text!r}") from None
-    try:
-        return int(spec.validate(value, LAUNCHER))  # type: ignore[arg-type]
-    except ConfigError:
-        raise argparse.ArgumentTypeError(f"must be in {spec.range_text()} (as {LAUNCHER}.domain_id), got {value}") from None
+        raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}], got {text!r}") from None
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"must be in [{low}, {high}] (a SCHED_FIFO priority 1-99, or 0 for normal "
+                                         f"scheduling), got {value}")
+    return value
 
 
 def _config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", action="append", required=True, metavar="YAML",
                         help="ROS 2 parameter file; repeat to overlay (later files win)")
     parser.add_argument("--law", choices=LAW_CHOICES, help="override the config's law")
-    parser.add_argument("--iterations", type=int, help="iterations N (default: the config's)")
-    parser.add_argument("--seed", type=int, help="seed of the random initial states (default: the config's)")
+    parser.add_argument("--iterations", type=iterations, metavar="N", help="iterations N, at least 1 (default: the config's)")
+    parser.add_argument("--seed", type=seed, metavar="S", help="seed of the random initial states (default: the config's)")
     parser.add_argument("--json", metavar="PATH", help="write the JSON summary here")
 
 
@@ -127,7 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     offline.set_defaults(func=cmd_offline)
     launch = sub.add_parser("launch", help="run the experiment through the ROS 2 stack")
     _config_args(launch)
-    launch.add_argument("--mode", choices=("realtime", "lockstep"), help="simulator mode (default: the config's)")
+    launch.add_argument("--mode", choices=("auto", "realtime", "lockstep"),
+                        help="auto: measure the machine's bare round trip at the trial's rate, run realtime if it holds "
+                             "the rate, else lockstep; realtime: measure, warn, run realtime anyway; lockstep: one sample "
+                             "per command, nothing measured (default: auto where the config says realtime, else lockstep)")
     launch.add_argument("--in-process", action="store_true", help="compose all nodes in one process")
     launch.add_argument("--nodes", type=node_list, metavar="LIST",
                         help="start only these of sim,controller,trial_manager,recorder (e.g. 'sim' on the arm's host, "
@@ -138,8 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--checkpoint-dir", metavar="DIR",
                         help="where the controller saves its memory after each iteration (default: the run's log dir); "
                              "a memory found there is resumed")
-    launch.add_argument("--rt-priority", type=int, default=40, metavar="P",
-                        help="SCHED_FIFO priority of the simulator and controller processes (0: normal; default 40)")
+    launch.add_argument("--rt-priority", type=rt_priority, default=40, metavar="P",
+                        help="SCHED_FIFO priority 1-99 of the simulator and controller processes and of the machine's "
+                             "measurement (0: normal scheduling; default 40; refused by the system: normal)")
     launch.set_defaults(func=cmd_launch)
     from etilc_ros.report import register as register_report
     from etilc_ros.sweep import register as register_sweep

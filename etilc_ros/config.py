@@ -40,6 +40,7 @@ from etilc_ros.laws import (
     TrialGrid,
 )
 from etilc_ros.laws.rectified import PRINTED_GRAVITY_MPS2
+from etilc_ros.floor import FloorCriterion
 from etilc_ros.params import (
     CONTROLLER,
     LAUNCHER,
@@ -169,6 +170,8 @@ class LauncherConfig:
     discovery: str = "localhost"
     static_peers: tuple[str, ...] = ()
     startup_timeout_s: float = 30.0
+    floor_duration_s: float = 3.0  # the machine's bare round trip before a realtime trial (etilc_ros/floor.py)
+    floor: FloorCriterion = field(default_factory=FloorCriterion)  # when that round trip "holds the rate"
 
 
 @dataclass(frozen=True)
@@ -404,8 +407,11 @@ def build_launcher(values: dict[str, ParamValue]) -> LauncherConfig:
     peers = tuple(str(p) for p in values["static_peers"] or ())  # type: ignore[union-attr]
     if discovery == "static" and not peers:
         raise ConfigError(f"{LAUNCHER}: discovery: static needs static_peers, the other hosts' addresses")
+    floor = FloorCriterion(max_late_fraction=float(values["floor.max_late_fraction"]),  # type: ignore[arg-type]
+                           max_stall_fraction=float(values["floor.max_stall_fraction"]))  # type: ignore[arg-type]
     return LauncherConfig(domain_id=int(values["domain_id"]), discovery=discovery, static_peers=peers,  # type: ignore[arg-type]
-                          startup_timeout_s=float(values["startup_timeout_s"]))  # type: ignore[arg-type]
+                          startup_timeout_s=float(values["startup_timeout_s"]),  # type: ignore[arg-type]
+                          floor_duration_s=float(values["floor.duration_s"]), floor=floor)  # type: ignore[arg-type]
 
 
 def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None = None) -> LearningLaw:

@@ -114,7 +114,7 @@ def judge(figures: FloorFigures, criterion: FloorCriterion, max_bad_samples: int
     if figures.ticks <= 0:
         reasons.append("no tick was measured")
     if figures.late_fraction > criterion.max_late_fraction:
-        reasons.append(f"late {100 * figures.late_fraction:.3g} % > {100 * criterion.max_late_fraction:.3g} % "
+        reasons.append(f"late {_percent(figures.late_fraction)} > {_percent(criterion.max_late_fraction)} "
                        f"(etilc_launcher.floor.max_late_fraction)")
     stall_limit = criterion.max_stall_fraction * max_bad_samples
     if not figures.late_run_max < stall_limit:
@@ -122,6 +122,10 @@ def judge(figures: FloorFigures, criterion: FloorCriterion, max_bad_samples: int
                        f"(etilc_launcher.floor.max_stall_fraction {criterion.max_stall_fraction:g} x "
                        f"trial.max_bad_samples {max_bad_samples})")
     return FloorVerdict(holds=not reasons, reason="; ".join(reasons))
+
+
+def _percent(fraction: float) -> str:
+    return f"{100 * fraction:.3g} %"
 
 
 def _ms(seconds: float) -> str:
@@ -132,7 +136,7 @@ def describe(figures: FloorFigures, verdict: FloorVerdict) -> str:
     """The launcher's one line: `machine: bare round trip at 1000 Hz for 3 s: late 0.4 % (12 of
     3000), p99 0.77 ms, max 2.10 ms, longest stall 3 samples: holds the rate`."""
     head = (f"machine: bare round trip at {figures.rate_hz:g} Hz for {figures.duration_s:g} s: "
-            f"late {100 * figures.late_fraction:.2g} % ({figures.late} of {figures.ticks}), "
+            f"late {_percent(figures.late_fraction)} ({figures.late} of {figures.ticks}), "
             f"p99 {_ms(figures.latency_p99_s)}, max {_ms(figures.latency_max_s)}, "
             f"longest stall {figures.late_run_max} samples")
     return f"{head}: holds the rate" if verdict.holds else f"{head}: cannot hold the rate ({verdict.reason})"

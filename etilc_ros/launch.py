@@ -1,11 +1,20 @@
 """The plain launcher: the stack as separate processes (default) or composed in one.
 
-`etilc launch --config config/paper.yaml [--mode realtime|lockstep] [--iterations N] [--seed S]
+`etilc launch --config config/paper.yaml [--mode auto|realtime|lockstep] [--iterations N] [--seed S]
 [--in-process] [--json PATH] [--record DIR]`. The nodes read the same parameter files as the
 offline run, plus one generated overlay for the command-line choices. Discovery stays on this
 host and the domain ID comes from the config (`etilc_launcher.domain_id`) or `--domain-id`.
+
+Before a realtime trial (`--mode auto`, the default where the config says realtime, or
+`--mode realtime`) the launcher measures the machine: the bare round trip at 1/trial.dt_s for
+`etilc_launcher.floor.duration_s` (etilc_ros/floor.py, in two child processes at the loop
+nodes' SCHED_FIFO priority, on this launcher's domain) and prints one `machine: ...` line. With
+`auto`, a machine that does not hold the rate (`floor.judge`) runs the trial in lockstep through
+the same nodes; `realtime`, an external arm, or a stack split with `--nodes` only warn.
+
 The launcher starts the trial through `/etilc/start_trial`, prints a line per iteration, writes
-the JSON summary, and ends every process it started (children also die with it: PDEATHSIG).
+the JSON summary (also when the run cannot start), and ends every process it started (children
+also die with it: PDEATHSIG).
 """
 
 from __future__ import annotations
@@ -22,8 +31,9 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 
-from etilc_ros import stack_lock
+from etilc_ros import floor, stack_lock
 from etilc_ros.config import ExperimentConfig, command_line_overrides, load_config, write_node_parameter_file
+from etilc_ros.params import ConfigError
 from etilc_ros.summary import SummaryError, check_writable
 from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
 
@@ -43,7 +53,7 @@ class LaunchError(RuntimeError):
 @dataclass
 class LaunchOptions:
     config_paths: list[str]
-    mode: str | None = None
+    mode: str | None = None  # auto, realtime, lockstep; None: auto where the config says realtime
     iterations: int | None = None
     seed: int | None = None
     law: str | None = None
@@ -241,42 +251,156 @@ def serve_arm_side(config: ExperimentConfig, processes: Processes, say: Callable
     return EXIT_INTERRUPTED, "interrupted"
 
 
+@dataclass
+class RunRecord:
+    """What a launch knows so far, for its JSON summary: also that of a run that fails before its
+    stack starts (a bad value, an occupied domain, a checkpoint that is not one, ...)."""
+
+    options: LaunchOptions
+    json_path: Path | None = None
+    config: ExperimentConfig | None = None
+    mode_requested: str | None = None  # auto, realtime or lockstep
+    mode: str | None = None  # what ran (or would have): realtime or lockstep
+    floor: dict[str, Any] | None = None  # the machine's bare round trip (etilc_ros.floor.summary_fields)
+    first_iteration: int = 0
+    checkpoint_dir: Path | None = None
+    locks: stack_lock.StackLocks | None = None
+    written: bool = False
+
+    def document(self, status: str, reason: str, iterations: list[dict[str, object]]) -> dict[str, Any]:
+        """The JSON summary: `status` (done, aborted, failed, interrupted), `reason`, the iterations."""
+        from etilc_ros.summary import summary
+
+        config = self.config
+        law = config.controller.law if config is not None else self.options.law
+        shown = ({**config.as_dict(), "mode": self.mode, "in_process": self.options.in_process} if config is not None
+                 else {"sources": list(self.options.config_paths)})
+        return summary(law, shown, iterations, status=status, reason=reason, aborted=status == "aborted",
+                       first_iteration=self.first_iteration,
+                       checkpoint_dir=None if self.checkpoint_dir is None else str(self.checkpoint_dir),
+                       mode=self.mode, mode_requested=self.mode_requested, floor=self.floor)
+
+    def write(self, status: str, reason: str, iterations: list[dict[str, object]], say: Callable[[str], None]) -> None:
+        """Write the summary once, where `--json` asked (a path that cannot be written is skipped:
+        the error that says so is the run's)."""
+        if self.written or self.options.json_path is None:
+            return
+        from etilc_ros.summary import write_summary
+
+        if self.json_path is None:
+            try:
+                self.json_path = check_writable(self.options.json_path)
+            except SummaryError:
+                return
+        self.written = True
+        say(f"summary: {write_summary(self.json_path, self.document(status, reason, iterations))}")
+
+
+class Terminated(Exception):
+    """SIGTERM before the stack's own signal handling is in place (while measuring the machine)."""
+
+
+def _raise_terminated(_number: int, _frame: object) -> None:
+    raise Terminated()
+
+
 def run(options: LaunchOptions) -> int:
     """Start the stack, run the trial, write the summary; the exit status of `etilc launch`.
 
     The JSON summary is written on every exit, with `status` (done, aborted, failed,
-    interrupted) and `reason`: 0 done, 3 aborted, 1 failed (a node or the recorder died or
-    stalled), 130 on SIGINT, 143 on SIGTERM.
+    interrupted) and `reason`: 0 done, 3 aborted (a bound, or a node that stopped answering),
+    1 failed (a node or the recorder died, the recorder stalled, or the run could not start: the
+    `LaunchError` or `ConfigError` is raised again after the summary is written), 130 on SIGINT,
+    143 on SIGTERM.
     """
+    record = RunRecord(options)
+    say = (lambda _msg: None) if options.quiet else (lambda msg: print(msg, flush=True))
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
+    try:
+        return _run(options, record, say)
+    except (LaunchError, ConfigError) as err:
+        record.write("failed", str(err), [], say)
+        raise
+    except KeyboardInterrupt:
+        record.write("interrupted", "interrupted by SIGINT", [], say)
+        raise
+    except Terminated:
+        print("interrupted (SIGTERM)", file=sys.stderr)
+        record.write("interrupted", "interrupted by SIGTERM", [], say)
+        return EXIT_TERMINATED
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+        if record.locks is not None:
+            record.locks.release()  # every child has ended: the domain is free for another stack
+
+
+def check_record_dir(path: str) -> Path:
+    """`--record DIR`: the recorder creates a new bag there, so DIR must not exist and its nearest
+    existing parent must be a writable directory; refused before anything starts, naming the path."""
+    target = Path(path)
+    if target.exists() or target.is_symlink():
+        what = ("a bag" if (target / "metadata.yaml").exists() else "a directory" if target.is_dir() else "a file")
+        raise LaunchError(f"--record {path} exists already ({what}): the recorder writes a new bag, "
+                          f"give a path that does not exist")
+    parent = target.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise LaunchError(f"--record {path} cannot be created: {parent} is not a writable directory")
+    return target
+
+
+def requested_mode(options: LaunchOptions, config_mode: str) -> str:
+    """`--mode`, else `auto` where the config asks for realtime (lockstep stays lockstep)."""
+    if options.mode is not None:
+        return options.mode
+    return "auto" if config_mode == "realtime" else "lockstep"
+
+
+def measure_machine(config: ExperimentConfig, rt_priority: int, say: Callable[[str], None]
+                    ) -> tuple[floor.FloorFigures, floor.FloorVerdict]:
+    """The bare round trip at the trial's rate for `etilc_launcher.floor.duration_s`, in two child
+    processes at the loop nodes' priority on this launcher's domain (its environment); prints one line."""
+    rate_hz = 1.0 / config.shared.grid.dt_s
+    try:
+        figures = floor.measure(config.launcher.floor_duration_s, rate_hz, rt_priority, dict(os.environ),
+                                preexec=_die_with_parent)
+    except floor.FloorError as err:
+        raise LaunchError(f"the machine could not be measured: {err}") from err
+    verdict = floor.judge(figures, config.launcher.floor, config.shared.max_bad_samples)
+    say(floor.describe(figures, verdict))
+    return figures, verdict
+
+
+def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) -> int:
+    cli_mode = None if options.mode is None else ("realtime" if options.mode == "auto" else options.mode)
     over: dict[str, dict[str, Any]] = command_line_overrides(
-        law=options.law, iterations=options.iterations, seed=options.seed, mode=options.mode
+        law=options.law, iterations=options.iterations, seed=options.seed, mode=cli_mode
     )
     run_dir = Path(tempfile.mkdtemp(prefix="etilc-launch-"))
     config = load_config(options.config_paths, over)  # a bad value fails here, before any process
+    record.config = config
+    record.mode_requested = requested_mode(options, config.sim.mode)
+    record.mode = config.sim.mode
     try:
-        json_path = check_writable(options.json_path) if options.json_path else None
+        record.json_path = check_writable(options.json_path) if options.json_path else None
     except SummaryError as err:
         raise LaunchError(str(err)) from err
-    checkpoints = Path(options.checkpoint_dir or config.controller.checkpoint_dir or run_dir / "checkpoints").resolve()
-    first = check_checkpoint_dir(checkpoints, config)
-    over["etilc_controller"]["checkpoint_dir"] = str(checkpoints)
-    over["etilc_trial_manager"]["first_iteration"] = first
-    config = load_config(options.config_paths, over)
-    env_extra = ros_environment(config, options.domain_id)
-    os.environ.update(env_extra)
-    mode = config.sim.mode
-    lockstep = mode == "lockstep"
-    # The nodes read one file of validated values, each of its declared type (not the user's files).
-    # Only the controller reads ROS time (its stamp check); the trial manager and the launcher's
-    # monitor time everything on the steady clock, and with use_sim_time each would take every
-    # /clock message (1 kHz in lockstep) for nothing.
-    parameters = write_node_parameter_file(run_dir / "parameters.yaml", config, {
-        "etilc_controller": {"use_sim_time": lockstep}, "etilc_trial_manager": {"use_sim_time": False}})
-    ros_args = ["--ros-args", "--params-file", str(parameters)]
-
     arm = config.shared.arm
     with_sim = arm.driver == "sim"
     selected = select_nodes(options, with_sim)
+    if "recorder" in selected:
+        check_record_dir(str(options.record_dir))
+    checkpoints = Path(options.checkpoint_dir or config.controller.checkpoint_dir or run_dir / "checkpoints").resolve()
+    record.checkpoint_dir = checkpoints
+    first = check_checkpoint_dir(checkpoints, config)
+    record.first_iteration = first
+    env_extra = ros_environment(config, options.domain_id)
+    os.environ.update(env_extra)
     watching = options.nodes is None or "trial_manager" in selected or not selected  # this side starts the trial
     mine = {f"etilc_{n}" for n in selected} | ({"etilc_launcher"} if watching else set())
     domain = env_extra["ROS_DOMAIN_ID"]
@@ -287,15 +411,49 @@ def run(options: LaunchOptions) -> int:
         pids = ", ".join(sorted({str(pid) for pid in held.values()}))
         raise LaunchError(f"ROS_DOMAIN_ID={domain} already has an etilc stack ({', '.join(sorted(held))}; etilc launch "
                           f"PID {pids} on this host): stop it, or start this one on another domain with --domain-id")
+    record.locks = locks
     others = [n for n in etilc_nodes_on_domain() if n in mine or options.nodes is None]
     if others:
-        locks.release()
         raise LaunchError(f"ROS_DOMAIN_ID={domain} already has an etilc stack ({', '.join(others)}): "
                           f"stop it, or start this one on another domain with --domain-id")
 
+    # Can this machine hold the rate? Measured where the 1 kHz loop runs here, before any node starts.
+    if record.mode == "realtime" and {"sim", "controller"} & set(selected):
+        figures, verdict = measure_machine(config, options.rt_priority, say)
+        record.floor = floor.summary_fields(figures, verdict, config.launcher.floor, config.shared.max_bad_samples)
+        rate = f"{figures.rate_hz:g} Hz"
+        if verdict.holds:
+            pass
+        elif record.mode_requested == "auto" and with_sim and options.nodes is None:
+            record.mode = "lockstep"
+            say(f"machine: cannot hold {rate}: running the trial in lockstep instead (the same nodes, one sample per "
+                f"command, no deadline; --mode realtime forces realtime)")
+        elif not with_sim:
+            say(f"WARNING: this machine cannot hold {rate}; the external arm runs on its own clock, so there is no "
+                f"lockstep fallback: expect late samples and invalid iterations")
+        elif options.nodes is not None:
+            say(f"WARNING: this machine cannot hold {rate}; a stack split with --nodes runs realtime on both sides "
+                f"(no lockstep fallback): expect late samples and invalid iterations")
+        else:
+            say(f"WARNING: this machine cannot hold {rate}; running realtime as --mode realtime asks: expect late "
+                f"samples and invalid iterations (--mode auto falls back to lockstep)")
+    over["etilc_sim"]["mode"] = record.mode
+    over["etilc_controller"]["checkpoint_dir"] = str(checkpoints)
+    over["etilc_trial_manager"]["first_iteration"] = first
+    config = load_config(options.config_paths, over)
+    record.config = config
+    mode = config.sim.mode
+    lockstep = mode == "lockstep"
+    # The nodes read one file of validated values, each of its declared type (not the user's files).
+    # Only the controller reads ROS time (its stamp check); the trial manager and the launcher's
+    # monitor time everything on the steady clock, and with use_sim_time each would take every
+    # /clock message (1 kHz in lockstep) for nothing.
+    parameters = write_node_parameter_file(run_dir / "parameters.yaml", config, {
+        "etilc_controller": {"use_sim_time": lockstep}, "etilc_trial_manager": {"use_sim_time": False}})
+    ros_args = ["--ros-args", "--params-file", str(parameters)]
+
     from etilc_ros.nodes.monitor import MonitorNode, spin_monitor
 
-    say = (lambda _msg: None) if options.quiet else (lambda msg: print(msg, flush=True))
     say(
         f"etilc launch: law {config.controller.law}, {config.trial.iterations} iterations, seed {config.trial.seed}, "
         f"{mode}, {'in-process' if options.in_process else 'multi-process'}, "
@@ -394,14 +552,7 @@ def run(options: LaunchOptions) -> int:
     if recorder_code not in (None, 0) and status == EXIT_OK:
         status, reason = EXIT_ERROR, f"etilc_recorder exited with status {recorder_code}: the bag may be incomplete"
         say(f"ERROR: {reason}")
-    if json_path is not None:
-        from etilc_ros.summary import summary, write_summary
-
-        out = summary(config.controller.law, {**config.as_dict(), "mode": mode, "in_process": options.in_process},
-                      monitor.iterations if monitor is not None else [], status=STATUS_NAMES.get(status, "failed"),
-                      reason=reason, aborted=status == EXIT_ABORTED, first_iteration=first,
-                      checkpoint_dir=str(checkpoints))
-        say(f"summary: {write_summary(json_path, out)}")
+    record.write(STATUS_NAMES.get(status, "failed"), reason, monitor.iterations if monitor is not None else [], say)
     if status not in (EXIT_OK, EXIT_INTERRUPTED, EXIT_TERMINATED):
         for name in processes.children:
             log = run_dir / f"{name}.log"
@@ -409,7 +560,6 @@ def run(options: LaunchOptions) -> int:
                 tail = log.read_text(errors="replace").splitlines()[-5:]
                 if tail:
                     print(f"--- last lines of {log}:", *tail, sep="\n", file=sys.stderr)
-    locks.release()  # every child has ended: the domain is free for another stack
     return status
 
 

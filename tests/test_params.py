@@ -72,7 +72,8 @@ def test_string_kind() -> None:
 
 
 def test_unknown_key_lists_the_known_ones() -> None:
-    known = r"\(known: discovery, domain_id, startup_timeout_s, static_peers\)"
+    known = (r"\(known: discovery, domain_id, floor.duration_s, floor.max_late_fraction, floor.max_stall_fraction, "
+             r"startup_timeout_s, static_peers\)")
     with pytest.raises(ConfigError, match=r"etilc_launcher: unknown key 'domain' " + known):
         validate_section("etilc_launcher", {"domain": 3})
 
