@@ -361,6 +361,30 @@ def requested_mode(options: LaunchOptions, config_mode: str) -> str:
     return "auto" if config_mode == "realtime" else "lockstep"
 
 
+def measures_machine(mode: str, selected: Sequence[str]) -> bool:
+    """A realtime trial whose loop (simulator or controller) runs on this host is measured first."""
+    return mode == "realtime" and bool({"sim", "controller"} & set(selected))
+
+
+def choose_mode(requested: str, holds: bool, rate: str, *, with_sim: bool, split: bool) -> tuple[str, str]:
+    """The mode a realtime trial runs in after the machine was measured, and the line to print
+    ('' when it holds the rate). Only `auto` with the simulator, the whole stack on this host,
+    falls back to lockstep: an external arm runs on its own clock, and the two sides of a stack
+    split with `--nodes` must agree on the mode."""
+    if holds:
+        return "realtime", ""
+    if requested == "auto" and with_sim and not split:
+        return "lockstep", (f"machine: cannot hold {rate}: running the trial in lockstep instead (the same nodes, one "
+                            f"sample per command, no deadline; --mode realtime forces realtime)")
+    if not with_sim:
+        why = "the external arm runs on its own clock, so there is no lockstep fallback"
+    elif split:
+        why = "a stack split with --nodes runs realtime on both sides (no lockstep fallback)"
+    else:
+        why = "running realtime as --mode realtime asks (--mode auto falls back to lockstep)"
+    return "realtime", f"WARNING: this machine cannot hold {rate}; {why}: expect late samples and invalid iterations"
+
+
 def measure_machine(config: ExperimentConfig, rt_priority: int, say: Callable[[str], None]
                     ) -> tuple[floor.FloorFigures, floor.FloorVerdict]:
     """The bare round trip at the trial's rate for `etilc_launcher.floor.duration_s`, in two child
@@ -418,25 +442,13 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
                           f"stop it, or start this one on another domain with --domain-id")
 
     # Can this machine hold the rate? Measured where the 1 kHz loop runs here, before any node starts.
-    if record.mode == "realtime" and {"sim", "controller"} & set(selected):
+    if measures_machine(record.mode, selected):
         figures, verdict = measure_machine(config, options.rt_priority, say)
         record.floor = floor.summary_fields(figures, verdict, config.launcher.floor, config.shared.max_bad_samples)
-        rate = f"{figures.rate_hz:g} Hz"
-        if verdict.holds:
-            pass
-        elif record.mode_requested == "auto" and with_sim and options.nodes is None:
-            record.mode = "lockstep"
-            say(f"machine: cannot hold {rate}: running the trial in lockstep instead (the same nodes, one sample per "
-                f"command, no deadline; --mode realtime forces realtime)")
-        elif not with_sim:
-            say(f"WARNING: this machine cannot hold {rate}; the external arm runs on its own clock, so there is no "
-                f"lockstep fallback: expect late samples and invalid iterations")
-        elif options.nodes is not None:
-            say(f"WARNING: this machine cannot hold {rate}; a stack split with --nodes runs realtime on both sides "
-                f"(no lockstep fallback): expect late samples and invalid iterations")
-        else:
-            say(f"WARNING: this machine cannot hold {rate}; running realtime as --mode realtime asks: expect late "
-                f"samples and invalid iterations (--mode auto falls back to lockstep)")
+        record.mode, message = choose_mode(record.mode_requested, verdict.holds, f"{figures.rate_hz:g} Hz",
+                                           with_sim=with_sim, split=options.nodes is not None)
+        if message:
+            say(message)
     over["etilc_sim"]["mode"] = record.mode
     over["etilc_controller"]["checkpoint_dir"] = str(checkpoints)
     over["etilc_trial_manager"]["first_iteration"] = first
