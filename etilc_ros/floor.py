@@ -340,12 +340,12 @@ def run_floor(ticks: int, rate_hz: float = 1000.0, rt_priority: int = 40, env: d
               hosts: tuple[list[str], list[str]] = ([], []), preexec: Callable[[], None] | None = None
               ) -> dict[str, Any]:
     """One bare round trip of `ticks` counted samples at `rate_hz`, in two child processes at
-    SCHED_FIFO `rt_priority` (0: normal; refused: normal) with environment `env` (its
-    ROS_DOMAIN_ID and discovery); its `LoopStatistics` as a dict, plus `late_run_max`,
+    SCHED_FIFO `rt_priority` (0: normal; refused: normal) with the whole environment `env` (its
+    ROS_DOMAIN_ID and discovery; default this process's); its `LoopStatistics` as a dict, plus `late_run_max`,
     `rate_hz` and `scheduling`. `hosts` prefixes the arm's and the echo's command lines (e.g. `ip
     netns exec NS`: two hosts); `preexec` runs in each child (e.g. PR_SET_PDEATHSIG)."""
     me = [sys.executable, "-m", "etilc_ros.floor"]
-    env = {**os.environ, **(env or {})}
+    env = dict(os.environ if env is None else env)
     total_s = (warmup_ticks(rate_hz) + ticks + DRAIN_TICKS) / rate_hz
     with contextlib.ExitStack() as stack:
         out = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="etilc-floor-"))) / "arm.json"

@@ -388,11 +388,14 @@ def choose_mode(requested: str, holds: bool, rate: str, *, with_sim: bool, split
 def measure_machine(config: ExperimentConfig, rt_priority: int, say: Callable[[str], None]
                     ) -> tuple[floor.FloorFigures, floor.FloorVerdict]:
     """The bare round trip at the trial's rate for `etilc_launcher.floor.duration_s`, in two child
-    processes at the loop nodes' priority on this launcher's domain (its environment); prints one line."""
+    processes at the loop nodes' priority on this launcher's domain; prints one line. Discovery
+    stays on this host whatever `etilc_launcher.discovery` says: it is this machine that is
+    measured (the other side of a two-host stack measures its own, on the same domain)."""
     rate_hz = 1.0 / config.shared.grid.dt_s
+    env = {k: v for k, v in os.environ.items() if k != "ROS_STATIC_PEERS"}
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     try:
-        figures = floor.measure(config.launcher.floor_duration_s, rate_hz, rt_priority, dict(os.environ),
-                                preexec=_die_with_parent)
+        figures = floor.measure(config.launcher.floor_duration_s, rate_hz, rt_priority, env, preexec=_die_with_parent)
     except floor.FloorError as err:
         raise LaunchError(f"the machine could not be measured: {err}") from err
     verdict = floor.judge(figures, config.launcher.floor, config.shared.max_bad_samples)
