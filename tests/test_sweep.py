@@ -101,7 +101,7 @@ def test_values_and_seeds() -> None:
      "ERROR: setting trial.t_eps_s=6: /**: trial.t_eps_s must be in (0, trial.period_s=5), got 6"),
     (["--law", "qfiltered", "--set", "qfiltered.cutoff_hz=3,600"],
      "ERROR: setting qfiltered.cutoff_hz=600: etilc_controller: qfiltered.cutoff_hz must be in (0, 500) Hz"),
-    (["--iterations", "0"], "ERROR: --iterations: iterations must be in [1, 100000], got 0"),
+    # `--iterations 0` is a usage error (exit 64), as for offline and launch: tests/test_cli.py
 ])
 def test_bad_input_is_one_line_before_anything_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str],
                                                     message: str) -> None:
