@@ -333,7 +333,7 @@ def run(options: LaunchOptions) -> int:
         return EXIT_TERMINATED
     finally:
         if main_thread:
-            signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
         if record.locks is not None:
             record.locks.release()  # every child has ended: the domain is free for another stack
 

@@ -4,14 +4,18 @@ thresholds no machine meets) runs the paper's experiment in lockstep, equal to o
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
 
 from etilc_ros.config import load_config
 from etilc_ros.experiment import OfflineExperiment
-from tests.ros.conftest import REPO, etilc
+from tests.ros.conftest import REPO, Procs, etilc
+from tests.ros.faults import child_pid
 
 ITERATIONS = 2
 SEED = 7
@@ -64,3 +68,23 @@ def test_realtime_is_forced_with_a_warning(strict: list[str], tmp_path: Path, ro
     assert "iterations, seed 0, realtime, multi-process" in done.stdout
     data = json.loads(summary.read_text())
     assert data["mode"] == "realtime" and data["mode_requested"] == "realtime" and data["floor"]["holds"] is False
+
+
+def test_sigterm_while_measuring_writes_an_interrupted_summary(tmp_path: Path, procs: Procs) -> None:
+    """The measurement runs before the stack's own signal handling: SIGTERM there still ends in
+    a summary (`status: interrupted`), exit 143, and the measuring children end with the launcher."""
+    long = tmp_path / "long.yaml"
+    long.write_text("etilc_launcher:\n  ros__parameters:\n    floor: {duration_s: 30.0}\n", encoding="utf-8")
+    summary = tmp_path / "summary.json"
+    stack = procs.start(*etilc("launch", "--config", "config/paper.yaml", "--config", str(long), "--iterations", "1",
+                               "--domain-id", procs.env["ROS_DOMAIN_ID"], "--json", str(summary)))
+    measuring = child_pid(stack, "etilc_ros.floor")
+    time.sleep(1.0)
+    os.kill(stack.pid, signal.SIGTERM)
+    out, _ = stack.communicate(timeout=30)
+    assert stack.returncode == 143, out
+    data = json.loads(summary.read_text())
+    assert data["status"] == "interrupted" and data["reason"] == "interrupted by SIGTERM"
+    assert data["mode_requested"] == "auto" and data["floor"] is None and data["iterations"] == []
+    time.sleep(0.5)
+    assert not Path(f"/proc/{measuring}").exists() or "etilc_ros.floor" not in Path(f"/proc/{measuring}/cmdline").read_text()
