@@ -23,8 +23,8 @@ longest run of late ticks is shorter than `max_stall_fraction * trial.max_bad_sa
 (an iteration is invalid when more than `trial.max_bad_samples` consecutive samples are late).
 The launcher's defaults (etilc_launcher.floor.*): 2 % and 0.5 x 20 = 10 samples. Measured at
 1 kHz on a 2-vCPU VM: alone 0-0.4 % late (holds; 0 of 3000 on 2026-12-18); beside
-../shared/tools/steal.py's defaults (15 % of each CPU in 1-6 ms bursts at SCHED_FIFO 98) 5-12 %
-late (does not; 11.3-12.2 % in three 2-3 s measurements on 2026-12-18).
+../shared/tools/steal.py's defaults (15 % of each CPU in 1-6 ms bursts at SCHED_FIFO 98) 5-14 %
+late (does not; 11-14 % in five 2-3 s measurements on 2026-12-18, other work running too).
 
     python -m etilc_ros.floor --role echo|arm ...   (the two child processes; run_floor starts them)
 

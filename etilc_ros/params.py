@@ -323,7 +323,7 @@ LAUNCHER_PARAMS: tuple[ParamSpec, ...] = (
     _f("floor.duration_s", 3.0, "How long the launcher measures the bare round trip before a realtime trial (s)",
        0.0, 60.0, low_open=True),
     _f("floor.max_late_fraction", 0.02, "The machine holds the rate when at most this fraction of the bare round "
-       "trip's ticks is late (quiet: 0-0.4 %; a host stealing 15 % of the CPU in 1-6 ms bursts: 5-12 %) ...",
+       "trip's ticks is late (quiet: 0-0.4 %; a host stealing 15 % of the CPU in 1-6 ms bursts: 5-14 %) ...",
        0.0, 1.0),
     _f("floor.max_stall_fraction", 0.5, "... and its longest run of late ticks is shorter than this times "
        "trial.max_bad_samples (0: never holds)", 0.0, 1.0),
