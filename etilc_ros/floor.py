@@ -288,14 +288,15 @@ def run_arm(ticks: int, rate_hz: float, rt_priority: int, out: Path) -> int:
         behind_ns = now_ns - (loop["base"] + index * period_ns)
         if behind_ns >= period_ns:  # a stall past a whole period: the steps it missed are late
             index += behind_ns // period_ns
-        steps = index - loop["index"]
-        if warmup < index <= warmup + ticks:
-            on_time = answered[0] == loop["stamp"]
-            for step in range(min(steps, warmup + ticks + 1 - index)):
-                good = on_time and step == 0
-                stats.step(good)
-                loop["run"] = 0 if good else loop["run"] + 1
-                loop["run_max"] = max(loop["run_max"], loop["run"])
+        # the samples this tick steps through, counted where they fall in (warmup, warmup + ticks]:
+        # a stall across either end still counts exactly `ticks` samples
+        first = loop["index"] + 1
+        on_time = answered[0] == loop["stamp"]
+        for sample in range(max(first, warmup + 1), min(index, warmup + ticks) + 1):
+            good = on_time and sample == first
+            stats.step(good)
+            loop["run"] = 0 if good else loop["run"] + 1
+            loop["run_max"] = max(loop["run_max"], loop["run"])
         loop["index"] = index
         stamp = loop["base"] + index * period_ns
         loop["stamp"] = stamp
