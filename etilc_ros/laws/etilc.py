@@ -51,6 +51,9 @@ class TrackingTerms:
     w: Matrix
 
 
+BLEND_CHUNK = 64  # samples of the desired error trajectory put on the grid at a time (`_ensure_blend`)
+
+
 class EtilcLaw(LearningLaw):
     """The paper's scheme, eqs. (13)-(16); memory `theta` (n_theta) and `eta` (n_eta)."""
 
@@ -104,25 +107,37 @@ class EtilcLaw(LearningLaw):
         lam = self.gains.lam
         self._s_reference = dqd + lam * qd
         self._z_reference = np.hstack((self._s_reference, ddqd + lam * dqd))
-        self._n_blend = int(np.count_nonzero(self.grid.times() < self.gains.t_eps_s))
+        self._times = self.grid.times()
+        self._n_blend = int(np.count_nonzero(self._times < self.gains.t_eps_s))
+        self._error_blend = tuple(np.zeros((self._n_blend, self.n_joints)) for _ in range(3))  # q~d, dq~d, ddq~d
 
     def _begin(self, q0: Vector, dq0: Vector) -> None:
         qd, dqd, _ = self.reference.evaluate(0.0)
         self._error_trajectory = desired_error_trajectory(q0 - qd, dq0 - dqd, self.gains.t_eps_s)
         self._p[:] = 0.0
         self._theta[:] = self.memory.signals["theta"][-1]  # theta_k(0) = theta_{k-1}(T)
-        # q~d, dq~d, ddq~d of this iteration on the samples before t_eps (zero after), once; per
-        # sample j, with r = q_d + q~d: s = dq + lambda q - (dr + lambda r) and
-        # [dq_z, ddq_z] = [dr + lambda r, ddr + lambda dr] - lambda [q, dq] (eq. 7 and after (9))
-        n = self._n_blend
-        self._error_blend = self._error_trajectory.sample(self.grid.times()[:n])
-        e_d, de_d, dde_d = self._error_blend
-        qd, dqd, ddqd = (x[:n] for x in self._reference_on_grid)
+        self._blend_filled = 0  # samples before t_eps whose q~d is on the grid yet (`_ensure_blend`)
+
+    def _ensure_blend(self, j: int) -> None:
+        """q~d, dq~d, ddq~d of this iteration on the samples before t_eps, `BLEND_CHUNK` samples at
+        a time as the iteration reaches them (all of them at sample 0 cost several samples' time,
+        late samples at the same phase of every iteration); per sample, with r = q_d + q~d:
+        s = dq + lambda q - (dr + lambda r) and [dq_z, ddq_z] = [dr + lambda r, ddr + lambda dr]
+        - lambda [q, dq] (eq. 7 and after (9)). The same numbers as all at once."""
+        start, n = self._blend_filled, self._n_blend
+        if j < start or start >= n:
+            return
+        stop = min(n, max(j + 1, start + BLEND_CHUNK))
+        e_d, de_d, dde_d = self._error_trajectory.sample(self._times[start:stop])
+        for grid, part in zip(self._error_blend, (e_d, de_d, dde_d)):
+            grid[start:stop] = part
+        qd, dqd, ddqd = (x[start:stop] for x in self._reference_on_grid)
         lam = self.gains.lam
         r, dr, ddr = qd + e_d, dqd + de_d, ddqd + dde_d
-        self._s_reference[:n] = dr + lam * r
-        self._z_reference[:n, : self.n_joints] = self._s_reference[:n]
-        self._z_reference[:n, self.n_joints :] = ddr + lam * dr
+        self._s_reference[start:stop] = dr + lam * r
+        self._z_reference[start:stop, : self.n_joints] = self._s_reference[start:stop]
+        self._z_reference[start:stop, self.n_joints :] = ddr + lam * dr
+        self._blend_filled = stop
 
     def _stack_regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`[Phi | W]` for a model that gives only `regressors`."""
@@ -137,6 +152,7 @@ class EtilcLaw(LearningLaw):
     def _tracking_terms_at(self, j: int, q: Vector, dq: Vector) -> TrackingTerms:
         """`tracking_terms` at sample j of the grid, with q_d and q~d looked up (the same numbers)."""
         qd, dqd, ddqd = self._reference_on_grid
+        self._ensure_blend(j)
         if j < self._n_blend:
             e_d, de_d, dde_d = (x[j] for x in self._error_blend)
         else:
@@ -166,6 +182,8 @@ class EtilcLaw(LearningLaw):
         `Y^T s_bar` gives both `Phi^T s_bar` (14) and `W^T s_bar` (15); the torque is `Y p`."""
         g = self.gains
         n, n_theta = self.n_joints, self._n_theta
+        if j < self._n_blend:
+            self._ensure_blend(j)
         lam_x = g.lam * np.concatenate((q, dq))
         s = dq + lam_x[:n] - self._s_reference[j]  # s = dz + lambda z (7)
         self._accumulate_s(j, s, dt)  # what the proof tracks: the integral of s^T s

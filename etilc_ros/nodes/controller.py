@@ -161,7 +161,11 @@ class ControllerNode(Node):
             response.message = f"a trial is running: iteration {self.law.iteration} is {self.phase}"
             return response
         response.success = True
-        self.law.prepare_iteration()  # the grid-wide work now, not at sample 0 (docs/per_sample.md)
+        # Work that would otherwise fall on sample 0: the law's grid-wide preparation, and freeing
+        # the last iteration's per-sample statistics (tens of thousands of floats, about 1 ms)
+        self.law.prepare_iteration()
+        self.metrics.reset()
+        self.loop.reset()
         if self.arm.homing is not None:
             self.phase = HOMING
             self.homing_deadline = time.monotonic() + self.arm.homing.timeout_s
@@ -293,8 +297,6 @@ class ControllerNode(Node):
         try:
             if self.phase == ARMED:
                 self.law.start_iteration(sample.q, sample.dq)
-                self.metrics.reset()
-                self.loop.reset()
                 self.t0_ns = sample.stamp_ns
                 self.q0, self.dq0 = sample.q, sample.dq
                 self.last_j = -1

@@ -18,6 +18,7 @@ first command answering it releases the trial; after `T` it is held again.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Callable, Sequence
 
@@ -423,7 +424,8 @@ class SimNode(Node):
         self.phase = HELD
         self.can_start = True
         self.release_origin_ns = None
-        self.stats.reset()
+        self.stats.reset()  # the last trial's per-sample figures are freed now, not at its release
+        self.command_s, self.tick_s, self.plant_s = [], [], []
         if self.lockstep:
             self.stamp_ns += self.dt_ns
             self.publish_state()
@@ -446,8 +448,13 @@ def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[
          done: Callable[[], bool], drain: Callable[[], int] | None = None) -> None:
     """Serve messages until each tick is due, then `on_tick()`, every `period_s`, until `done()`.
 
-    A stall past a whole period resynchronises the schedule (the tick counts the steps it
-    missed). `bench/pingpong.py` paces its bare round trip with this same loop.
+    The ticks stay on one grid of instants, `start + i period_s`, whatever happens: a stall past
+    whole periods skips those instants (the tick counts the steps it missed), it never moves the
+    grid. The states' stamps are on that grid, so a tick on time publishes a state as young as its
+    stamp says. (Restarting the schedule at the end of a stall, as this loop once did, shifted the
+    ticks by a fraction of a period for good: every state then left up to a period older than
+    its stamp, and a controller judging late by the stamp saw runs of hundreds of late samples
+    on a quiet machine.) `etilc_ros/floor.py` paces its bare round trip with this same loop.
     """
     next_tick = time.monotonic()
     while rclpy.ok() and not done():
@@ -459,8 +466,9 @@ def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[
             continue
         on_tick()
         next_tick += period_s
-        if time.monotonic() - next_tick > period_s:
-            next_tick = time.monotonic() + period_s
+        behind = time.monotonic() - next_tick
+        if behind > period_s:  # skip the instants the stall missed, on the same grid
+            next_tick += math.floor(behind / period_s) * period_s
 
 
 def main(args: Sequence[str] | None = None) -> int:
