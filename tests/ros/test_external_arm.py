@@ -11,6 +11,7 @@ machine, not the stack).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -18,6 +19,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.ros.conftest import REPO, Procs, etilc
@@ -89,8 +91,12 @@ def test_trigger_reset_learns_on_a_ros2_control_arm_and_leaves_zero_effort(
     for it, want in zip(data.complete, entries):
         assert float(it.report["J"]) == want["J"]
         assert it.t_cmd.size >= 0.9 * want["loop"]["states"]  # the commands, with the states they answered
-        if it.t.size >= want["loop"]["states"]:  # the recorder (best effort) kept every state the controller used
-            j_bag = it.j_from_states(config.shared.reference, config.shared.t_eps_s, config.shared.grid)
+        # J from the bag's states that a command answered: the controller reads the newest state
+        # only, so the bag may hold states it never saw (superseded before it read them)
+        answered = np.isin(np.round(it.t * 1e9).astype(np.int64), np.round(it.t_cmd * 1e9).astype(np.int64))
+        if np.count_nonzero(answered) == want["loop"]["states"]:  # the recorder kept every state the controller used
+            used = dataclasses.replace(it, t=it.t[answered], q=it.q[answered], dq=it.dq[answered])
+            j_bag = used.j_from_states(config.shared.reference, config.shared.t_eps_s, config.shared.grid)
             assert j_bag == pytest.approx(want["J"], rel=1e-6)
 
 
