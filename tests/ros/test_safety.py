@@ -62,7 +62,7 @@ def test_after_a_stall_in_realtime_the_loop_recovers(
     """A 1.5 s SIGSTOP of the controller (or the simulator) in iteration 1, realtime at 250 Hz:
     never beyond the limits; that iteration invalid and run again; the first command after the
     stall answers the newest state (no backlog of old states in any queue: the simulator saw no
-    command answer a state more than one sample older than its newest); the next valid iteration
+    command answer a state more than two samples older than its newest); the next valid iteration
     as late as the one before the stall; the valid J_k within 5 % of the offline run."""
     iterations = 3
     extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n"
@@ -89,7 +89,10 @@ def test_after_a_stall_in_realtime_the_loop_recovers(
           [(it["k"], it["valid"], it["loop"]["late"], it["loop"]["stale"], it["loop"]["stale_behind_max"])
            for it in entries])
     assert stalled_runs, invalid  # the stall was seen, and not learned from
-    assert stalled_runs[0]["loop"]["stale_behind_max"] <= 1, stalled_runs[0]["loop"]
+    # no backlog: a stale command is at most a sample or two behind (a host stealing the CPU for
+    # a few ms can delay one answer past the next state); a queue worked off one by one leaves
+    # the loop as far behind as the queue is deep (9 with the old depth of 10)
+    assert stalled_runs[0]["loop"]["stale_behind_max"] <= 2, stalled_runs[0]["loop"]
     for it in entries:
         assert it["max_abs_tau"] <= 60.0 or not it["valid"]
     before = next(it for it in valid if it["k"] == 0)["loop"]
