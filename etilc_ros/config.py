@@ -103,6 +103,7 @@ class ArmConfig:
     homing: HomingConfig | None = None
     state_topic: str = "/joint_states"
     max_stamp_skew_s: float = 1.0
+    max_age_samples: int = 2
     command_topic: str = "/etilc/effort_command"
     command_stamped: bool = True
     command_reliable: bool = False
@@ -281,6 +282,7 @@ def build_arm(values: dict[str, ParamValue], n: int) -> ArmConfig:
     return ArmConfig(
         driver=driver, reset=reset, reset_service=service, homing=homing, state_topic=str(values["state.topic"]),
         max_stamp_skew_s=float(values["state.max_stamp_skew_s"]),  # type: ignore[arg-type]
+        max_age_samples=int(values["state.max_age_samples"]),  # type: ignore[arg-type]
         command_topic=str(values["command.topic"]), command_stamped=stamped,
         command_reliable=(not stamped) if reliable is None else bool(reliable),
     )

@@ -203,6 +203,9 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
               "by name, the message may carry more joints than joint_names"),
     _f("state.max_stamp_skew_s", 1.0, "A state stamped further than this from the controller's clock is rejected "
        "(it can never define sample 0) (s)", 0.0, None, low_open=True),
+    ParamSpec("state.max_age_samples", "int", 2, "Realtime (wall-clock stamps): a state older than this many "
+              "samples when the controller takes it is not answered (a newer one is on its way; after a stall the "
+              "transport still holds old ones) and counts as a sample without a state (`expired`)", 1, 1000000),
     ParamSpec("arm.driver", "str", "sim", "sim: the launcher starts etilc_sim; external: a driver already on the "
               "domain publishes state.topic and takes command.topic", choices=("sim", "external")),
     ParamSpec("arm.reset", "str", "sim", "How the arm returns to a start pose between iterations: sim (the "

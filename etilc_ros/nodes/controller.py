@@ -97,6 +97,7 @@ class ControllerNode(Node):
         # With wall-clock stamps, the age of a state when its command is published is measured.
         self.wall_stamps = not bool(self.get_parameter("use_sim_time").value)
         self.max_skew_ns = self.arm.max_stamp_skew_s * 1e9
+        self.max_age_ns = self.arm.max_age_samples * self.dt * 1e9
         self.stranger_since = math.inf  # when a second publisher was first seen in the loop
         self.homing_deadline = 0.0
         self.t0_ns = 0
@@ -296,6 +297,8 @@ class ControllerNode(Node):
             return
         try:
             if self.phase == ARMED:
+                if self.expired(sample.stamp_ns, now_ns):
+                    return
                 self.law.start_iteration(sample.q, sample.dq)
                 self.t0_ns = sample.stamp_ns
                 self.q0, self.dq0 = sample.q, sample.dq
@@ -307,6 +310,8 @@ class ControllerNode(Node):
                 return
             elif sample.stamp_ns < self.last_stamp_ns:
                 raise RejectedMessage(STALE, f"state {sample.stamp_ns} is older than the last one ({self.last_stamp_ns})")
+            elif self.expired(sample.stamp_ns, now_ns):
+                return
             j = self.grid.sample_after(sample.stamp_ns - self.t0_ns, self.last_j)
             law_started = time.perf_counter()
             tau = self.law.update(j * self.dt, self.dt, sample.q, sample.dq)
@@ -348,6 +353,16 @@ class ControllerNode(Node):
                                  callback_s=time.perf_counter() - started)
         if end:
             self.end_iteration()
+
+    def expired(self, stamp_ns: int, now_ns: int) -> bool:
+        """Realtime: a state older than `state.max_age_samples` samples is not answered (counted as
+        `expired`; its sample is one without a state). The arm has published a newer one by now,
+        which the arm takes as the only current one; after a stall the transport still delivers
+        the states it buffered, and answering them one by one would leave the loop behind."""
+        if not self.wall_stamps or now_ns - stamp_ns <= self.max_age_ns:
+            return False
+        self.loop.expired += 1
+        return True
 
     def more_than_one_publisher(self) -> bool:
         """Whether the loop may have a stranger in it (then `strangers` looks closer).
@@ -475,7 +490,8 @@ class ControllerNode(Node):
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))
 
     def publish_diagnostics(self) -> None:
-        values = {"phase": self.phase, "iteration": self.law.iteration, "sample": self.last_j, "states": self.states_total}
+        values = {"phase": self.phase, "iteration": self.law.iteration, "sample": self.last_j, "states": self.states_total,
+                  "expired": self.loop.expired}
         text = f"{self.phase}, iteration {self.law.iteration}"
         self.diag_pub.publish(node_diagnostics(names.CONTROLLER_NODE, self.last_stamp_ns, text, values, self.rejections))
 
@@ -495,6 +511,7 @@ class ControllerLoopStats:
         self.clamped = 0
         self.first_clip = ""  # the first clip of the iteration: joint, value, limit
         self.resent = 0
+        self.expired = 0  # states older than state.max_age_samples when taken: not answered
         self.gap_max_ns = 0
         self.bad_run = 0  # consecutive samples without a state or answered late, now ...
         self.bad_run_max = 0  # ... and the longest
@@ -536,8 +553,10 @@ class ControllerLoopStats:
     def invalid_reason(self, max_bad_samples: int) -> str:
         """Why the iteration must not be learned from, or ''."""
         if self.bad_run_max > max_bad_samples:
+            expired = f", {self.expired} states expired (state.max_age_samples)" if self.expired else ""
             return (f"the controller saw {self.bad_run_max} consecutive samples without a state or answered late "
-                    f"(trial.max_bad_samples = {max_bad_samples}): a stall, or a link too slow for the sample rate")
+                    f"(trial.max_bad_samples = {max_bad_samples}{expired}): a stall, or a link too slow for the "
+                    f"sample rate")
         if self.clamped:
             return f"{self.clamped} commands clipped to the effort limits ({self.first_clip})"
         return ""
@@ -561,6 +580,7 @@ class ControllerLoopStats:
             "clamped": self.clamped,
             "bad_run_max": self.bad_run_max,
             "resent": self.resent,
+            "expired": self.expired,
             "gap_max_s": self.gap_max_ns * 1e-9,
             "compute_p50_s": percentile_or_nan(self.compute_s, 50),
             "compute_p99_s": percentile_or_nan(self.compute_s, 99),

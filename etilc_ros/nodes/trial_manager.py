@@ -54,7 +54,7 @@ OK, WARN, ERROR = 0, 1, 2
 TIMER_PERIOD_S = 0.01  # the state machine's timer
 SELF_STALL_S = 0.25  # a timer this much later than its period: the trial manager itself stalled
 _Q0 = re.compile(r"q0=\[([^\]]*)\]")
-CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "gap_max_s",
+CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "expired", "gap_max_s",
                         "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
                         "publish_p50_s", "callback_p50_s", "callback_p99_s", "controller_rss_kb")
 PROOF_KEYS = ("s_sq_integral", "theta_norm", "eta_norm")  # etilc_ros.metrics.ProofFigures

@@ -79,12 +79,20 @@ def test_simulator_rejects_bad_commands(procs: Procs, probe: Probe) -> None:
     assert list(probe.states[-1].effort) == [0.1, -0.1]
 
 
+# The controller under test answers states up to 0.2 s old (state.max_age_samples = 200 at 1 kHz):
+# a probe's publish beside a host that steals the CPU can take milliseconds.
+MAX_AGE = ("-p", "state.max_age_samples:=200")
+
+
 def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
-    procs.start(*node("controller"))
+    """Each bad state is counted by its kind and answered by nothing; a repeated state gets the
+    same answer again; a state older than the last is stale; a state newer than the last but
+    older than state.max_age_samples is not answered and counts as expired."""
+    procs.start(*node("controller", *MAX_AGE))
     pub = probe.node.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)
     assert probe.call(names.CONTROLLER_START).success
     assert probe.spin_until(lambda: pub.get_subscription_count() > 0)
-    t0 = time.time_ns() // 1_000_000 * 1_000_000  # near the controller's clock (state.max_stamp_skew_s)
+    t0 = time.time_ns()  # near the controller's clock (state.max_stamp_skew_s)
     q, dq = [1.05, 0.85], [0.01, 0.02]
     wrong_names = joint_state(t0, ["joint2", "joint3"], q, dq)
     wrong_length = joint_state(t0, JOINTS, q, dq)
@@ -94,7 +102,7 @@ def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
     for n, msg in enumerate((wrong_names, wrong_length, not_finite), 1):
         pub.publish(msg)
         assert probe.spin_until(lambda n=n: sum(counts(probe, names.CONTROLLER_NODE).values()) == n), probe.diagnostics
-    t0 = time.time_ns() // 1_000_000 * 1_000_000  # the good states: near the controller's clock again
+    t0 = time.time_ns()  # the good states: fresh
     pub.publish(joint_state(t0, JOINTS, q, dq))  # sample 0 of the iteration
     assert probe.spin_until(lambda: len(probe.commands) == 1)
     assert stamp_to_ns(probe.commands[0].header.stamp) == t0
@@ -103,20 +111,30 @@ def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
     assert probe.spin_until(lambda: len(probe.commands) == 2)
     assert probe.commands[1].effort == probe.commands[0].effort
     assert stamp_to_ns(probe.commands[1].header.stamp) == t0
-    pub.publish(joint_state(t0 + 1_000_000, JOINTS, q, dq))  # sample 1
+    t1 = max(time.time_ns(), t0 + 1_000_000)  # a later sample
+    pub.publish(joint_state(t1, JOINTS, q, dq))
     assert probe.spin_until(lambda: len(probe.commands) == 3)
-    assert stamp_to_ns(probe.commands[2].header.stamp) == t0 + 1_000_000
+    assert stamp_to_ns(probe.commands[2].header.stamp) == t1
     pub.publish(joint_state(t0, JOINTS, q, dq))  # an older sample: stale
     expected = {"rejected.wrong_joint_names": 1, "rejected.wrong_length": 1, "rejected.non_finite": 1,
                 "rejected.stale_stamp": 1}
     assert probe.spin_until(lambda: counts(probe, names.CONTROLLER_NODE) == expected), probe.diagnostics
+    time.sleep(0.5)
+    pub.publish(joint_state(t1 + 1_000_000, JOINTS, q, dq))  # newer than the last, but 0.5 s old: expired
+    assert probe.spin_until(lambda: probe.diagnostics[names.CONTROLLER_NODE].get("expired") == "1"), probe.diagnostics
+    t2 = time.time_ns()
+    pub.publish(joint_state(t2, JOINTS, q, dq))  # a fresh one is answered
+    assert probe.spin_until(lambda: len(probe.commands) == 4)
+    assert len(probe.commands) == 4 and stamp_to_ns(probe.commands[3].header.stamp) == t2  # the expired one: none
+    assert counts(probe, names.CONTROLLER_NODE) == expected  # expired is not a rejection
 
 
 def test_unstamped_controller_answers_a_repeated_state_again(procs: Procs, probe: Probe) -> None:
     """ros2_control form (Float64MultiArray): a repeated state gets the same command again."""
     from std_msgs.msg import Float64MultiArray
 
-    procs.start(*node("controller", "-p", "command.stamped:=false", "-p", f"command.topic:={names.FORWARD_COMMAND}"))
+    procs.start(*node("controller", *MAX_AGE, "-p", "command.stamped:=false",
+                      "-p", f"command.topic:={names.FORWARD_COMMAND}"))
     received: list[Float64MultiArray] = []
     probe.node.create_subscription(Float64MultiArray, names.FORWARD_COMMAND, received.append, LOOP_QOS)
     pub = probe.node.create_publisher(JointState, names.JOINT_STATES, LOOP_QOS)

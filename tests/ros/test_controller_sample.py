@@ -32,6 +32,7 @@ def state(stamp_ns: int, q: list[float]) -> JointState:
 @pytest.mark.parametrize("bad", [[math.nan, 1.0], [1.0, math.nan], [1.0, math.inf], [-math.inf, 2.0]])
 def test_a_non_finite_torque_in_any_joint_ends_the_iteration(controller: ControllerNode, bad: list[float]) -> None:
     controller.phase = ARMED
+    controller.max_age_ns = math.inf  # by hand, no timing: a state is never too old (state.max_age_samples)
     t0 = time.time_ns()
     controller.on_joint_state(state(t0, [1.0, 0.8]))
     assert controller.phase == RUNNING

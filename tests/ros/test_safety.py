@@ -61,8 +61,9 @@ def test_after_a_stall_in_realtime_the_loop_recovers(
 ) -> None:
     """A 1.5 s SIGSTOP of the controller (or the simulator) in iteration 1, realtime at 250 Hz:
     never beyond the limits; that iteration invalid and run again; the first command after the
-    stall answers the newest state (no backlog of old states in any queue: the simulator saw no
-    command answer a state more than two samples older than its newest); the next valid iteration
+    stall answers the newest state (after the controller's stall no backlog of old states in any
+    queue: the simulator saw no command answer a state more than four samples older than its
+    newest); the next valid iteration
     as late as the one before the stall; the valid J_k within 5 % of the offline run."""
     iterations = 3
     extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [60.0, 30.0]\n"
@@ -85,14 +86,19 @@ def test_after_a_stall_in_realtime_the_loop_recovers(
     assert [it["k"] for it in valid] == list(range(iterations)), out
     invalid = [it for it in entries if not it["valid"]]
     stalled_runs = [it for it in invalid if it["k"] == 1 and "consecutive samples" in it["reason"]]
-    print(f"{stalled} stall: per entry (k, valid, late, stale, stale_behind_max)",
-          [(it["k"], it["valid"], it["loop"]["late"], it["loop"]["stale"], it["loop"]["stale_behind_max"])
-           for it in entries])
+    print(f"{stalled} stall: per entry (k, valid, late, stale, stale_behind_max, expired)",
+          [(it["k"], it["valid"], it["loop"]["late"], it["loop"]["stale"], it["loop"]["stale_behind_max"],
+            it["loop"]["expired"]) for it in entries])
     assert stalled_runs, invalid  # the stall was seen, and not learned from
-    # no backlog: a stale command is at most a sample or two behind (a host stealing the CPU for
-    # a few ms can delay one answer past the next state); a queue worked off one by one leaves
-    # the loop as far behind as the queue is deep (9 with the old depth of 10)
-    assert stalled_runs[0]["loop"]["stale_behind_max"] <= 2, stalled_runs[0]["loop"]
+    # No backlog: the controller answers no state older than state.max_age_samples (2) when it
+    # takes it, so a stale command is at most that plus what a host stealing the CPU for a few ms
+    # adds to one answer (1-2 samples at 250 Hz). A queue worked off one by one leaves the loop as
+    # far behind as the queue is deep: 9 with the old depth of 10, 65 seen from the transport's
+    # buffers before the controller dropped expired states. (A stalled simulator still receives,
+    # after its stall, the answer to its last state before it: one stale command as far behind as
+    # the stall is long, rejected.)
+    if stalled == "controller":
+        assert stalled_runs[0]["loop"]["stale_behind_max"] <= 4, stalled_runs[0]["loop"]
     for it in entries:
         assert it["max_abs_tau"] <= 60.0 or not it["valid"]
     before = next(it for it in valid if it["k"] == 0)["loop"]
