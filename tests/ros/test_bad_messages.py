@@ -119,8 +119,9 @@ def test_controller_rejects_bad_states(procs: Procs, probe: Probe) -> None:
     expected = {"rejected.wrong_joint_names": 1, "rejected.wrong_length": 1, "rejected.non_finite": 1,
                 "rejected.stale_stamp": 1}
     assert probe.spin_until(lambda: counts(probe, names.CONTROLLER_NODE) == expected), probe.diagnostics
-    time.sleep(0.5)
-    pub.publish(joint_state(t1 + 1_000_000, JOINTS, q, dq))  # newer than the last, but 0.5 s old: expired
+    time.sleep(max(0.0, 0.5 - (time.time_ns() - t1) * 1e-9))
+    # newer than the last, but 0.4 s old: expired (older than 0.2 s, within state.max_stamp_skew_s of 1 s)
+    pub.publish(joint_state(time.time_ns() - 400_000_000, JOINTS, q, dq))
     assert probe.spin_until(lambda: probe.diagnostics[names.CONTROLLER_NODE].get("expired") == "1"), probe.diagnostics
     t2 = time.time_ns()
     pub.publish(joint_state(t2, JOINTS, q, dq))  # a fresh one is answered
