@@ -31,7 +31,7 @@ sys.path.insert(0, str(REPO))
 
 from etilc_ros.config import load_config  # noqa: E402
 from etilc_ros.experiment import OfflineExperiment  # noqa: E402
-from etilc_ros.params import LAW_CHOICES  # noqa: E402
+from etilc_ros.params import LAW_NAMES  # noqa: E402
 from etilc_ros.sweep import plan_sweep, run_sweep  # noqa: E402
 
 TARGET_RATIO = 3.0
@@ -50,7 +50,7 @@ def timed(run) -> tuple[float, float, object]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", action="append", metavar="YAML", help="parameter files (default: config/paper.yaml)")
-    parser.add_argument("--law", choices=LAW_CHOICES, default="etilc")
+    parser.add_argument("--law", choices=LAW_NAMES, default="etilc")
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--seeds", default="0-7")
     parser.add_argument("--repeat", type=int, default=3, help="repetitions; medians are reported")

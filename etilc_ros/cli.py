@@ -4,6 +4,10 @@ Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diver
 `launch` exits 3 when the trial is aborted (a bound passed, or a node that stopped answering);
 a usage error (unknown option, bad option value such as `--iterations 0`, `--domain-id 300` or
 `--rt-priority 100`) prints the usage and exits 64 (`EXIT_USAGE`).
+
+Every command's options are defined here, and each command imports its implementation only
+when it runs: `etilc --help` and a usage error load neither numpy nor scipy nor ROS
+(bench/cli_startup.py times them). Nothing the commands run imports this module.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import time
 from typing import Callable, NoReturn, Sequence
 
 from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_USAGE
-from etilc_ros.params import LAUNCHER, LAW_CHOICES, TABLES, TRIAL, ConfigError
+from etilc_ros.params import LAUNCHER, LAW_NAMES, TABLES, TRIAL, ConfigError
 
 
 class UsageParser(argparse.ArgumentParser):
@@ -80,7 +84,7 @@ def rt_priority(text: str) -> int:
 def _config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", action="append", required=True, metavar="YAML",
                         help="ROS 2 parameter file; repeat to overlay (later files win)")
-    parser.add_argument("--law", choices=LAW_CHOICES, help="override the config's law")
+    parser.add_argument("--law", choices=LAW_NAMES, help="override the config's law")
     parser.add_argument("--iterations", type=iterations, metavar="N", help="iterations N, at least 1 (default: the config's)")
     parser.add_argument("--seed", type=seed, metavar="S", help="seed of the random initial states (default: the config's)")
     parser.add_argument("--json", metavar="PATH", help="write the JSON summary here")
@@ -146,6 +150,18 @@ def cmd_launch(args: argparse.Namespace) -> int:
         return EXIT_ERROR
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from etilc_ros.report import cmd_report as report
+
+    return report(args)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from etilc_ros.sweep import cmd_sweep as sweep
+
+    return sweep(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = UsageParser(prog="etilc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -172,11 +188,26 @@ def build_parser() -> argparse.ArgumentParser:
                         help="SCHED_FIFO priority 1-99 of the simulator and controller processes and of the machine's "
                              "measurement (0: normal scheduling; default 40; refused by the system: normal)")
     launch.set_defaults(func=cmd_launch)
-    from etilc_ros.report import register as register_report
-    from etilc_ros.sweep import register as register_sweep
-
-    register_report(sub)
-    register_sweep(sub)
+    report = sub.add_parser("report", help="figures and a J_k summary from recorded bags",
+                            description="The paper's figures (PNG) and summary.md with the J_k table from bags "
+                                        "recorded by `etilc launch --record` (docs/recording.md).")
+    report.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag directory (etilc launch --record)")
+    report.add_argument("--out", required=True, metavar="DIR", help="where the PNGs and summary.md go")
+    report.add_argument("--config", action="append", metavar="YAML",
+                        help="parameter file(s) of the run, for q_d and t_eps (default config/paper.yaml)")
+    report.set_defaults(func=cmd_report)
+    sweep = sub.add_parser("sweep", help="run a grid of settings x seeds offline, vectorized")
+    sweep.add_argument("--config", action="append", required=True, metavar="YAML",
+                       help="ROS 2 parameter file; repeat to overlay (later files win)")
+    sweep.add_argument("--set", action="append", metavar="KEY=V1,V2,...",
+                       help="a parameter and its values (YAML, e.g. gains.gamma3=2,20 or feedback.kp=[100,20],[200,40]), "
+                            "or overlay=FILE,none,... (parameter files); repeat for a cartesian product")
+    sweep.add_argument("--seeds", required=True, metavar="A-B", help="seeds of the random initial states, A to B")
+    sweep.add_argument("--iterations", type=iterations, required=True, metavar="N", help="iterations per trial, at least 1")
+    sweep.add_argument("--law", choices=LAW_NAMES, help="override the config's law")
+    sweep.add_argument("--json", required=True, metavar="OUT", help="write every run's J_k, max|tau|, ... here")
+    sweep.add_argument("--out", metavar="DIR", help="also write DIR/J.png and DIR/summary.md")
+    sweep.set_defaults(func=cmd_sweep)
     return parser
 
 

@@ -2,7 +2,8 @@
 
 `load_config(paths)` reads one or more ROS 2 parameter files (later ones override earlier ones),
 validates every key against `etilc_ros.params`, and returns an `ExperimentConfig`. The nodes
-build the same `ExperimentConfig` sections from their declared parameters.
+build the same `ExperimentConfig` sections from their declared parameters. The dataclasses'
+defaults are the tables' (`table_default`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import yaml
 
@@ -21,6 +22,7 @@ from etilc_ros.laws import (
     CosineReference,
     LAW_NAMES,
     EtilcGains,
+    LawError,
     EtilcLaw,
     IterationDomainLaw,
     LearningLaw,
@@ -40,7 +42,6 @@ from etilc_ros.laws import (
     TrialGrid,
 )
 from etilc_ros.laws.rectified import PRINTED_GRAVITY_MPS2
-from etilc_ros.floor import FloorCriterion
 from etilc_ros.params import (
     CONTROLLER,
     LAUNCHER,
@@ -48,9 +49,11 @@ from etilc_ros.params import (
     SIM,
     TABLES,
     TRIAL,
+    PAPER_EFFORT_LIMITS_NM,
     ConfigError,
     ParamValue,
     flatten,
+    table_default,
     validate_section,
 )
 from etilc_sim import IntegratorConfig, PayloadProfile, TwoLinkArm, TwoLinkGeometry
@@ -85,28 +88,34 @@ class HomingConfig:
     """arm.reset: homing: a joint-space PD move to `home_q_rad`, effort clipped per joint."""
 
     home_q_rad: tuple[float, ...]
-    kp: float = 100.0
-    kd: float = 20.0
-    max_effort_nm: float = 20.0
-    tolerance_rad: float = 0.01
-    tolerance_radps: float = 0.02
-    timeout_s: float = 10.0
+    kp: float = table_default("arm.homing.kp")
+    kd: float = table_default("arm.homing.kd")
+    max_effort_nm: float = table_default("arm.homing.max_effort_nm")
+    tolerance_rad: float = table_default("arm.homing.tolerance_rad")
+    tolerance_radps: float = table_default("arm.homing.tolerance_radps")
+    timeout_s: float = table_default("arm.homing.timeout_s")
+
+
+def command_reliable(reliable: str, stamped: bool) -> bool:
+    """`command.reliable`: true, false, or auto: reliable exactly when the commands are unstamped
+    (std_msgs/Float64MultiArray, which forward_command_controller subscribes to reliable)."""
+    return (not stamped) if reliable == "auto" else reliable == "true"
 
 
 @dataclass(frozen=True)
 class ArmConfig:
     """What the stack needs from the arm, and how it gets it (docs/architecture.md, "The arm contract")."""
 
-    driver: str = "sim"  # sim | external
-    reset: str = "sim"  # sim | trigger | homing
-    reset_service: str = ""
+    driver: str = table_default("arm.driver")  # sim | external
+    reset: str = table_default("arm.reset")  # sim | trigger | homing
+    reset_service: str = table_default("arm.reset_service")
     homing: HomingConfig | None = None
-    state_topic: str = "/joint_states"
-    max_stamp_skew_s: float = 1.0
-    max_age_samples: int = 2
-    command_topic: str = "/etilc/effort_command"
-    command_stamped: bool = True
-    command_reliable: bool = False
+    state_topic: str = table_default("state.topic")
+    max_stamp_skew_s: float = table_default("state.max_stamp_skew_s")
+    max_age_samples: int = table_default("state.max_age_samples")
+    command_topic: str = table_default("command.topic")
+    command_stamped: bool = table_default("command.stamped")
+    command_reliable: bool = command_reliable(table_default("command.reliable"), table_default("command.stamped"))
 
 
 @dataclass(frozen=True)
@@ -114,7 +123,7 @@ class EffortLimits:
     """`limits.*`: |tau_i| <= effort_nm[i], and |tau_i - tau_i,prev| <= rate_nm_per_s dt."""
 
     effort_nm: tuple[float, ...]
-    rate_nm_per_s: float = 1.0e5
+    rate_nm_per_s: float = table_default("limits.effort_rate_nm_per_s")
 
 
 @dataclass(frozen=True)
@@ -124,12 +133,12 @@ class SharedConfig:
     t_eps_s: float
     geometry: TwoLinkGeometry
     reference: CosineReference
-    max_tau_nm: float = 1.0e4
+    max_tau_nm: float = table_default("abort.max_tau_nm")
     arm: ArmConfig = field(default_factory=ArmConfig)
     limits: EffortLimits = field(default_factory=lambda: EffortLimits(PAPER_EFFORT_LIMITS_NM))
-    max_bad_samples: int = 20
-    max_retries: int = 3
-    robot_model: str = "two_link"
+    max_bad_samples: int = table_default("trial.max_bad_samples")
+    max_retries: int = table_default("trial.max_retries")
+    robot_model: str = table_default("robot.model")
     urdf: UrdfSource | None = None  # robot_model urdf: the plant's source; the controller uses `geometry` only
     joint_limits: tuple[JointLimits, ...] = ()  # robot_model urdf: from the URDF
 
@@ -162,16 +171,27 @@ class TrialConfig:
     seed: int
     max_j_rad: float
     timeout_s: float
-    first_iteration: int = 0
+    first_iteration: int = table_default("first_iteration")
+
+
+@dataclass(frozen=True)
+class FloorCriterion:
+    """When the machine's measured bare round trip "holds the rate" (etilc_ros.floor.judge):
+    etilc_launcher.floor.max_*."""
+
+    max_late_fraction: float = table_default("floor.max_late_fraction")  # late ticks / ticks, at most
+    # the longest run of late ticks, shorter than this x trial.max_bad_samples
+    max_stall_fraction: float = table_default("floor.max_stall_fraction")
 
 
 @dataclass(frozen=True)
 class LauncherConfig:
     domain_id: int
-    discovery: str = "localhost"
-    static_peers: tuple[str, ...] = ()
-    startup_timeout_s: float = 30.0
-    floor_duration_s: float = 3.0  # the machine's bare round trip before a realtime trial (etilc_ros/floor.py)
+    discovery: str = table_default("discovery")
+    static_peers: tuple[str, ...] = table_default("static_peers")
+    startup_timeout_s: float = table_default("startup_timeout_s")
+    # the machine's bare round trip before a realtime trial (etilc_ros/floor.py)
+    floor_duration_s: float = table_default("floor.duration_s")
     floor: FloorCriterion = field(default_factory=FloorCriterion)  # when that round trip "holds the rate"
 
 
@@ -245,9 +265,6 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
     )
 
 
-PAPER_EFFORT_LIMITS_NM = (80.0, 12.0)  # about 2.6x and 3x the joint peaks of the paper's run
-
-
 def _effort_limits(values: dict[str, ParamValue], n: int, joint_limits: Sequence[JointLimits]) -> tuple[float, ...]:
     """`limits.effort_nm`, or when it is not set: the URDF's effort limits, else the paper arm's."""
     if values["limits.effort_nm"]:
@@ -263,7 +280,6 @@ def build_arm(values: dict[str, ParamValue], n: int) -> ArmConfig:
     """The arm contract's settings, checked against each other (each message names the key)."""
     driver, reset, service = str(values["arm.driver"]), str(values["arm.reset"]), str(values["arm.reset_service"])
     stamped = bool(values["command.stamped"])
-    reliable = values["command.reliable"]
     if reset == "sim" and driver != "sim":
         raise ConfigError(f"{SHARED}: arm.reset: sim resets through the simulator; with arm.driver: {driver} "
                           f"use arm.reset: trigger (a driver's home service) or homing")
@@ -284,7 +300,7 @@ def build_arm(values: dict[str, ParamValue], n: int) -> ArmConfig:
         max_stamp_skew_s=float(values["state.max_stamp_skew_s"]),  # type: ignore[arg-type]
         max_age_samples=int(values["state.max_age_samples"]),  # type: ignore[arg-type]
         command_topic=str(values["command.topic"]), command_stamped=stamped,
-        command_reliable=(not stamped) if reliable is None else bool(reliable),
+        command_reliable=command_reliable(str(values["command.reliable"]), stamped),
     )
 
 
@@ -416,33 +432,35 @@ def build_launcher(values: dict[str, ParamValue]) -> LauncherConfig:
                           floor_duration_s=float(values["floor.duration_s"]), floor=floor)  # type: ignore[arg-type]
 
 
+def _rectified_law(controller: ControllerConfig, shared: SharedConfig, common: dict[str, Any]) -> LearningLaw:
+    if not isinstance(shared.geometry, TwoLinkGeometry):
+        raise ConfigError(f"{CONTROLLER}: law rectified needs the lumped regressor (55) of robot.model two_link")
+    return RectifiedLaw(model=rectified_geometry(controller, shared), gains=controller.rectified, **common)
+
+
+# How each law of params.LAW_NAMES is built from the config; `common` is its reference and grid.
+_LAW_BUILDERS: dict[str, Callable[[ControllerConfig, SharedConfig, dict[str, Any]], LearningLaw]] = {
+    "etilc": lambda c, s, common: EtilcLaw(model=s.geometry, gains=c.gains, **common),
+    "ptype": lambda c, s, common: PTypeLaw(n_joints=len(s.joint_names), gains=c.ptype, **common),
+    "rectified": _rectified_law,
+    "robust": lambda c, s, common: RobustLaw(model=s.geometry, gains=c.gains, robust=c.robust, **common),
+    "iteration_domain": lambda c, s, common: IterationDomainLaw(model=s.geometry, gains=c.gains, **common),
+    "time_domain": lambda c, s, common: TimeDomainLaw(model=s.geometry, gains=c.gains, **common),
+    "pdtype": lambda c, s, common: PDTypeLaw(n_joints=len(s.joint_names), gains=c.pdtype, **common),
+    "qfiltered": lambda c, s, common: QFilteredLaw(n_joints=len(s.joint_names), gains=c.qfiltered, **common),
+}
+
+
 def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None = None) -> LearningLaw:
     """The learning law named by the config (or `law`), knowing the arm by its geometry only."""
     name = law or controller.law
-    common = {"reference": shared.reference, "grid": shared.grid}
-    if name == "etilc":
-        return EtilcLaw(model=shared.geometry, gains=controller.gains, **common)
-    if name == "ptype":
-        return PTypeLaw(n_joints=len(shared.joint_names), gains=controller.ptype, **common)
-    if name == "rectified":
-        if not isinstance(shared.geometry, TwoLinkGeometry):
-            raise ConfigError(f"{CONTROLLER}: law rectified needs the lumped regressor (55) of robot.model two_link")
-        return RectifiedLaw(model=rectified_geometry(controller, shared), gains=controller.rectified, **common)
-    if name == "robust":
-        return RobustLaw(model=shared.geometry, gains=controller.gains, robust=controller.robust, **common)
-    if name == "iteration_domain":
-        return IterationDomainLaw(model=shared.geometry, gains=controller.gains, **common)
-    if name == "time_domain":
-        return TimeDomainLaw(model=shared.geometry, gains=controller.gains, **common)
-    n = len(shared.joint_names)
+    build = _LAW_BUILDERS.get(name)
+    if build is None:
+        raise ConfigError(f"{CONTROLLER}: law must be one of {', '.join(LAW_NAMES)}, got {name!r}")
     try:
-        if name == "pdtype":
-            return PDTypeLaw(n_joints=n, gains=controller.pdtype, **common)
-        if name == "qfiltered":
-            return QFilteredLaw(n_joints=n, gains=controller.qfiltered, **common)
-    except ValueError as err:
+        return build(controller, shared, {"reference": shared.reference, "grid": shared.grid})
+    except LawError as err:  # a gain the law refuses, e.g. a Q filter cut-off past the Nyquist rate
         raise ConfigError(f"{CONTROLLER}: {err}") from err
-    raise ConfigError(f"{CONTROLLER}: law must be one of {', '.join(LAW_NAMES)}, got {name!r}")
 
 
 def rectified_geometry(controller: ControllerConfig, shared: SharedConfig) -> TwoLinkGeometry:
@@ -592,8 +610,8 @@ def node_parameter_document(config: ExperimentConfig, extra: dict[str, dict[str,
     """
     doc: dict[str, Any] = {}
     for section, values in config.raw.items():
-        # unset values (None, []) are left out: a parameter file cannot type them, the node's default is the same
-        params = _nest({k: v for k, v in values.items() if v is not None and v != []})
+        # [] is left out: rcl's parser gives `[]` no type, and the node's default is the same (declare_table)
+        params = _nest({k: v for k, v in values.items() if v != []})
         params.update((extra or {}).get(section, {}))
         doc[section] = {"ros__parameters": params}
     for section, values in (extra or {}).items():

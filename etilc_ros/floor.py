@@ -45,7 +45,10 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
+
+if TYPE_CHECKING:  # the launcher's config section; the measurement needs no config
+    from etilc_ros.config import FloorCriterion
 
 STATE_TOPIC = "/etilc_pingpong/state"
 COMMAND_TOPIC = "/etilc_pingpong/command"
@@ -59,15 +62,7 @@ class FloorError(RuntimeError):
     """The bare round trip could not be measured (a child process failed or did not finish)."""
 
 
-# -- the criterion (pure) ---------------------------------------------------------------------
-@dataclass(frozen=True)
-class FloorCriterion:
-    """When a measured floor "holds the rate" (etilc_launcher.floor.max_*)."""
-
-    max_late_fraction: float = 0.02  # late ticks / ticks, at most
-    max_stall_fraction: float = 0.5  # the longest run of late ticks, shorter than this x trial.max_bad_samples
-
-
+# -- the criterion (pure; etilc_ros.config.FloorCriterion holds its limits) -------------------------
 @dataclass(frozen=True)
 class FloorFigures:
     """What one floor measured: `LoopStatistics` counts and latencies, plus the longest late run."""

@@ -4,6 +4,15 @@ The ROS nodes declare exactly these (with descriptors and ranges, so `ros2 param
 explains them); the offline experiment validates a config file against the same tables.
 A config file is a ROS 2 parameter file: sections `/**` (every node), `etilc_sim`,
 `etilc_controller`, `etilc_trial_manager` and `etilc_launcher`, each `ros__parameters:`.
+
+Every parameter has a value, so that `ros2 param get` and `ros2 param dump` show each one: where
+a parameter may be left to something else, that is a value too (`command.reliable: auto`; `[]`
+for `limits.effort_nm` and `arm.home_q_rad`, as `ParamSpec.unset` says). The config dataclasses
+take their defaults from these tables (`table_default`), and the law names and the keys each
+law reads are listed once, in `LAW_KEYS`.
+
+Nothing here imports anything but the standard library: the laws, the config and the command
+line all import this module.
 """
 
 from __future__ import annotations
@@ -12,9 +21,9 @@ import array
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Union
+from typing import Any, Union
 
-ParamValue = Union[bool, int, float, str, list[float], list[int], list[str], None]
+ParamValue = Union[bool, int, float, str, list[float], list[int], list[str]]
 
 
 class ConfigError(ValueError):
@@ -26,7 +35,8 @@ class ParamSpec:
     """One parameter: dotted name, type, default, unit-bearing description and allowed range.
 
     `kind` is one of `float`, `int`, `str`, `bool`, `float[]`, `str[]`. Ranges apply to every
-    element of an array. `low_open` / `high_open` exclude the bound itself.
+    element of an array. `low_open` / `high_open` exclude the bound itself. `unset`: what the
+    default means where it is no value of its own (`[]`: "from the URDF"); '' where it is one.
     """
 
     name: str
@@ -40,6 +50,7 @@ class ParamSpec:
     choices: tuple[str, ...] = ()
     length: int | None = None
     read_only: bool = True
+    unset: str = ""
 
     def range_text(self) -> str:
         if self.choices:
@@ -56,18 +67,18 @@ class ParamSpec:
 
         The conversions are the ones a ROS parameter can need: an integer where a float is
         declared (also inside a list, `[1, 0.8]`), and the array types rclpy hands over at run
-        time (`array.array('d', ...)` from `ros2 param set`) or numpy vectors. Nothing else is
-        converted: a string is never a number, a number never a string.
+        time (`array.array('d', ...)` from `ros2 param set`) or numpy vectors, and for a string whose
+        choices are `true`, `false` and a third word (`command.reliable: auto`) the booleans YAML
+        and `-p key:=true` give, as those words. Nothing else is converted: a string is never a
+        number, a number never a string.
         """
         key = f"{where}: {self.name}"
-        if value is None and self.default is None:  # a parameter that may stay unset
-            return None  # type: ignore[return-value]
         if self.kind.endswith("[]"):
             element = self.kind[:-2]
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, array.array, _ndarray())):
                 raise ConfigError(f"{key} must be a list of {element}, got {_shown(value)}")
             items = list(value)  # type: ignore[call-overload]
-            if not items and self.default != []:  # [] only where it means "unset"
+            if not items and self.default != []:  # [] only where it means "unset" (`self.unset`)
                 raise ConfigError(f"{key} must be a non-empty list of {element} (a ROS parameter file cannot type [])")
             if self.length is not None and len(items) != self.length:
                 raise ConfigError(f"{key} must have {self.length} elements, got {len(items)}")
@@ -81,6 +92,8 @@ class ParamSpec:
                 raise ConfigError(f"{key} must be true or false, got {_shown(value)}")
             return value
         if kind == "str":
+            if isinstance(value, bool) and {"true", "false"} <= set(self.choices):
+                value = "true" if value else "false"
             if not isinstance(value, str):
                 raise ConfigError(f"{key} must be a string (quote it in YAML), got {_shown(value)}")
             if self.choices and value not in self.choices:
@@ -141,33 +154,40 @@ def _f(name: str, default: float, description: str, low: float | None = None, hi
 
 
 def _fa(name: str, default: list[float], description: str, low: float | None = None,
-        high: float | None = None, *, low_open: bool = False) -> ParamSpec:
-    return ParamSpec(name, "float[]", default, description, low, high, low_open, length=None)
+        high: float | None = None, *, low_open: bool = False, unset: str = "") -> ParamSpec:
+    return ParamSpec(name, "float[]", default, description, low, high, low_open, length=None, unset=unset)
 
 
 SHARED = "/**"
 LOOP_RELIABLE = "loop.reliable"  # the one shared key the node shells read directly (publisher QoS)
-# The learning laws (etilc_ros.laws.LAW_NAMES) and the controller keys each reads; every other
-# controller key is common (law, checkpoint_dir), every other section is read by every run.
-LAW_CHOICES = ("etilc", "ptype", "rectified", "robust", "iteration_domain", "time_domain", "pdtype", "qfiltered")
+# The learning laws and the controller keys each reads, listed here once: `LAW_NAMES` (the
+# `law` parameter's choices, `--law`, etilc_ros.laws.LAW_NAMES) is this table's keys, in order.
+# Every other controller key is common (law, checkpoint_dir), every other section is read by every run.
 _SAMPLING = ("sampling.mode", "sampling.inertia_bound_kgm2")
 _ETILC = ("gains.lambda", "gains.gamma1", "gains.gamma2", "gains.gamma3", "gains.eta_bar", *_SAMPLING)
 LAW_KEYS: dict[str, tuple[str, ...]] = {
+    # the paper's laws (13)-(15), (50), (51)-(55), (57)-(60)
     "etilc": (*_ETILC, "gains.mu"),
-    "robust": (*_ETILC, "gains.mu", "robust.gamma4", "robust.nu", "robust.d_bar"),
-    "iteration_domain": _ETILC,
-    "time_domain": _ETILC,
     "ptype": ("ptype.learning_gain",),
     "rectified": ("gains.lambda", "rectified.gamma4", "rectified.gamma5", "rectified.theta_bar",
                   "rectified.reference_velocity", "rectified.gravity_columns", *_SAMPLING),
+    "robust": (*_ETILC, "gains.mu", "robust.gamma4", "robust.nu", "robust.d_bar"),
+    # its Remark 3 variants of (14)
+    "iteration_domain": _ETILC,
+    "time_domain": _ETILC,
+    # two classical ILC baselines
     "pdtype": ("feedback.kp", "feedback.kd", "pdtype.learning_p", "pdtype.learning_d"),
     "qfiltered": ("feedback.kp", "feedback.kd", "qfiltered.learning_p", "qfiltered.learning_d",
                   "qfiltered.cutoff_hz", "qfiltered.order"),
 }
+LAW_NAMES: tuple[str, ...] = tuple(LAW_KEYS)
 SIM = "etilc_sim"
 CONTROLLER = "etilc_controller"
 TRIAL = "etilc_trial_manager"
 LAUNCHER = "etilc_launcher"
+
+PAPER_EFFORT_LIMITS_NM = (80.0, 12.0)  # limits.effort_nm: []: about 2.6x and 3x the joint peaks of the paper's run
+_PAPER = "[" + ", ".join(f"{v:g}" for v in PAPER_EFFORT_LIMITS_NM) + "]"
 
 SHARED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("joint_names", "str[]", ["joint1", "joint2"], "Joint names, in the order of every vector"),
@@ -194,8 +214,9 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
               "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
-    ParamSpec("command.reliable", "bool", None, "Publish commands reliable (true) or best effort (false); unset: "
-              "reliable exactly when command.stamped is false, as forward_command_controller subscribes reliable"),
+    ParamSpec("command.reliable", "str", "auto", "Publish commands reliable (true) or best effort (false); auto: "
+              "reliable exactly when command.stamped is false, as forward_command_controller subscribes reliable",
+              choices=("auto", "true", "false"), unset="auto: reliable exactly when command.stamped is false"),
     ParamSpec("loop.reliable", "bool", False, "Publish the loop's state, command and /clock reliable and "
               "transient-local with a deep history (etilc_msgs_py.qos.RECORDED_LOOP_QOS), so that a reliable subscriber "
               "(the recorder) gets every sample: etilc launch --record sets it in lockstep; realtime keeps best effort"),
@@ -212,7 +233,8 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
               "simulator's reset service), trigger (the std_srvs/Trigger arm.reset_service), homing (the "
               "controller drives the arm to arm.home_q_rad)", choices=("sim", "trigger", "homing")),
     ParamSpec("arm.reset_service", "str", "", "std_srvs/Trigger service that homes the arm (arm.reset: trigger)"),
-    ParamSpec("arm.home_q_rad", "float[]", [], "Home pose of arm.reset: homing (rad), one per joint"),
+    ParamSpec("arm.home_q_rad", "float[]", [], "Home pose of arm.reset: homing (rad), one per joint; [] (none) "
+              "for the other arm.reset modes", unset="[]: no home pose (arm.reset: sim or trigger)"),
     _f("arm.homing.kp", 100.0, "Homing PD stiffness (N m/rad)", 0.0, None, low_open=True),
     _f("arm.homing.kd", 20.0, "Homing PD damping (N m s/rad)", 0.0, None),
     _f("arm.homing.max_effort_nm", 20.0, "Largest homing effort per joint (N m)", 0.0, None, low_open=True),
@@ -221,8 +243,9 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     _f("arm.homing.tolerance_radps", 0.02, "... and every |dq| below this (rad/s)", 0.0, None, low_open=True),
     _f("arm.homing.timeout_s", 10.0, "Homing that takes longer aborts the trial (s)", 0.0, None, low_open=True),
     _fa("limits.effort_nm", [], "Effort limit per joint (N m): every command is clipped to it, a clip makes the "
-        "iteration invalid, and the simulator refuses efforts beyond it; unset: the URDF's limits, or [80, 12] for "
-        "the paper's arm (about 2.6x and 3x the joint peaks of its run)", 0.0, None, low_open=True),
+        f"iteration invalid, and the simulator refuses efforts beyond it; [] (unset): the URDF's limits, or {_PAPER} "
+        "for the paper's arm (about 2.6x and 3x the joint peaks of its run)", 0.0, None, low_open=True,
+        unset=f"[]: the URDF's effort limits, or {_PAPER} N m for the paper's arm"),
     _f("limits.effort_rate_nm_per_s", 1.0e5, "Largest change of a joint's effort between two commands, per second "
        "of sample period (N m/s); a command beyond it is clipped too", 0.0, None, low_open=True),
     ParamSpec("trial.max_bad_samples", "int", 20, "An iteration with a run of more than this many consecutive "
@@ -269,7 +292,7 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("law", "str", "etilc", "Learning law: the paper's etilc (13)-(15), ptype (50), rectified (51)-(55), "
               "robust (57)-(60); Remark 3's iteration_domain (19) and time_domain (20); the classical "
-              "baselines pdtype and qfiltered", choices=LAW_CHOICES),
+              "baselines pdtype and qfiltered", choices=LAW_NAMES),
     _f("gains.lambda", 5.0, "lambda of eq. (7)", 0.0, None, low_open=True),
     _f("gains.gamma1", 5.0, "gamma1 of eq. (13)", 0.0, None, low_open=True),
     _f("gains.gamma2", 2.0, "gamma2 of eq. (14)", 0.0, None, low_open=True),
@@ -322,7 +345,8 @@ LAUNCHER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("discovery", "str", "localhost", "How the stack's processes find each other: localhost (this host "
               "only), subnet (multicast on the local network: two hosts), static (this host and "
               "etilc_launcher.static_peers)", choices=("localhost", "subnet", "static")),
-    ParamSpec("static_peers", "str[]", [], "Addresses of the other hosts (discovery: static), as ROS_STATIC_PEERS"),
+    ParamSpec("static_peers", "str[]", [], "Addresses of the other hosts (discovery: static), as ROS_STATIC_PEERS",
+              unset="[]: none (discovery: localhost or subnet)"),
     _f("startup_timeout_s", 30.0, "How long each side waits for the nodes it needs from the other (s)", 0.0, None,
        low_open=True),
     # Before a realtime trial (--mode auto|realtime) the launcher measures the bare round trip at 1/trial.dt_s
@@ -359,6 +383,16 @@ def flatten(tree: dict[str, object], prefix: str = "") -> dict[str, object]:
 
 def defaults(section: str) -> dict[str, ParamValue]:
     return {spec.name: spec.default for spec in TABLES[section]}
+
+
+_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for table in TABLES.values() for spec in table}
+
+
+def table_default(name: str) -> Any:
+    """The default of the parameter `name` (each name is in one table), as the frozen config
+    dataclasses hold it: a list as a tuple. Their field defaults are these, never a second copy."""
+    value = _BY_NAME[name].default
+    return tuple(value) if isinstance(value, list) else value
 
 
 def validate_section(section: str, values: dict[str, object]) -> dict[str, ParamValue]:

@@ -600,30 +600,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    """Add `report` to the `etilc` command line (`etilc_ros.cli.build_parser`)."""
-    parser = subparsers.add_parser("report", help="figures and a J_k summary from recorded bags",
-                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag directory (etilc launch --record)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="where the PNGs and summary.md go")
-    parser.add_argument("--config", action="append", metavar="YAML",
-                        help="parameter file(s) of the run, for q_d and t_eps (default config/paper.yaml)")
-    parser.set_defaults(func=cmd_report)
-    return parser
+if __name__ == "__main__":  # `python -m etilc_ros.report BAG... --out DIR` is `etilc report BAG... --out DIR`
+    from etilc_ros.cli import main
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from etilc_ros.params import ConfigError
-
-    parser = argparse.ArgumentParser(prog="etilc")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["report", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args))
-    except ConfigError as err:
-        print(f"ERROR: {err}", file=sys.stderr)
-        return EXIT_ERROR
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["report", *sys.argv[1:]]))

@@ -500,24 +500,6 @@ def cmd_sweep(args: Any, clock: Callable[[], float] = time.monotonic) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
-    from etilc_ros.cli import iterations
-    from etilc_ros.params import LAW_CHOICES
-
-    parser = sub.add_parser("sweep", help="run a grid of settings x seeds offline, vectorized")
-    parser.add_argument("--config", action="append", required=True, metavar="YAML",
-                        help="ROS 2 parameter file; repeat to overlay (later files win)")
-    parser.add_argument("--set", action="append", metavar="KEY=V1,V2,...",
-                        help="a parameter and its values (YAML, e.g. gains.gamma3=2,20 or feedback.kp=[100,20],[200,40]), "
-                             "or overlay=FILE,none,... (parameter files); repeat for a cartesian product")
-    parser.add_argument("--seeds", required=True, metavar="A-B", help="seeds of the random initial states, A to B")
-    parser.add_argument("--iterations", type=iterations, required=True, metavar="N", help="iterations per trial, at least 1")
-    parser.add_argument("--law", choices=LAW_CHOICES, help="override the config's law")
-    parser.add_argument("--json", required=True, metavar="OUT", help="write every run's J_k, max|tau|, ... here")
-    parser.add_argument("--out", metavar="DIR", help="also write DIR/J.png and DIR/summary.md")
-    parser.set_defaults(func=cmd_sweep)
-
-
 def load_runs(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The runs of a sweep's JSON."""
     return list(json.loads(Path(path).read_text(encoding="utf-8"))["runs"])

@@ -70,6 +70,63 @@ def test_defaults_are_the_papers() -> None:
     assert empty.controller.gains == EtilcGains()
 
 
+def test_the_dataclass_defaults_are_the_tables() -> None:
+    """Each config and gains dataclass built with its defaults is what the tables' defaults build."""
+    from etilc_ros.config import ArmConfig, EffortLimits, FloorCriterion, HomingConfig, LauncherConfig, TrialConfig
+    from etilc_ros.laws import (
+        CosineReference,
+        PTypeGains,
+        QFilteredGains,
+        RectifiedGains,
+        RobustGains,
+        SamplingConfig,
+        TrialGrid,
+    )
+
+    empty = load_config([])
+    shared, controller = empty.shared, empty.controller
+    assert shared.arm == ArmConfig() and shared.arm.command_reliable is False  # auto, stamped commands
+    assert shared.limits.rate_nm_per_s == EffortLimits(effort_nm=()).rate_nm_per_s
+    assert shared.grid == TrialGrid()
+    reference = CosineReference()
+    assert (shared.reference.amplitude_rad, shared.reference.angular_rate_radps) == (
+        reference.amplitude_rad, reference.angular_rate_radps)
+    default_shared = type(shared)(joint_names=shared.joint_names, grid=shared.grid, t_eps_s=shared.t_eps_s,
+                                  geometry=shared.geometry, reference=shared.reference)
+    assert (default_shared.max_tau_nm, default_shared.max_bad_samples, default_shared.max_retries,
+            default_shared.robot_model) == (shared.max_tau_nm, shared.max_bad_samples, shared.max_retries,
+                                            shared.robot_model)
+    assert controller.gains == EtilcGains() and controller.gains.sampling == SamplingConfig()
+    assert controller.ptype == PTypeGains() and controller.robust == RobustGains()
+    assert controller.rectified == RectifiedGains()
+    # qfiltered's cut-off was once 5 Hz in the dataclass and 3 Hz in the table
+    pd = controller.qfiltered
+    assert pd == QFilteredGains(feedback=pd.feedback, learning=pd.learning) and pd.cutoff_hz == 3.0
+    assert empty.trial == TrialConfig(iterations=empty.trial.iterations, seed=empty.trial.seed,
+                                      max_j_rad=empty.trial.max_j_rad, timeout_s=empty.trial.timeout_s)
+    assert empty.launcher == LauncherConfig(domain_id=empty.launcher.domain_id)
+    assert empty.launcher.floor == FloorCriterion()
+    homing = load_config([], {"/**": {"arm.driver": "external", "arm.reset": "homing", "arm.home_q_rad": [1.0, 0.8]},
+                              "etilc_sim": {"mode": "realtime"}}).shared.arm.homing
+    assert homing == HomingConfig(home_q_rad=(1.0, 0.8))
+
+
+@pytest.mark.parametrize(("reliable", "stamped", "expected"), [
+    ("auto", True, False), ("auto", False, True), (True, True, True), ("true", True, True), (False, False, False),
+    ("false", False, False)])
+def test_command_reliable_auto_true_or_false(reliable: object, stamped: bool, expected: bool) -> None:
+    """`auto`: reliable exactly when unstamped; YAML's true and false are the words true and false."""
+    config = load_config([PAPER], {"/**": {"command.reliable": reliable, "command.stamped": stamped}})
+    assert config.shared.arm.command_reliable is expected
+    assert config.raw["/**"]["command.reliable"] == str(reliable).lower()
+
+
+def test_command_reliable_refuses_other_words(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_with(tmp_path, section("/**", "command: {reliable: 'maybe'}"))
+    assert str(err.value).endswith("/**: command.reliable must be one of 'auto', 'true', 'false', got 'maybe'")
+
+
 def test_later_files_override_key_by_key(tmp_path: Path) -> None:
     config = load_with(tmp_path, section("etilc_controller", "gains:\n  gamma1: 7.5"))
     assert config.controller.gains.gamma1 == 7.5
@@ -367,9 +424,15 @@ def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
 
 
 def test_the_law_choices_and_the_keys_of_each_law_agree_with_the_tables() -> None:
-    from etilc_ros.params import CONTROLLER_PARAMS, LAW_CHOICES, LAW_KEYS
+    from etilc_ros import params
+    from etilc_ros.params import CONTROLLER_PARAMS, LAW_KEYS
 
-    assert LAW_CHOICES == LAW_NAMES and set(LAW_KEYS) == set(LAW_NAMES)
+    # one list: the laws package, the `law` parameter's choices and --law all take params.LAW_NAMES
+    assert LAW_NAMES is params.LAW_NAMES and LAW_NAMES == tuple(LAW_KEYS)
+    from etilc_ros import config as config_module
+
+    assert tuple(config_module._LAW_BUILDERS) == LAW_NAMES  # make_law builds every law, no other
+    assert next(spec for spec in CONTROLLER_PARAMS if spec.name == "law").choices == LAW_NAMES
     names = {spec.name for spec in CONTROLLER_PARAMS}
     assert all(set(keys) <= names for keys in LAW_KEYS.values())
     used = set().union(*LAW_KEYS.values())

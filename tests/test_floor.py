@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from etilc_ros.config import load_config
-from etilc_ros.floor import FloorCriterion, FloorFigures, describe, judge, summary_fields
+from etilc_ros.config import FloorCriterion, load_config
+from etilc_ros.floor import FloorFigures, describe, judge, summary_fields
 from etilc_ros.params import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]

@@ -21,7 +21,7 @@ def monitor(monkeypatch: pytest.MonkeyPatch):
     from rclpy.context import Context
 
     from etilc_ros.config import load_config
-    from etilc_ros.nodes import monitor as module
+    from etilc_ros.launch import monitor as module
 
     monkeypatch.setattr(module, "RECORDER_COUNT_WAIT_S", 0.2)
     context = Context()

@@ -211,3 +211,93 @@ def test_run_time_sets_take_what_rclpy_passes() -> None:
 def test_an_empty_list_where_it_means_unset() -> None:
     spec = next(s for s in TABLES["/**"] if s.name == "limits.effort_nm")
     assert spec.default == [] and spec.validate([], "/**") == []
+
+
+def test_every_default_is_a_value_and_each_left_open_says_what_decides() -> None:
+    """No parameter is declared without a value; `[]` and `auto` say in `unset` what they leave to."""
+    open_ended = {}
+    for table in TABLES.values():
+        for spec in table:
+            assert spec.default is not None, spec.name
+            if spec.default == [] or (spec.kind == "str" and spec.default == "auto"):
+                assert spec.unset, spec.name
+                open_ended[spec.name] = spec.default
+            else:
+                assert not spec.unset, spec.name
+    assert open_ended == {"command.reliable": "auto", "arm.home_q_rad": [], "limits.effort_nm": [], "static_peers": []}
+
+
+def test_a_word_switch_takes_yaml_booleans_as_its_words() -> None:
+    spec = next(s for s in TABLES["/**"] if s.name == "command.reliable")
+    assert [spec.validate(v, "/**") for v in (True, False, "auto", "true")] == ["true", "false", "auto", "true"]
+    with pytest.raises(ConfigError, match=r"^/\*\*: command.reliable must be a string \(quote it in YAML\), got 1$"):
+        spec.validate(1, "/**")
+    plain = next(s for s in TABLES["etilc_controller"] if s.name == "checkpoint_dir")
+    with pytest.raises(ConfigError, match="must be a string"):
+        plain.validate(True, "etilc_controller")  # other strings take no boolean
+
+
+def test_table_default_is_the_tables_value_as_a_dataclass_holds_it() -> None:
+    from etilc_ros.params import table_default
+
+    assert table_default("qfiltered.cutoff_hz") == 3.0
+    assert table_default("reference.amplitude_rad") == (0.8, 0.5)
+    assert table_default("limits.effort_nm") == ()
+    with pytest.raises(KeyError):
+        table_default("no.such.key")
+
+
+def all_values(node) -> dict[str, tuple[str, object]]:  # type: ignore[no-untyped-def]
+    """Every declared parameter in one get_parameters call, as the parameter service answers it."""
+    names = sorted(node._parameters)
+    return {p.name: (p.type_.name, p.value if not hasattr(p.value, "tolist") else p.value.tolist())
+            for p in node.get_parameters(names)}
+
+
+def test_every_parameter_is_declared_with_a_value_of_its_type() -> None:
+    from etilc_ros.nodes.common import declare_table
+    from etilc_ros.params import CONTROLLER, CONTROLLER_PARAMS, SHARED, SHARED_PARAMS
+
+    with ros_node("etilc_controller") as node:
+        declare_table(node, SHARED_PARAMS, SHARED)
+        declare_table(node, CONTROLLER_PARAMS, CONTROLLER)
+        values = all_values(node)  # rclpy raises for a parameter without a value
+        assert values["command.reliable"] == ("STRING", "auto")
+        assert values["limits.effort_nm"] == ("DOUBLE_ARRAY", [])
+        assert values["arm.home_q_rad"] == ("DOUBLE_ARRAY", [])
+        assert node.describe_parameter("limits.effort_nm").read_only
+        assert "NOT_SET" not in {kind for kind, _ in values.values()}
+
+
+def test_a_parameter_file_and_command_line_overrides_set_the_open_ended_ones(tmp_path: Path) -> None:
+    """`reliable: true` (a YAML boolean), `[]` (rcl gives it no type) and `-p key:=value` all declare."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from etilc_ros.nodes.common import declare_table
+    from etilc_ros.params import SHARED, SHARED_PARAMS
+
+    text = "/**:\n  ros__parameters:\n    command: {reliable: true}\n    arm: {home_q_rad: []}\n"
+    context = Context()
+    rclpy.init(args=["test", "--ros-args", "--params-file", str(params_file(tmp_path, text)),
+                     "-p", "limits.effort_nm:=[60.0,30.0]"], context=context, domain_id=random.randrange(100, 200))
+    try:
+        node = Node("etilc_sim", context=context)
+        values = declare_table(node, SHARED_PARAMS, SHARED)
+        assert (values["command.reliable"], values["arm.home_q_rad"], values["limits.effort_nm"]) == ("true", [], [60.0, 30.0])
+        got = all_values(node)
+        assert got["command.reliable"] == ("STRING", "true") and got["arm.home_q_rad"] == ("DOUBLE_ARRAY", [])
+        assert got["limits.effort_nm"] == ("DOUBLE_ARRAY", [60.0, 30.0])
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    context = Context()
+    rclpy.init(args=["test", "--ros-args", "-p", "command.reliable:=false"], context=context,
+               domain_id=random.randrange(100, 200))
+    try:
+        node = Node("etilc_sim", context=context)
+        assert declare_table(node, SHARED_PARAMS, SHARED)["command.reliable"] == "false"
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

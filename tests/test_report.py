@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import math
 import signal
 import subprocess
@@ -16,7 +15,7 @@ from matplotlib.image import imread
 from etilc_msgs_py import names
 from etilc_ros.recording import SplitBagWriter, jazzy_typestore
 from etilc_ros.recording.synthetic import Sample, iteration_samples, report_values
-from etilc_ros.report import ReportError, main, read_bag, register, write_report
+from etilc_ros.report import ReportError, read_bag, write_report
 
 REPO = Path(__file__).resolve().parents[1]
 TS = jazzy_typestore()
@@ -194,12 +193,19 @@ def test_two_bags_of_one_law_are_told_apart(tmp_path: Path) -> None:
 
 
 # -- command line -------------------------------------------------------------------------
-def test_register_adds_the_report_subcommand(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def main(argv: list[str]) -> int:
+    """`etilc report ARGV...`"""
+    from etilc_ros.cli import main as etilc
+
+    return etilc(["report", *argv])
+
+
+def test_the_command_line_has_the_report_subcommand(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from etilc_ros.cli import build_parser
+
     make_bag(tmp_path / "bag", "etilc", 2)
-    parser = argparse.ArgumentParser(prog="etilc")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["report", str(tmp_path / "bag"), "--out", str(tmp_path / "out"),
-                              "--config", str(REPO / "config" / "paper.yaml")])
+    args = build_parser().parse_args(["report", str(tmp_path / "bag"), "--out", str(tmp_path / "out"),
+                                      "--config", str(REPO / "config" / "paper.yaml")])
     assert args.func(args) == 0
     assert f"summary: {tmp_path / 'out' / 'summary.md'}" in capsys.readouterr().out
 
@@ -234,15 +240,9 @@ def test_report_with_a_bad_config_is_an_error(tmp_path: Path, capsys: pytest.Cap
 
 
 def test_etilc_report_from_the_main_command_line(tmp_path: Path) -> None:
-    """`etilc report` once etilc_ros.cli calls report.register; `python -m etilc_ros.report` always."""
+    """`etilc report` and `python -m etilc_ros.report`, the same command."""
     make_bag(tmp_path / "bag", "etilc", 2)
-    from etilc_ros import cli
-
-    parser = cli.build_parser()
-    choices = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
-    commands = [[sys.executable, "-m", "etilc_ros.report"]]
-    if "report" in choices:
-        commands.append([sys.executable, "-m", "etilc_ros.cli", "report"])
+    commands = [[sys.executable, "-m", "etilc_ros.report"], [sys.executable, "-m", "etilc_ros.cli", "report"]]
     for i, cmd in enumerate(commands):
         out = tmp_path / f"out{i}"
         result = subprocess.run([*cmd, str(tmp_path / "bag"), "--out", str(out)], cwd=REPO, capture_output=True,

@@ -15,9 +15,7 @@ from etilc_ros.laws.reference import CosineReference
 from etilc_ros.laws.robust import RobustGains, RobustLaw
 from etilc_ros.laws.sampling import SamplingConfig
 from etilc_ros.laws.time_domain import TimeDomainLaw
-
-# the paper's laws, its Remark 3 variants of (14), and two classical ILC baselines
-LAW_NAMES = ("etilc", "ptype", "rectified", "robust", "iteration_domain", "time_domain", "pdtype", "qfiltered")
+from etilc_ros.params import LAW_NAMES  # the paper's laws, its Remark 3 variants of (14), two ILC baselines
 
 __all__ = [
     "LAW_NAMES",

@@ -19,6 +19,7 @@ import numpy as np
 from etilc_ros.laws.errors import LawError
 from etilc_ros.laws.memory import IterationMemory
 from etilc_ros.laws.reference import CosineReference
+from etilc_ros.params import table_default
 from etilc_sim.model import Vector
 
 
@@ -26,8 +27,8 @@ from etilc_sim.model import Vector
 class TrialGrid:
     """Samples `t_j = j dt`, `j = 0..n_ticks`, over the trial `[0, T]`."""
 
-    period_s: float = 5.0
-    dt_s: float = 1e-3
+    period_s: float = table_default("trial.period_s")
+    dt_s: float = table_default("trial.dt_s")
 
     def __post_init__(self) -> None:
         if not (self.period_s > 0.0 and self.dt_s > 0.0):

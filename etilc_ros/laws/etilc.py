@@ -24,6 +24,7 @@ from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
 from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory
 from etilc_ros.laws.reference import CosineReference
 from etilc_ros.laws.sampling import SamplingConfig
+from etilc_ros.params import table_default
 from etilc_sim.model import Matrix, RegressorModel, Vector
 
 
@@ -32,13 +33,13 @@ class EtilcGains:
     """The section VI gains: t_eps = 0.6, lambda = 5, gamma1 = 5, gamma2 = 2, gamma3 = 2,
     mu = 0.9, eta_bar = 30."""
 
-    t_eps_s: float = 0.6
-    lam: float = 5.0
-    gamma1: float = 5.0
-    gamma2: float = 2.0
-    gamma3: float = 2.0
-    mu: float = 0.9
-    eta_bar: float = 30.0
+    t_eps_s: float = table_default("trial.t_eps_s")
+    lam: float = table_default("gains.lambda")
+    gamma1: float = table_default("gains.gamma1")
+    gamma2: float = table_default("gains.gamma2")
+    gamma3: float = table_default("gains.gamma3")
+    mu: float = table_default("gains.mu")
+    eta_bar: float = table_default("gains.eta_bar")
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from etilc_ros.laws.base import LearningLaw, TrialGrid
 from etilc_ros.laws.reference import CosineReference
+from etilc_ros.params import table_default
 from etilc_sim.model import Vector
 
 
@@ -18,7 +19,7 @@ from etilc_sim.model import Vector
 class PTypeGains:
     """Gamma = diag(learning_gain); the paper: 0.9 I."""
 
-    learning_gain: tuple[float, ...] = (0.9, 0.9)
+    learning_gain: tuple[float, ...] = table_default("ptype.learning_gain")
 
 
 class PTypeLaw(LearningLaw):

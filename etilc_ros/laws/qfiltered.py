@@ -19,12 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from etilc_ros.laws.base import TrialGrid
 from etilc_ros.laws.errors import LawError
 from etilc_ros.laws.pdtype import PDTypeGains, PDTypeLaw
 from etilc_ros.laws.reference import CosineReference
+from etilc_ros.params import table_default
 from etilc_sim.model import Vector
 
 
@@ -32,8 +32,8 @@ from etilc_sim.model import Vector
 class QFilteredGains(PDTypeGains):
     """PD feedback, PD learning gains (as `pdtype`) and the Q filter (Butterworth order, cut-off in Hz)."""
 
-    cutoff_hz: float = 5.0
-    order: int = 2
+    cutoff_hz: float = table_default("qfiltered.cutoff_hz")
+    order: int = table_default("qfiltered.order")
 
 
 def q_filter_sections(cutoff_hz: float, order: int, dt_s: float) -> np.ndarray:
@@ -43,11 +43,15 @@ def q_filter_sections(cutoff_hz: float, order: int, dt_s: float) -> np.ndarray:
         raise LawError(f"qfiltered.cutoff_hz must be in (0, {nyquist:g}) Hz (the Nyquist rate), got {cutoff_hz:g}")
     if not 1 <= order <= 8:
         raise LawError(f"qfiltered.order must be in [1, 8], got {order}")
+    from scipy.signal import butter  # here, not at import: scipy.signal takes about 1 s to load
+
     return butter(order, cutoff_hz, btype="low", fs=1.0 / dt_s, output="sos")
 
 
 def apply_q_filter(sections: np.ndarray, signal: np.ndarray) -> np.ndarray:
     """Q applied along the time axis (axis 0) of `signal`, zero phase."""
+    from scipy.signal import sosfiltfilt
+
     return sosfiltfilt(sections, signal, axis=0)
 
 

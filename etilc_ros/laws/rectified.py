@@ -28,6 +28,7 @@ from etilc_ros.laws.error_trajectory import QuinticBlend, quintic_blend
 from etilc_ros.laws.errors import LawError
 from etilc_ros.laws.reference import CosineReference
 from etilc_ros.laws.sampling import SamplingConfig
+from etilc_ros.params import table_default
 from etilc_sim.model import Matrix, Vector
 
 
@@ -41,14 +42,14 @@ class LumpedRegressorModel(Protocol):
 class RectifiedGains:
     """gamma4 = 5, gamma5 = 2 (the paper); t_eps and lambda as for etilc; theta_bar is not given."""
 
-    t_eps_s: float = 0.6
-    lam: float = 5.0
-    gamma4: float = 5.0
-    gamma5: float = 2.0
-    theta_bar: float = 30.0
-    reference_velocity: str = "literal"
+    t_eps_s: float = table_default("trial.t_eps_s")
+    lam: float = table_default("gains.lambda")
+    gamma4: float = table_default("rectified.gamma4")
+    gamma5: float = table_default("rectified.gamma5")
+    theta_bar: float = table_default("rectified.theta_bar")
+    reference_velocity: str = table_default("rectified.reference_velocity")
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
-    gravity_columns: str = "plant"
+    gravity_columns: str = table_default("rectified.gravity_columns")
 
     def __post_init__(self) -> None:
         if self.reference_velocity not in ("literal", "filtered"):

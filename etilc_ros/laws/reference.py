@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from etilc_ros.laws.errors import LawError
+from etilc_ros.params import table_default
 from etilc_sim.model import Vector
 
 
@@ -19,8 +20,8 @@ from etilc_sim.model import Vector
 class CosineReference:
     """q_d,i(t) = offset_i + amplitude_i cos(rate_i t), with its derivatives; no offset: zeros."""
 
-    amplitude_rad: tuple[float, ...] = (0.8, 0.5)
-    angular_rate_radps: tuple[float, ...] = (1.0, np.pi / 2.0)
+    amplitude_rad: tuple[float, ...] = table_default("reference.amplitude_rad")
+    angular_rate_radps: tuple[float, ...] = table_default("reference.angular_rate_radps")
     offset_rad: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:

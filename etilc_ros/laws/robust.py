@@ -17,6 +17,7 @@ import numpy as np
 from etilc_ros.laws.base import TrialGrid, saturate
 from etilc_ros.laws.etilc import EtilcGains, EtilcLaw
 from etilc_ros.laws.reference import CosineReference
+from etilc_ros.params import table_default
 from etilc_sim.model import RegressorModel, Vector
 
 
@@ -24,9 +25,9 @@ from etilc_sim.model import RegressorModel, Vector
 class RobustGains:
     """gamma4, nu and d_bar are not given by the paper; see config/paper.yaml."""
 
-    gamma4: float = 2.0
-    nu: float = 0.05
-    d_bar: float = 5.0
+    gamma4: float = table_default("robust.gamma4")
+    nu: float = table_default("robust.nu")
+    d_bar: float = table_default("robust.d_bar")
 
 
 class RobustLaw(EtilcLaw):

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 
 from etilc_ros.laws.errors import LawError
+from etilc_ros.params import table_default
 from etilc_sim.model import Matrix, Vector
 
 SamplingMode = Literal["implicit", "literal"]
@@ -31,8 +32,8 @@ SamplingMode = Literal["implicit", "literal"]
 class SamplingConfig:
     """`mode`: `implicit` (default) or `literal` (the paper's law taken at the sample as is)."""
 
-    mode: SamplingMode = "implicit"
-    inertia_bound_kgm2: float = 0.1
+    mode: SamplingMode = table_default("sampling.mode")
+    inertia_bound_kgm2: float = table_default("sampling.inertia_bound_kgm2")
 
     def __post_init__(self) -> None:
         if self.mode not in ("implicit", "literal"):

@@ -55,7 +55,7 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 def declare_table(node: Node, specs: Iterable[ParamSpec], section: str) -> dict[str, ParamValue]:
-    """Declare every parameter of a table and return the validated values.
+    """Declare every parameter of a table, each with a value, and return the validated values.
 
     Values from parameter files pass through the same `ParamSpec.validate` as offline
     configs, and are converted to the declared type before they are declared: rcl's parser
@@ -63,23 +63,25 @@ def declare_table(node: Node, specs: Iterable[ParamSpec], section: str) -> dict[
     value raises `ConfigError` naming the key and its range. At run time (`ros2 param set`)
     the same conversions apply (an integer for a float, an integer list for a float list),
     and a value `validate` refuses is refused with its message as the reason.
+
+    Every parameter is declared with its value and its type, also an empty list (`[]` where it
+    means "unset", e.g. `limits.effort_nm`): a parameter declared by type alone would have no
+    value, and rclpy's get_parameters service then answers nothing for a whole request that
+    names it, so `ros2 param dump` would print an empty table.
     """
     specs = tuple(specs)
     values: dict[str, ParamValue] = {}
     overrides = getattr(node, "_parameter_overrides", {})  # rclpy: the values of --params-file / -p
     for spec in specs:
-        given = overrides.get(spec.name)
-        if given is not None and given.type_ != Parameter.Type.NOT_SET:
-            overrides[spec.name] = Parameter(spec.name, _TYPES[spec.kind], spec.validate(given.value, section))
-        elif given is not None:  # `[]` in a parameter file: rcl gives it no type; fine where [] is the default
-            spec.validate([] if spec.kind.endswith("[]") else None, section)
-        if spec.default is None or spec.default == []:
-            # No default to infer the type from (an empty list would be declared a byte array)
-            param = node.declare_parameter(spec.name, _TYPES[spec.kind], descriptor(spec))
-            value = spec.default if param.value is None else param.value
+        given = overrides.get(spec.name)  # converted here; rclpy is told to ignore it (`_declare`)
+        if given is None:
+            value = spec.validate(spec.default, section)
+        elif given.type_ == Parameter.Type.NOT_SET:  # `[]` in a parameter file: rcl gives it no type
+            value = spec.validate([] if spec.kind.endswith("[]") else None, section)
         else:
-            value = node.declare_parameter(spec.name, spec.default, descriptor(spec)).value
-        values[spec.name] = spec.validate(value, section)
+            value = spec.validate(given.value, section)
+        _declare(node, Parameter(spec.name, _TYPES[spec.kind], value), descriptor(spec))
+        values[spec.name] = value
     table = {s.name: s for s in specs}
 
     def convert(params: list[Parameter]) -> list[Parameter]:
@@ -109,6 +111,21 @@ def declare_table(node: Node, specs: Iterable[ParamSpec], section: str) -> dict[
     node.add_pre_set_parameters_callback(convert)
     node.add_on_set_parameters_callback(on_set)
     return values
+
+
+def _declare(node: Node, parameter: Parameter, described: ParameterDescriptor) -> None:
+    """`node.declare_parameter(name, value, descriptor)`, also for an empty list of a declared type.
+
+    rclpy infers a parameter's type from its value (`Parameter(name, value=value)`), and takes an
+    empty list for a byte array; a read-only parameter cannot be set after it is declared. So an
+    empty list is declared through the call `declare_parameters` itself makes once it has built
+    the parameter, here with the type given (rclpy 7.1, Jazzy).
+    """
+    if not (isinstance(parameter.value, list) and not parameter.value):
+        node.declare_parameter(parameter.name, parameter.value, described, ignore_override=True)
+        return
+    described.type = parameter.type_.value
+    node._declare_parameter_common([parameter], {parameter.name: described})
 
 
 def steady_clock() -> Clock:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import signal
 import time
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
@@ -27,9 +27,7 @@ from etilc_ros.config import ExperimentConfig
 from etilc_ros.nodes.common import make_executor, steady_clock
 from etilc_ros.nodes.trial_manager import parse_report
 from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
-
-if TYPE_CHECKING:
-    from etilc_ros.launch import Processes
+from etilc_ros.launch.processes import Processes
 
 RECORDER_SILENCE_S = 3.0  # the recorder beats every 0.5 s; silent this long, it stalled or died
 FLUSH_TIMEOUT_S = 15.0  # for the recorder to confirm the final report at the end

@@ -15,14 +15,16 @@ the same nodes; `realtime`, an external arm, or a stack split with `--nodes` onl
 The launcher starts the trial through `/etilc/start_trial`, prints a line per iteration, writes
 the JSON summary (also when the run cannot start), and ends every process it started (children
 also die with it: PDEATHSIG).
+
+Here: the run itself; `etilc_ros.launch.processes` starts and ends the child processes, and
+`etilc_ros.launch.monitor` is the launcher's own node (`etilc_launcher`), which watches the trial.
+Nothing in this package imports the command line (`etilc_ros.cli` calls `run`).
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +38,7 @@ from etilc_ros.config import ExperimentConfig, command_line_overrides, load_conf
 from etilc_ros.params import LOOP_RELIABLE, ConfigError
 from etilc_ros.summary import SummaryError, check_writable
 from etilc_ros.exit_status import EXIT_ABORTED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED
+from etilc_ros.launch.processes import Processes, die_with_parent, recorder_child
 
 NODE_MODULES = {
     "etilc_sim": "etilc_ros.nodes.sim",
@@ -101,64 +104,6 @@ def etilc_nodes_on_domain(listen_s: float = STACK_PROBE_S) -> list[str]:
         return found
     finally:
         rclpy.try_shutdown(context=context)
-
-
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    libc = ctypes.CDLL("libc.so.6", use_errno=True)
-    libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
-# The recorder's scheduling priority (nice), when the launcher may raise it: lockstep runs its
-# loop flat out, and a recorder starved of CPU on a loaded machine loses best-effort samples in
-# the middleware before its queue ever fills (tests/ros/test_record_stack.py beside two busy
-# processes lost 3 of 10002). Its work is bounded (about 10-20 % of a core), so it may go first.
-RECORDER_NICE = -10
-
-
-def _recorder_child() -> None:  # pragma: no cover - runs in the child
-    _die_with_parent()
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, RECORDER_NICE)
-    except OSError:
-        pass  # not allowed (no CAP_SYS_NICE): the recorder runs at the normal priority
-
-
-class Processes:
-    """Child processes started by the launcher, ended by PID."""
-
-    def __init__(self) -> None:
-        self.children: dict[str, subprocess.Popen[bytes]] = {}
-
-    def start(self, name: str, argv: list[str], env: dict[str, str], log_dir: Path,
-              preexec: Callable[[], None] = _die_with_parent) -> None:
-        log = open(log_dir / f"{name}.log", "wb")  # noqa: SIM115 - kept open for the child's life
-        self.children[name] = subprocess.Popen(
-            argv, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=preexec
-        )
-        log.close()
-
-    def exited(self) -> dict[str, int]:
-        return {name: p.returncode for name, p in self.children.items() if p.poll() is not None}
-
-    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
-        """SIGINT, then SIGTERM, then SIGKILL, each by PID, until every child is gone; returns
-        each child's exit status (None if it outlived even SIGKILL's wait)."""
-        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            alive = [p for p in self.children.values() if p.poll() is None]
-            if not alive:
-                break
-            for p in alive:
-                try:
-                    os.kill(p.pid, sig)
-                except ProcessLookupError:
-                    pass
-            deadline = time.monotonic() + wait
-            for p in alive:
-                try:
-                    p.wait(timeout=max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pass
-        return {name: p.poll() for name, p in self.children.items()}
 
 
 STATUS_NAMES = {EXIT_OK: "done", EXIT_ABORTED: "aborted", EXIT_ERROR: "failed", EXIT_INTERRUPTED: "interrupted",
@@ -395,7 +340,7 @@ def measure_machine(config: ExperimentConfig, rt_priority: int, say: Callable[[s
     env = {k: v for k, v in os.environ.items() if k != "ROS_STATIC_PEERS"}
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     try:
-        figures = floor.measure(config.launcher.floor_duration_s, rate_hz, rt_priority, env, preexec=_die_with_parent)
+        figures = floor.measure(config.launcher.floor_duration_s, rate_hz, rt_priority, env, preexec=die_with_parent)
     except floor.FloorError as err:
         raise LaunchError(f"the machine could not be measured: {err}") from err
     verdict = floor.judge(figures, config.launcher.floor, config.shared.max_bad_samples)
@@ -469,7 +414,7 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
         "etilc_controller": {"use_sim_time": lockstep}, "etilc_trial_manager": {"use_sim_time": False}})
     ros_args = ["--ros-args", "--params-file", str(parameters)]
 
-    from etilc_ros.nodes.monitor import MonitorNode, spin_monitor
+    from etilc_ros.launch.monitor import MonitorNode, spin_monitor
 
     say(
         f"etilc launch: law {config.controller.law}, {config.trial.iterations} iterations, seed {config.trial.seed}, "
@@ -513,7 +458,7 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if record_argv is not None:
-            processes.start("etilc_recorder", record_argv + ros_args, {**os.environ}, run_dir, preexec=_recorder_child)
+            processes.start("etilc_recorder", record_argv + ros_args, {**os.environ}, run_dir, preexec=recorder_child)
         if options.in_process:
             from etilc_ros.nodes.controller import ControllerNode
             from etilc_ros.nodes.sim import SimNode
@@ -580,8 +525,3 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
                     print(f"--- last lines of {log}:", *tail, sep="\n", file=sys.stderr)
     return status
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from etilc_ros.cli import main as cli_main
-
-    return cli_main(["launch", *(argv or sys.argv[1:])])
