@@ -71,10 +71,10 @@ def run_once(name: str, tree: Path) -> tuple[float, float | None]:
 def loaded_modules(tree: Path) -> list[str]:
     """Which of HEAVY a fresh interpreter holds after `etilc --help` (for the code in `tree`)."""
     probe = ("import sys\nfrom etilc_ros.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
-             f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))")
+             f"print('loaded:', *(m for m in {HEAVY!r} if m in sys.modules))")
     env = {**os.environ, "PYTHONPATH": str(tree)}
     out = subprocess.run([sys.executable, "-c", probe], cwd=tree, env=env, capture_output=True, text=True, check=True)
-    return out.stdout.strip().splitlines()[-1].split() if out.stdout.strip() else []
+    return out.stdout.strip().splitlines()[-1].split()[1:]
 
 
 def measure(trees: dict[str, Path], repeat: int) -> dict[str, dict[str, list[float]]]:

@@ -11,7 +11,7 @@
     command:
       stamped: false                     # std_msgs/Float64MultiArray in joint_names order
       topic: /effort_controller/commands # forward_command_controller with interface_name: effort
-      # reliable: true                   # the default for unstamped commands (SystemDefaultsQoS)
+      # reliable: auto                   # the default: reliable as the commands are unstamped (SystemDefaultsQoS)
     limits:
       effort_nm: [100.0, 40.0]           # your arm's effort limits (N m): commands are clipped to them
     arm:

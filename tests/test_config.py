@@ -111,6 +111,27 @@ def test_the_dataclass_defaults_are_the_tables() -> None:
     assert homing == HomingConfig(home_q_rad=(1.0, 0.8))
 
 
+def test_the_physics_defaults_equal_the_tables() -> None:
+    """etilc_sim imports nothing of etilc_ros (the physics has no config), so its dataclasses keep
+    their own defaults; they are the tables' (the paper's arm, payload, initial states)."""
+    from etilc_ros.params import table_default
+    from etilc_sim import IntegratorConfig, PayloadProfile, TwoLinkGeometry
+    from etilc_sim.serial_arm import ChainPayload
+    from etilc_sim.simulation import InitialStateDistribution, SinusoidalDisturbance
+
+    assert IntegratorConfig() == IntegratorConfig(dt_s=table_default("trial.dt_s"),
+                                                  substeps=table_default("integrator.substeps"))
+    assert PayloadProfile() == PayloadProfile(table_default("payload.mass0_kg"), table_default("payload.rate_kgps"),
+                                              table_default("payload.radius_m"))
+    assert ChainPayload().com_m == table_default("payload.com_m")
+    assert InitialStateDistribution() == InitialStateDistribution(*(table_default(f"initial_state.{key}") for key in (
+        "q_base_rad", "q_spread_rad", "dq_base_radps", "dq_spread_radps")))
+    assert SinusoidalDisturbance() == SinusoidalDisturbance(table_default("disturbance.amplitude_nm"),
+                                                            table_default("disturbance.frequency_hz"))
+    lengths = table_default("robot.link_lengths_m")
+    assert TwoLinkGeometry() == TwoLinkGeometry(lengths[0], lengths[1], table_default("robot.gravity_mps2"))
+
+
 @pytest.mark.parametrize(("reliable", "stamped", "expected"), [
     ("auto", True, False), ("auto", False, True), (True, True, True), ("true", True, True), (False, False, False),
     ("false", False, False)])
