@@ -402,10 +402,11 @@ def test_a_key_without_a_value(tmp_path: Path) -> None:
         load_config([PAPER, path])
 
 
-PARITY_OVERLAY = section("/**", "trial: {period_s: 2, dt_s: 1e-3, t_eps_s: 1}\nrobot: {link_lengths_m: [1, 0.8]}") + section(
+PARITY_OVERLAY = section(
+    "/**", "trial: {period_s: 2, dt_s: 1e-3, t_eps_s: 1}\nrobot:\n  link_lengths_m: [1, 0.8]\n  description: |\n"
+    "    <robot name='x'>\n      'quoted': yes\n    </robot>\ncommand: {reliable: true}\n") + section(
     "etilc_sim", "initial_state: {q_base_rad: [1, 0]}\nwatchdog_timeout_s: 1\nmode: lockstep") + section(
-    "etilc_controller", "checkpoint_dir: '1e-3'\nptype: {learning_gain: [1, 1]}") + section(
-    "/**", "robot:\n  description: |\n    <robot name='x'>\n      'quoted': yes\n    </robot>\n")
+    "etilc_controller", "checkpoint_dir: '1e-3'\nptype: {learning_gain: [1, 1]}")
 
 
 def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
@@ -441,6 +442,8 @@ def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
     finally:
         rclpy.shutdown(context=context)
     assert config.controller.checkpoint_dir == "1e-3"
+    assert config.raw["/**"]["command.reliable"] == "true" and "reliable: 'true'" in generated.read_text()
+    assert config.shared.grid.period_s == 2.0 and config.raw["/**"]["robot.link_lengths_m"] == [1.0, 0.8]
     assert config.raw["/**"]["robot.description"] == "<robot name='x'>\n  'quoted': yes\n</robot>\n"
 
 

@@ -13,6 +13,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterAlreadyDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -124,6 +125,8 @@ def _declare(node: Node, parameter: Parameter, described: ParameterDescriptor) -
     if not (isinstance(parameter.value, list) and not parameter.value):
         node.declare_parameter(parameter.name, parameter.value, described, ignore_override=True)
         return
+    if node.has_parameter(parameter.name):  # as declare_parameters refuses it
+        raise ParameterAlreadyDeclaredException([parameter.name])
     described.type = parameter.type_.value
     node._declare_parameter_common([parameter], {parameter.name: described})
 
