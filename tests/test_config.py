@@ -70,6 +70,84 @@ def test_defaults_are_the_papers() -> None:
     assert empty.controller.gains == EtilcGains()
 
 
+def test_the_dataclass_defaults_are_the_tables() -> None:
+    """Each config and gains dataclass built with its defaults is what the tables' defaults build."""
+    from etilc_ros.config import ArmConfig, EffortLimits, FloorCriterion, HomingConfig, LauncherConfig, TrialConfig
+    from etilc_ros.laws import (
+        CosineReference,
+        PTypeGains,
+        QFilteredGains,
+        RectifiedGains,
+        RobustGains,
+        SamplingConfig,
+        TrialGrid,
+    )
+
+    empty = load_config([])
+    shared, controller = empty.shared, empty.controller
+    assert shared.arm == ArmConfig() and shared.arm.command_reliable is False  # auto, stamped commands
+    assert shared.limits.rate_nm_per_s == EffortLimits(effort_nm=()).rate_nm_per_s
+    assert shared.grid == TrialGrid()
+    reference = CosineReference()
+    assert (shared.reference.amplitude_rad, shared.reference.angular_rate_radps) == (
+        reference.amplitude_rad, reference.angular_rate_radps)
+    default_shared = type(shared)(joint_names=shared.joint_names, grid=shared.grid, t_eps_s=shared.t_eps_s,
+                                  geometry=shared.geometry, reference=shared.reference)
+    assert (default_shared.max_tau_nm, default_shared.max_bad_samples, default_shared.max_retries,
+            default_shared.robot_model) == (shared.max_tau_nm, shared.max_bad_samples, shared.max_retries,
+                                            shared.robot_model)
+    assert controller.gains == EtilcGains() and controller.gains.sampling == SamplingConfig()
+    assert controller.ptype == PTypeGains() and controller.robust == RobustGains()
+    assert controller.rectified == RectifiedGains()
+    # qfiltered's cut-off was once 5 Hz in the dataclass and 3 Hz in the table
+    pd = controller.qfiltered
+    assert pd == QFilteredGains(feedback=pd.feedback, learning=pd.learning) and pd.cutoff_hz == 3.0
+    assert empty.trial == TrialConfig(iterations=empty.trial.iterations, seed=empty.trial.seed,
+                                      max_j_rad=empty.trial.max_j_rad, timeout_s=empty.trial.timeout_s)
+    assert empty.launcher == LauncherConfig(domain_id=empty.launcher.domain_id)
+    assert empty.launcher.floor == FloorCriterion()
+    homing = load_config([], {"/**": {"arm.driver": "external", "arm.reset": "homing", "arm.home_q_rad": [1.0, 0.8]},
+                              "etilc_sim": {"mode": "realtime"}}).shared.arm.homing
+    assert homing == HomingConfig(home_q_rad=(1.0, 0.8))
+
+
+def test_the_physics_defaults_equal_the_tables() -> None:
+    """etilc_sim imports nothing of etilc_ros (the physics has no config), so its dataclasses keep
+    their own defaults; they are the tables' (the paper's arm, payload, initial states)."""
+    from etilc_ros.params import table_default
+    from etilc_sim import IntegratorConfig, PayloadProfile, TwoLinkGeometry
+    from etilc_sim.serial_arm import ChainPayload
+    from etilc_sim.simulation import InitialStateDistribution, SinusoidalDisturbance
+
+    assert IntegratorConfig() == IntegratorConfig(dt_s=table_default("trial.dt_s"),
+                                                  substeps=table_default("integrator.substeps"))
+    assert PayloadProfile() == PayloadProfile(table_default("payload.mass0_kg"), table_default("payload.rate_kgps"),
+                                              table_default("payload.radius_m"))
+    assert ChainPayload().com_m == table_default("payload.com_m")
+    assert InitialStateDistribution() == InitialStateDistribution(*(table_default(f"initial_state.{key}") for key in (
+        "q_base_rad", "q_spread_rad", "dq_base_radps", "dq_spread_radps")))
+    assert SinusoidalDisturbance() == SinusoidalDisturbance(table_default("disturbance.amplitude_nm"),
+                                                            table_default("disturbance.frequency_hz"))
+    lengths = table_default("robot.link_lengths_m")
+    assert TwoLinkGeometry() == TwoLinkGeometry(lengths[0], lengths[1], table_default("robot.gravity_mps2"))
+
+
+@pytest.mark.parametrize(("reliable", "stamped", "expected"), [
+    ("auto", True, False), ("auto", False, True), (True, True, True), ("true", True, True), (False, False, False),
+    ("false", False, False)])
+def test_command_reliable_auto_true_or_false(reliable: object, stamped: bool, expected: bool) -> None:
+    """`auto`: reliable exactly when unstamped; YAML's true and false are the words true and false."""
+    config = load_config([PAPER], {"/**": {"command.reliable": reliable, "command.stamped": stamped}})
+    assert config.shared.arm.command_reliable is expected
+    assert config.raw["/**"]["command.reliable"] == str(reliable).lower()
+
+
+def test_command_reliable_refuses_other_words(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_with(tmp_path, section("/**", "command: {reliable: 'maybe'}"))
+    assert str(err.value).endswith("/**: command.reliable must be one of 'auto', 'true', 'false', got 'maybe'")
+
+
 def test_later_files_override_key_by_key(tmp_path: Path) -> None:
     config = load_with(tmp_path, section("etilc_controller", "gains:\n  gamma1: 7.5"))
     assert config.controller.gains.gamma1 == 7.5
@@ -324,10 +402,11 @@ def test_a_key_without_a_value(tmp_path: Path) -> None:
         load_config([PAPER, path])
 
 
-PARITY_OVERLAY = section("/**", "trial: {period_s: 2, dt_s: 1e-3, t_eps_s: 1}\nrobot: {link_lengths_m: [1, 0.8]}") + section(
+PARITY_OVERLAY = section(
+    "/**", "trial: {period_s: 2, dt_s: 1e-3, t_eps_s: 1}\nrobot:\n  link_lengths_m: [1, 0.8]\n  description: |\n"
+    "    <robot name='x'>\n      'quoted': yes\n    </robot>\ncommand: {reliable: true}\n") + section(
     "etilc_sim", "initial_state: {q_base_rad: [1, 0]}\nwatchdog_timeout_s: 1\nmode: lockstep") + section(
-    "etilc_controller", "checkpoint_dir: '1e-3'\nptype: {learning_gain: [1, 1]}") + section(
-    "/**", "robot:\n  description: |\n    <robot name='x'>\n      'quoted': yes\n    </robot>\n")
+    "etilc_controller", "checkpoint_dir: '1e-3'\nptype: {learning_gain: [1, 1]}")
 
 
 def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
@@ -363,13 +442,21 @@ def test_the_nodes_declare_what_offline_accepts(tmp_path: Path) -> None:
     finally:
         rclpy.shutdown(context=context)
     assert config.controller.checkpoint_dir == "1e-3"
+    assert config.raw["/**"]["command.reliable"] == "true" and "reliable: 'true'" in generated.read_text()
+    assert config.shared.grid.period_s == 2.0 and config.raw["/**"]["robot.link_lengths_m"] == [1.0, 0.8]
     assert config.raw["/**"]["robot.description"] == "<robot name='x'>\n  'quoted': yes\n</robot>\n"
 
 
 def test_the_law_choices_and_the_keys_of_each_law_agree_with_the_tables() -> None:
-    from etilc_ros.params import CONTROLLER_PARAMS, LAW_CHOICES, LAW_KEYS
+    from etilc_ros import params
+    from etilc_ros.params import CONTROLLER_PARAMS, LAW_KEYS
 
-    assert LAW_CHOICES == LAW_NAMES and set(LAW_KEYS) == set(LAW_NAMES)
+    # one list: the laws package, the `law` parameter's choices and --law all take params.LAW_NAMES
+    assert LAW_NAMES is params.LAW_NAMES and LAW_NAMES == tuple(LAW_KEYS)
+    from etilc_ros import config as config_module
+
+    assert tuple(config_module._LAW_BUILDERS) == LAW_NAMES  # make_law builds every law, no other
+    assert next(spec for spec in CONTROLLER_PARAMS if spec.name == "law").choices == LAW_NAMES
     names = {spec.name for spec in CONTROLLER_PARAMS}
     assert all(set(keys) <= names for keys in LAW_KEYS.values())
     used = set().union(*LAW_KEYS.values())
