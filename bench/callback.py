@@ -92,7 +92,7 @@ def measure(config_path: str, iterations: int) -> dict[str, float]:
     figures_law: list[float] = []
     figures_publish: list[float] = []
     for _ in range(iterations):
-        node.phase = "armed"
+        (node.core if hasattr(node, "core") else node).phase = "armed"  # this tree: the core has the phase
         law_s.clear()
         publish_s.clear()
         whole = []

@@ -1,7 +1,8 @@
 """`etilc offline | launch | report | sweep`: the command line.
 
 Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2;
-`launch` exits 3 when the trial is aborted (a bound passed, or a node that stopped answering);
+`launch` and `offline` exit 3 when the trial is aborted (a bound passed, an invalid iteration, or,
+launched, a node that stopped answering);
 a usage error (unknown option, bad option value such as `--iterations 0`, `--domain-id 300` or
 `--rt-priority 100`) prints the usage and exits 64 (`EXIT_USAGE`).
 """
@@ -13,7 +14,7 @@ import sys
 import time
 from typing import Callable, NoReturn, Sequence
 
-from etilc_ros.exit_status import EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_USAGE
+from etilc_ros.exit_status import EXIT_ABORTED, EXIT_DIVERGED, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_USAGE
 from etilc_ros.params import LAUNCHER, LAW_CHOICES, TABLES, TRIAL, ConfigError
 
 
@@ -88,7 +89,7 @@ def _config_args(parser: argparse.ArgumentParser) -> None:
 
 def cmd_offline(args: argparse.Namespace) -> int:
     from etilc_ros.config import command_line_overrides, load_config
-    from etilc_ros.experiment import DivergenceError, OfflineExperiment
+    from etilc_ros.experiment import DivergenceError, IterationResult, OfflineExperiment, TrialAborted
     from etilc_ros.summary import SummaryError, check_writable, summary, write_summary
 
     config = load_config(args.config, command_line_overrides(law=args.law, iterations=args.iterations, seed=args.seed))
@@ -106,14 +107,20 @@ def cmd_offline(args: argparse.Namespace) -> int:
     rows: list[dict[str, object]] = []
     start = time.monotonic()
     status, reason = 0, ""
+
+    def show(result: IterationResult) -> None:
+        rows.append(result.as_dict())
+        s_sq = result.proof.s_sq_integral
+        s_text = "-" if s_sq is None else f"{s_sq:.4e}"
+        verdict = "" if result.valid else f"  INVALID: {result.reason}"
+        print(f"{result.k:>4}  {result.j:>12.6f}  {result.max_abs_tau:>14.3f}  {s_text:>12}  "
+              f"{time.monotonic() - start:>8.2f}{verdict}", flush=True)
+
     try:
-        for _ in range(n):
-            result = experiment.run_iteration()
-            rows.append(result.as_dict())
-            s_sq = result.proof.s_sq_integral
-            s_text = "-" if s_sq is None else f"{s_sq:.4e}"
-            print(f"{result.k:>4}  {result.j:>12.6f}  {result.max_abs_tau:>14.3f}  {s_text:>12}  "
-                  f"{time.monotonic() - start:>8.2f}", flush=True)
+        experiment.run(n, show)
+    except TrialAborted as err:  # as the trial manager ends a trial (etilc_ros/control/trial.py)
+        print(f"aborted: {err.reason}", file=sys.stderr)
+        status, reason = EXIT_ABORTED, err.reason
     except DivergenceError as err:
         print(f"ERROR: {err}; stopping after {len(rows)} completed iterations", file=sys.stderr)
         status, reason = EXIT_DIVERGED, str(err)
@@ -121,7 +128,7 @@ def cmd_offline(args: argparse.Namespace) -> int:
         print(f"interrupted after {len(rows)} completed iterations", file=sys.stderr)
         status, reason = EXIT_INTERRUPTED, "interrupted by SIGINT"
     if args.json:
-        names = {0: "done", EXIT_DIVERGED: "diverged", EXIT_INTERRUPTED: "interrupted"}
+        names = {0: "done", EXIT_ABORTED: "aborted", EXIT_DIVERGED: "diverged", EXIT_INTERRUPTED: "interrupted"}
         out = summary(law, config.as_dict(), rows, status=names[status], reason=reason, diverged=status == EXIT_DIVERGED)
         print(f"summary: {write_summary(args.json, out)}")
     if rows and status == 0:

@@ -1,8 +1,11 @@
 """The offline experiment: simulated arm + learning law, one iteration at a time.
 
 The ROS loop calls the same functions in the same order (reset from `(seed, k)`, then per
-sample `law.update` -> `metrics.observe` -> `sim.step`), so a lockstep ROS run can be
-compared with this one number for number.
+sample the controller's core, `ControllerCore.sample` (the law, the torque's checks, the effort
+and rate limits) -> `record` (metrics) -> `sim.step` with the limited command; at T the core
+commits the iteration or drops it as invalid), and after each iteration the trial manager's
+rule (`etilc_ros.control.trial.after_iteration`), so a lockstep ROS run can be compared with
+this one number for number, its status and reason too.
 """
 
 from __future__ import annotations
@@ -13,9 +16,13 @@ from typing import Callable
 
 import numpy as np
 
+from etilc_msgs_py import names
+from etilc_msgs_py.convert import NON_FINITE
 from etilc_ros.config import ExperimentConfig, make_law
+from etilc_ros.control.controller import ControllerCore, IterationFailed
+from etilc_ros.control.trial import ABORT, AGAIN, after_iteration
 from etilc_ros.laws import LearningLaw
-from etilc_ros.metrics import IterationMetrics, ProofFigures, proof_figures
+from etilc_ros.metrics import ProofFigures
 from etilc_sim.model import Vector
 from etilc_sim.simulation import ArmSimulation
 
@@ -29,6 +36,14 @@ class DivergenceError(RuntimeError):
         super().__init__(f"iteration {k} diverged at t = {t:.3f} s: {what}")
         self.k = k
         self.t = t
+
+
+class TrialAborted(RuntimeError):
+    """The trial ended as the trial manager ends it (`status: aborted`), for `reason`."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
 
 
 @dataclass
@@ -50,10 +65,18 @@ class IterationResult:
     dq0: Vector
     trace: Trace | None = field(default=None, repr=False)
     proof: ProofFigures = field(default_factory=ProofFigures)
+    reason: str = ""  # why the iteration is invalid (not committed), '' when valid
+    rerun: bool = False  # ... and whether running it again may differ (a stall; never offline)
+    clamped: int = 0  # commands clipped to the effort limits
+
+    @property
+    def valid(self) -> bool:
+        return not self.reason
 
     def as_dict(self) -> dict[str, object]:
-        return {"k": self.k, "valid": True, "J": self.j, "max_abs_tau": self.max_abs_tau,
-                "q0": [float(v) for v in self.q0], "dq0": [float(v) for v in self.dq0], **self.proof.as_dict()}
+        return {"k": self.k, "valid": self.valid, "reason": self.reason, "J": self.j, "max_abs_tau": self.max_abs_tau,
+                "q0": [float(v) for v in self.q0], "dq0": [float(v) for v in self.dq0], "clamped": self.clamped,
+                **self.proof.as_dict()}
 
 
 def check_finite(k: int, t: float, x: Vector, tau: Vector) -> None:
@@ -72,24 +95,38 @@ def check_finite(k: int, t: float, x: Vector, tau: Vector) -> None:
 
 
 class OfflineExperiment:
-    """Runs iterations of one law against the simulated arm of the config."""
+    """Runs iterations of one law against the simulated arm of the config, through the
+    controller's core (`etilc_ros.control.controller`)."""
 
     def __init__(self, config: ExperimentConfig, *, law: str | None = None, seed: int | None = None) -> None:
         self.config = config
         self.seed = config.trial.seed if seed is None else seed
-        self.law: LearningLaw = make_law(config.controller, config.shared, law)
         self.sim = ArmSimulation(config.sim.arm, config.sim.integrator, config.sim.disturbance)
-        self.metrics = IterationMetrics(config.shared.reference, config.shared.t_eps_s)
+        self.core = ControllerCore(config.shared, make_law(config.controller, config.shared, law))
+        self.metrics = self.core.metrics
+
+    @property
+    def law(self) -> LearningLaw:
+        """The core's law (assigning one replaces it there)."""
+        return self.core.law
+
+    @law.setter
+    def law(self, law: LearningLaw) -> None:
+        self.core.law = law
 
     def run_iteration(self, *, keep_trace: bool = False) -> IterationResult:
+        """Iteration k = `law.iteration`: committed when valid; an invalid one (clipped commands)
+        is dropped, and the next call runs the same k again. Raises `DivergenceError`, or
+        `TrialAborted` when the controller would stop the trial (|tau| past `abort.max_tau_nm`)."""
         cfg = self.config
+        core = self.core
         k = self.law.iteration
         grid = cfg.shared.grid
         dt = grid.dt_s
         q0, dq0 = cfg.sim.initial_state.draw(self.seed, k)
         self.sim.reset(q0, dq0, cfg.sim.disturbance.phases(self.seed, k))
-        self.law.start_iteration(self.sim.q.copy(), self.sim.dq.copy())
-        self.metrics.reset()
+        core.prepare()
+        core.start(0, self.sim.q.copy(), self.sim.dq.copy())
         n = grid.n_ticks
         trace = None
         if keep_trace:
@@ -98,23 +135,41 @@ class OfflineExperiment:
         for j in range(n + 1):
             t = j * dt
             q, dq = self.sim.q.copy(), self.sim.dq.copy()
-            tau = self.law.update(t, dt, q, dq)
-            check_finite(k, t, self.sim.x, tau)
-            self.metrics.observe(t, q, tau)
+            try:
+                command = core.sample(j, q, dq)
+            except IterationFailed as err:
+                core.abort()
+                if err.kind == NON_FINITE:
+                    check_finite(k, t, self.sim.x, np.array([math.nan]))  # names the state when it is the culprit
+                raise TrialAborted(f"{names.CONTROLLER_NODE}: {err.reason}") from err
+            check_finite(k, t, self.sim.x, core.tau)
+            core.record()
             if trace is not None:
-                trace.q[j], trace.dq[j], trace.tau[j] = q, dq, tau
+                trace.q[j], trace.dq[j], trace.tau[j] = q, dq, core.tau
             if j < n:
-                self.sim.step(tau)
-        self.law.end_iteration()
-        return IterationResult(k, self.metrics.j_k, self.metrics.max_abs_tau, q0, dq0, trace, proof_figures(self.law))
+                self.sim.step(np.array(command))
+        out = core.end_iteration()
+        return IterationResult(k, out.j, out.max_abs_tau, q0, dq0, trace, out.proof, out.reason, out.rerun,
+                               core.loop.clamped)
 
     def run(
         self, iterations: int, on_iteration: Callable[[IterationResult], None] | None = None
     ) -> list[IterationResult]:
-        results = []
-        for _ in range(iterations):
+        """`iterations` iterations as the trial manager runs them: an invalid one again while the
+        rule says so (etilc_ros/control/trial.py); `TrialAborted` when it ends the trial."""
+        results: list[IterationResult] = []
+        runs = 0  # invalid runs of the current k
+        cfg = self.config
+        while self.law.iteration < iterations:
             result = self.run_iteration()
             results.append(result)
             if on_iteration is not None:
                 on_iteration(result)
+            runs = runs + 1 if not result.valid else 0
+            verdict = after_iteration(result.k, result.j, result.reason, result.rerun, runs, cfg.shared.max_retries,
+                                      cfg.trial.max_j_rad)
+            if verdict.action == ABORT:
+                raise TrialAborted(verdict.reason)
+            if verdict.action == AGAIN:
+                continue
         return results

@@ -13,6 +13,8 @@ from etilc_ros.experiment import DivergenceError, OfflineExperiment
 from etilc_ros.laws import LAW_NAMES
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
+# The batch applies no effort limits (etilc_ros/batch): the single runs get the unbounded arm too
+UNBOUNDED = CONFIG / "unbounded.yaml"
 SHORT = {"/**": {"trial.period_s": 1.2}}
 # one gain per law that differs between the trials of a batch
 GAIN = {"etilc": ("gains.gamma3", 20.0), "robust": ("robust.gamma4", 5.0), "iteration_domain": ("gains.gamma2", 4.0),
@@ -27,7 +29,7 @@ def config(law: str, overlays: tuple[str, ...] = (), gain: tuple[str, object] | 
         over.setdefault(section, {}).update(values)
     if gain is not None:
         over["etilc_controller"][gain[0]] = gain[1]
-    return load_config([CONFIG / "paper.yaml", *(CONFIG / o for o in overlays)], over)
+    return load_config([CONFIG / "paper.yaml", *(CONFIG / o for o in overlays), UNBOUNDED], over)
 
 
 def compare(configs: list, seeds: list[int], iterations: int = 2) -> None:
@@ -73,8 +75,8 @@ def test_plant_variants(law: str, overlays: tuple[str, ...], extra: dict) -> Non
 
 def test_a_diverging_trial_is_marked_at_the_iteration_the_single_run_stops() -> None:
     """The literal law at 1 kHz diverges (docs/deviations.md); beside it a converging trial runs on."""
-    literal = load_config([CONFIG / "paper.yaml"], {"etilc_controller": {"sampling.mode": "literal"}})
-    implicit = load_config([CONFIG / "paper.yaml"])
+    literal = load_config([CONFIG / "paper.yaml", UNBOUNDED], {"etilc_controller": {"sampling.mode": "literal"}})
+    implicit = load_config([CONFIG / "paper.yaml", UNBOUNDED])
     single = OfflineExperiment(literal)
     with pytest.raises(DivergenceError) as info:
         for _ in range(5):

@@ -55,7 +55,8 @@ def test_diverging_run_exits_non_zero_without_nan(tmp_path: Path, capsys: pytest
     literal = tmp_path / "literal.yaml"
     literal.write_text("etilc_controller:\n  ros__parameters:\n    sampling:\n      mode: literal\n", encoding="utf-8")
     out = tmp_path / "diverged.json"
-    status = main(["offline", "--config", PAPER, "--config", str(literal), "--iterations", "6", "--json", str(out)])
+    status = main(["offline", "--config", PAPER, "--config", str(Path(PAPER).parent / "unbounded.yaml"), "--config",
+                   str(literal), "--iterations", "6", "--json", str(out)])
     captured = capsys.readouterr()
     assert status == EXIT_DIVERGED != 0
     assert "ERROR: iteration " in captured.err and " diverged at t = " in captured.err

@@ -75,7 +75,7 @@ class PrintedLumpedRegressor:
 def test_comparison_b_with_55_exactly_as_printed_behaves_the_same() -> None:
     """Also dq_1r in w_r1, w_r2 and cos q2 in w_r1: measured J_0 = 0.0221, least 0.0008 (k = 14), J_19 = 0.0082.
     What makes B converge is that W_r has large g/l1 columns, not their physics."""
-    config = load_config([CONFIG / "paper.yaml"])
+    config = load_config([CONFIG / "paper.yaml", CONFIG / "unbounded.yaml"])  # its k = 0 clips joint 2 (12 N m)
     exp = OfflineExperiment(config, law="rectified")
     exp.law = RectifiedLaw(model=PrintedLumpedRegressor(), reference=config.shared.reference, grid=config.shared.grid,
                            gains=config.controller.rectified)

@@ -29,7 +29,7 @@ ITERATIONS = 20
 
 SCENARIOS: dict[str, tuple[tuple[str, ...], str, dict]] = {
     "etilc": ((), "etilc", {}),
-    "ptype": ((), "ptype", {}),
+    "ptype": (("unbounded.yaml",), "ptype", {}),  # the bounded arm clips at k = 6 (docs/safety.md)
     "rectified": ((), "rectified", {}),
     "robust_disturbed": (("disturbed.yaml",), "robust", {}),
     "rectified_constant": (("constant_payload.yaml",), "rectified", {}),
@@ -121,7 +121,7 @@ def test_rectified_filtered_converges_with_a_constant_payload() -> None:
 def test_literal_sampling_diverges_at_1khz() -> None:
     """The paper's law evaluated at the sample as is: the same-sample gain gamma3 W W^T destabilizes
     the held loop at 1 kHz (docs/deviations.md)."""
-    exp = experiment((), "etilc", {"etilc_controller": {"sampling.mode": "literal"}})
+    exp = experiment(("unbounded.yaml",), "etilc", {"etilc_controller": {"sampling.mode": "literal"}})
     with pytest.raises(DivergenceError, match=r"iteration [0-4] diverged at t = .* s: "):
         for _ in range(5):
             exp.run_iteration()
@@ -158,8 +158,9 @@ def test_trace_and_results() -> None:
     after = trace.times >= 0.6 - 1e-12
     assert result.j == pytest.approx(float(np.max(np.sum(np.abs(trace.q - qd), axis=1)[after])), rel=1e-15)
     d = result.as_dict()
-    assert set(d) == {"k", "valid", "J", "max_abs_tau", "q0", "dq0", "s_sq_integral", "theta_norm", "eta_norm"}
-    assert d["k"] == 2 and d["valid"] is True
+    assert set(d) == {"k", "valid", "reason", "J", "max_abs_tau", "q0", "dq0", "clamped", "s_sq_integral", "theta_norm",
+                      "eta_norm"}
+    assert d["k"] == 2 and d["valid"] is True and d["reason"] == "" and d["clamped"] == 0
 
 
 def test_initial_states_follow_seed_and_iteration() -> None:

@@ -57,7 +57,7 @@ def test_gains_are_checked() -> None:
 def test_on_the_papers_experiment_it_does_not_converge() -> None:
     """Random initial states, the default gains (measured, seed 0: J_0 = 0.107, least 0.037, J_19 = 0.059):
     J falls for some iterations, then stalls above 0.03 rad; etilc reaches 0.017."""
-    config = load_config([PAPER], {"etilc_controller": {"law": "pdtype"}})
+    config = load_config([PAPER, PAPER.parent / "unbounded.yaml"], {"etilc_controller": {"law": "pdtype"}})
     j = [r.j for r in OfflineExperiment(config).run(20)]
     assert j[0] == pytest.approx(0.1073, abs=1e-4)
     assert min(j) < j[0] / 2.0

@@ -54,7 +54,9 @@ def test_the_s_integral_falls_with_the_iterations_on_the_papers_experiment() -> 
     ("time_domain", (True, True, True)),
 ])
 def test_laws_without_the_signals_report_none(law: str, has: tuple[bool, bool, bool]) -> None:
-    exp = OfflineExperiment(load_config([PAPER], {"/**": {"trial.period_s": 0.2, "trial.t_eps_s": 0.1}}), law=law)
+    # T = 0.2 s: the reference is fast, and the bounded arm's limits clip (an invalid iteration has no figures)
+    exp = OfflineExperiment(load_config([PAPER, PAPER.parent / "unbounded.yaml"],
+                                        {"/**": {"trial.period_s": 0.2, "trial.t_eps_s": 0.1}}), law=law)
     proof = exp.run_iteration().proof
     assert tuple(v is not None for v in (proof.s_sq_integral, proof.theta_norm, proof.eta_norm)) == has
     assert proof_figures(exp.law) == proof

@@ -80,7 +80,8 @@ def test_on_the_papers_experiment_q_slows_the_torque_growth_but_the_error_stalls
     3 Hz (the default); 0.074 at 100 Hz (nearly no Q). max |tau| grows to 70 N m with Q, 121 without: Q slows
     the growth of the learned torque, neither removes the non-repeating initial error."""
     def run(cutoff: float) -> tuple[list[float], list[float]]:
-        config = load_config([PAPER], {"etilc_controller": {"law": "qfiltered", "qfiltered.cutoff_hz": cutoff}})
+        config = load_config([PAPER, PAPER.parent / "unbounded.yaml"],
+                             {"etilc_controller": {"law": "qfiltered", "qfiltered.cutoff_hz": cutoff}})
         results = OfflineExperiment(config).run(20)
         return [r.j for r in results], [r.max_abs_tau for r in results]
 

@@ -249,7 +249,8 @@ class MonitorNode(Node):
         assert isinstance(loop, dict)
         # the simulator counts late steps; with any arm the controller counts samples that got no state
         timing = f"late {loop['late']}" if "late" in loop else f"missing {loop.get('missing', '?')}"
-        verdict = "" if entry.get("valid", True) else f"  INVALID, run again: {entry.get('reason', '')}"
+        again = ", run again" if entry.get("rerun") else ""  # a stall; a clip ends the trial (etilc_ros/control/trial.py)
+        verdict = "" if entry.get("valid", True) else f"  INVALID{again}: {entry.get('reason', '')}"
         line = (f"{int(entry['k']) + 1:>4}/{n}  J_{entry['k']} = {float(entry['J']):.6f} rad  "  # type: ignore[arg-type]
                 f"max|tau| = {float(entry['max_abs_tau']):8.3f} N m  {timing}  wall {wall:7.2f} s")  # type: ignore[arg-type]
         if self.flush_client is None:

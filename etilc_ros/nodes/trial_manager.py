@@ -46,6 +46,7 @@ from etilc_msgs_py.convert import (
 )
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS
 from etilc_ros.config import build_shared, build_trial
+from etilc_ros.control.trial import ABORT, AGAIN, after_iteration
 from etilc_ros.metrics import PHASE_BIN_S, decode_counts, decode_micros
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
@@ -61,7 +62,7 @@ PROOF_KEYS = ("s_sq_integral", "theta_norm", "eta_norm")  # etilc_ros.metrics.Pr
 # where in the iteration (10 ms bins): the controller's bad samples, slowest callback and oldest state per bin
 CONTROLLER_PHASE_KEYS = ("bad_bins", "callback_max_bins_us", "age_max_bins_us")
 SIM_PHASE_KEYS = ("sim_late_bins",)  # the simulator's late samples per bin
-REPORT_KEYS = ("law", "valid", "reason", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
+REPORT_KEYS = ("law", "valid", "reason", "rerun", "J", "max_abs_tau", "samples", "rejected", "stamp0_ns", "q0", "dq0",
                *PROOF_KEYS, *CONTROLLER_LOOP_KEYS, *CONTROLLER_PHASE_KEYS)  # from the controller's result
 SIM_LOOP_KEYS = ("ticks", "late", "held", "stale", "stale_behind_max", "watchdog", "answered", "unanswered", "latency_p50_s",
                  "latency_p99_s", "latency_max_s", "sim_command_p50_s", "sim_tick_p50_s", "sim_plant_p50_s", "sim_rss_kb")
@@ -309,17 +310,15 @@ class TrialManagerNode(Node):
         if not valid:
             text += f", invalid: {reason}"
         self.report_pub.publish(status(names.TRIAL_MANAGER_NODE, text, values, OK if valid else WARN))
-        if not valid:
-            self.retries += 1
-            if self.retries > self.shared.max_retries:
-                self.abort(f"iteration {it.k} was invalid {self.retries} times (trial.max_retries = "
-                           f"{self.shared.max_retries}): {reason}")
-            else:
-                self.begin_iteration(it.k)  # its memory was not committed: the same k again
+        self.retries = self.retries + 1 if not valid else 0
+        rerun = it.result.get("rerun", "True") == "True"  # a stall: the next run may differ (a clip repeats)
+        verdict = after_iteration(it.k, j_k, reason if not valid else "", rerun, self.retries, self.shared.max_retries,
+                                  self.config.max_j_rad)
+        if verdict.action == ABORT:
+            self.abort(verdict.reason)
             return
-        self.retries = 0
-        if not j_k <= self.config.max_j_rad:
-            self.abort(f"J_{it.k} = {j_k:.6g} rad exceeds abort.max_j_rad = {self.config.max_j_rad:g}")
+        if verdict.action == AGAIN:
+            self.begin_iteration(it.k)  # its memory was not committed: the same k again
             return
         if it.k + 1 < self.last_iteration:
             self.begin_iteration(it.k + 1)
@@ -480,7 +479,8 @@ def parse_report(values: dict[str, str]) -> dict[str, object]:
     """An iteration report as JSON-ready numbers (the summary's per-iteration entry)."""
     loop_keys = (*SIM_LOOP_KEYS, *CONTROLLER_LOOP_KEYS)
     out: dict[str, object] = {"k": int(values["k"]), "valid": values.get("valid", "True") == "True",
-                              "reason": values.get("reason", ""), "J": float(values["J"]),
+                              "reason": values.get("reason", ""), "rerun": values.get("rerun", "True") == "True",
+                              "J": float(values["J"]),
                               "max_abs_tau": float(values["max_abs_tau"])}
     for key in PROOF_KEYS:  # null where the law has no such signal, as offline
         out[key] = float(values[key]) if values.get(key, "") != "" else None

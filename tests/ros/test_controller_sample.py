@@ -31,28 +31,33 @@ def state(stamp_ns: int, q: list[float]) -> JointState:
 
 @pytest.mark.parametrize("bad", [[math.nan, 1.0], [1.0, math.nan], [1.0, math.inf], [-math.inf, 2.0]])
 def test_a_non_finite_torque_in_any_joint_ends_the_iteration(controller: ControllerNode, bad: list[float]) -> None:
-    controller.phase = ARMED
-    controller.max_age_ns = math.inf  # by hand, no timing: a state is never too old (state.max_age_samples)
+    controller.core.phase = ARMED
+    controller.core.max_age_ns = math.inf  # by hand, no timing: a state is never too old (state.max_age_samples)
     t0 = time.time_ns()
     controller.on_joint_state(state(t0, [1.0, 0.8]))
-    assert controller.phase == RUNNING
+    assert controller.core.phase == RUNNING
     controller.law.update = lambda *args: np.array(bad)  # type: ignore[method-assign]
     controller.on_joint_state(state(t0 + 1_000_000, [1.0, 0.8]))
-    assert controller.phase == IDLE and controller.rejections.counts[NON_FINITE] == 1
+    assert controller.core.phase == IDLE and controller.rejections.counts[NON_FINITE] == 1
     assert list(deserialize_message(controller.last_command, JointState).effort) == [0.0, 0.0]  # zero effort commanded
 
 
 def test_the_float_clip_is_numpy_clip_twice(controller: ControllerNode) -> None:
+    """The node's core clips each sample as `np.clip` twice (effort, then rate from the last
+    command), counts a clip, and leaves the law's own torque unclipped for the metrics."""
+    core = controller.core
     rng = np.random.default_rng(4)
-    limit = controller.effort_limit
+    limit = core.effort_limit
+    core.law.start_iteration(np.array([1.0, 0.8]), np.zeros(2))
     for _ in range(2000):
         last = rng.uniform(-1.2, 1.2, 2) * limit
         tau = rng.uniform(-1.5, 1.5, 2) * limit
         if rng.uniform() < 0.3:
-            tau = np.clip(tau, last - 0.5 * controller.rate_step, last + 0.5 * controller.rate_step)  # often unclipped
-        controller._last_effort = last.tolist()
-        before = controller.loop.clamped
-        want = np.clip(np.clip(tau, -limit, limit), last - controller.rate_step, last + controller.rate_step)
-        got = controller.limited_values(tau.tolist())
-        assert got == want.tolist()
-        assert controller.loop.clamped - before == (0 if np.array_equal(want, tau) else 1)
+            tau = np.clip(tau, last - 0.5 * core.rate_step, last + 0.5 * core.rate_step)  # often unclipped
+        core.last_effort = last.tolist()
+        core.law.update = lambda *args, tau=tau: tau  # type: ignore[method-assign]
+        before = core.loop.clamped
+        want = np.clip(np.clip(tau, -limit, limit), last - core.rate_step, last + core.rate_step)
+        got = core.sample(1, np.array([1.0, 0.8]), np.zeros(2))
+        assert got == want.tolist() and core.last_effort == got and core.tau == tau.tolist()
+        assert core.loop.clamped - before == (0 if np.array_equal(want, tau) else 1)

@@ -1,5 +1,6 @@
 """Bounded torque and stalls that teach nothing: an iteration whose commands were clipped, or
-that ran through a stall, is reported invalid, not committed, and run again."""
+that ran through a stall, is reported invalid and not committed; a stalled one is run again, a
+clipped one ends the trial (run again, it would clip again: etilc_ros/control/trial.py)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ def overlay(tmp_path: Path, text: str) -> str:
     return str(path)
 
 
-def test_clipped_iterations_are_invalid_rerun_then_abort(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
+def test_a_clipped_iteration_is_invalid_and_ends_the_trial(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
     extra = overlay(tmp_path, "/**:\n  ros__parameters:\n    limits:\n      effort_nm: [5.0, 5.0]\n"
                               "    trial:\n      max_retries: 1\n")
     summary = tmp_path / "summary.json"
@@ -35,16 +36,18 @@ def test_clipped_iterations_are_invalid_rerun_then_abort(tmp_path: Path, ros_env
                                 "--checkpoint-dir", str(tmp_path / "ck"), "--record", str(bag)),
                           env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=180)
     assert done.returncode == 3, done.stdout + done.stderr
-    assert done.stdout.count("INVALID, run again") == 2
+    assert done.stdout.count("INVALID: ") == 1 and "INVALID, run again" not in done.stdout
     data = json.loads(summary.read_text())
-    assert [(it["k"], it["valid"]) for it in data["iterations"]] == [(0, False), (0, False)]
+    assert [(it["k"], it["valid"], it["rerun"]) for it in data["iterations"]] == [(0, False, False)]
     for it in data["iterations"]:
         assert it["loop"]["clamped"] > 0 and "clipped to the effort limits" in it["reason"]
         first = re.search(r"\(first at sample (\d+): (joint[12]) (\S+) -> (\S+) N m by limits.effort_nm 5\)", it["reason"])
         assert first is not None, it["reason"]  # where, which joint, what it asked and got, which limit
         assert abs(float(first.group(3))) > 5.0 and abs(float(first.group(4))) == 5.0
         assert it["max_abs_tau"] > 5.0  # what the law asked for; the arm got at most 5 (the simulator checks)
-    assert "iteration 0 was invalid 2 times (trial.max_retries = 1)" in data["reason"]
+    assert data["status"] == "aborted"
+    assert data["reason"] == ("iteration 0 was invalid (a clip repeats when the iteration is run again from the same "
+                              "initial state with the same memory): " + data["iterations"][0]["reason"])
     assert not (tmp_path / "ck" / "etilc_memory.npz").exists()  # nothing invalid was committed
     from etilc_ros.report import read_bag
 
