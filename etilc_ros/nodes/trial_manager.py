@@ -303,15 +303,18 @@ class TrialManagerNode(Node):
         j_k = float(it.result["J"])
         valid = it.result.get("valid", "True") == "True"
         reason = str(it.result.get("reason", ""))
+        # a stall may not repeat when the iteration runs again (a clip does), nor may what the arm saw late
+        rerun = it.result.get("rerun", "True") == "True"
         if not valid:
-            reason += arm_side_lateness(it.loop)
-            values["reason"] = reason
+            lateness = arm_side_lateness(it.loop)
+            reason += lateness
+            rerun = rerun or bool(lateness)
+            values["reason"], values["rerun"] = reason, rerun
         text = f"iteration {it.k}: J={j_k:.6g} rad, max|tau|={float(it.result['max_abs_tau']):.4g} N m"
         if not valid:
             text += f", invalid: {reason}"
         self.report_pub.publish(status(names.TRIAL_MANAGER_NODE, text, values, OK if valid else WARN))
         self.retries = self.retries + 1 if not valid else 0
-        rerun = it.result.get("rerun", "True") == "True"  # a stall: the next run may differ (a clip repeats)
         verdict = after_iteration(it.k, j_k, reason if not valid else "", rerun, self.retries, self.shared.max_retries,
                                   self.config.max_j_rad)
         if verdict.action == ABORT:

@@ -1,0 +1,92 @@
+"""The controller's per-sample core without ROS (etilc_ros/control): the limiter over a batch axis,
+the phase machine and stamp checks, validity, and the rule after each iteration; offline through it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from etilc_msgs_py.convert import STALE, RejectedMessage
+from etilc_ros.config import load_config, make_law
+from etilc_ros.control.controller import ARMED, IDLE, RUNNING, ControllerCore
+from etilc_ros.control.limits import limit_effort, within_limits
+from etilc_ros.control.trial import ABORT, AGAIN, NEXT, after_iteration
+from etilc_ros.experiment import OfflineExperiment, TrialAborted
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+SHORT = {"/**": {"trial.period_s": 0.2, "trial.t_eps_s": 0.1}}
+
+
+def test_the_limiter_over_a_batch_axis_is_numpy_clip_twice_row_by_row() -> None:
+    rng = np.random.default_rng(2)
+    limit, step = np.array([80.0, 12.0]), 3.0
+    tau = rng.uniform(-100.0, 100.0, (4, 50, 2)) * rng.uniform(0.0, 0.2, (4, 50, 1))
+    last = tau + rng.uniform(-4.0, 4.0, tau.shape)
+    command, clipped = limit_effort(tau, last, limit, step)
+    assert command.shape == tau.shape and clipped.shape == (4, 50) and 0 < clipped.sum() < clipped.size
+    for index in np.ndindex(clipped.shape):
+        want = np.clip(np.clip(tau[index], -limit, limit), last[index] - step, last[index] + step)
+        assert command[index].tolist() == want.tolist()
+        assert clipped[index] == (not np.array_equal(want, tau[index]))
+        assert within_limits(tau[index].tolist(), last[index].tolist(), limit.tolist(), step) == (not clipped[index])
+
+
+def test_the_rule_after_an_iteration() -> None:
+    clip = "3 commands clipped to the effort limits (first at sample 9: joint2 12.5 -> 12 N m by limits.effort_nm 12)"
+    assert after_iteration(4, 0.1, "", False, 0, 3, 50.0).action == NEXT
+    j_too_big = after_iteration(4, 51.0, "", False, 0, 3, 50.0)
+    assert (j_too_big.action, j_too_big.reason) == (ABORT, "J_4 = 51 rad exceeds abort.max_j_rad = 50")
+    clipped = after_iteration(6, 17.3, clip, False, 1, 3, 50.0)  # never run again: it would clip again
+    assert clipped.action == ABORT and clipped.reason == (
+        "iteration 6 was invalid (a clip repeats when the iteration is run again from the same initial state with "
+        "the same memory): " + clip)
+    assert [after_iteration(2, 0.1, "a stall", True, runs, 3, 50.0).action for runs in (1, 2, 3)] == [AGAIN] * 3
+    assert after_iteration(2, 0.1, "a stall", True, 4, 3, 50.0).reason == \
+        "iteration 2 was invalid 4 times (trial.max_retries = 3): a stall"
+
+
+def core_for(overrides: dict | None = None) -> ControllerCore:
+    config = load_config([CONFIG / "paper.yaml"], {**SHORT, **(overrides or {})})
+    return ControllerCore(config.shared, make_law(config.controller, config.shared), wall_stamps=False)
+
+
+def test_the_phase_machine_and_the_stamp_checks() -> None:
+    core = core_for()
+    q, dq = np.array([1.05, 0.85]), np.array([0.01, 0.02])
+    assert core.phase == IDLE and core.arm().startswith("iteration 0 starts") and core.phase == ARMED
+    t0, dt_ns = 5_000_000_000, 1_000_000
+    first = core.on_state(t0, q, dq, t0)
+    assert core.phase == RUNNING and core.sampled and first is not None and core.j == 0
+    core.record()
+    again = core.on_state(t0, q, dq, t0)  # a repeated state: the same answer, no sample
+    assert again == first and not core.sampled and core.loop.resent == 1
+    with pytest.raises(RejectedMessage) as older:
+        core.on_state(t0 - 1, q, dq, t0)
+    assert older.value.reason == STALE and "older than the last one" in older.value.detail
+    with pytest.raises(RejectedMessage, match=r"from the controller's clock \(state.max_stamp_skew_s = 1\)"):
+        core.on_state(t0 + 5 * dt_ns, q, dq, t0 + 3_000_000_000)
+    core.on_state(t0 + 3 * dt_ns, q, dq, t0 + 3 * dt_ns)  # samples 1, 2 got no state
+    core.record()
+    assert core.j == 3 and core.loop.missing == 2
+    for j in range(4, core.n_ticks + 1):
+        command = core.on_state(t0 + j * dt_ns, q, dq, t0 + j * dt_ns)
+        core.record()
+    assert core.finished and command == [0.0, 0.0]  # zero effort at T
+    out = core.end_iteration()
+    assert core.phase == IDLE and out.k == 0 and out.samples == core.n_ticks - 1
+    assert out.valid == (core.loop.clamped == 0) and core.law.iteration == (1 if out.valid else 0)
+
+
+def test_a_clipped_iteration_is_not_committed_and_ends_the_offline_trial_as_lockstep_does() -> None:
+    config = load_config([CONFIG / "paper.yaml"], {"/**": {**SHORT["/**"], "limits.effort_nm": [30.0, 3.0]}})
+    experiment = OfflineExperiment(config, seed=2)
+    first = experiment.run_iteration()
+    assert not first.valid and first.clamped > 0 and experiment.law.iteration == 0  # not committed
+    assert first.reason.startswith(f"{first.clamped} commands clipped to the effort limits (first at sample ")
+    second = experiment.run_iteration()  # the same k from the same state with the same memory: the same run
+    assert (second.k, second.j, second.reason) == (0, first.j, first.reason)
+    np.testing.assert_array_equal(second.q0, first.q0)
+    with pytest.raises(TrialAborted, match=r"^iteration 0 was invalid \(a clip repeats .*\): \d+ commands clipped"):
+        OfflineExperiment(config, seed=2).run(3)
