@@ -311,5 +311,6 @@ def test_record_under_an_unwritable_directory_is_refused(tmp_path: Path, launch_
 
 def test_the_readme_states_the_exit_statuses() -> None:
     readme = " ".join((REPO / "README.md").read_text(encoding="utf-8").split())
-    assert "3 aborted (launch: a bound passed, or a node stopped answering: `status: aborted`" in readme
+    assert ("3 aborted (a bound passed, or a clipped iteration; launch also: a node stopped answering: "
+            "`status: aborted`") in readme
     assert "64 usage error" in readme and "--iterations 0" in readme and "--rt-priority 100" in readme

@@ -90,3 +90,16 @@ def test_a_clipped_iteration_is_not_committed_and_ends_the_offline_trial_as_lock
     np.testing.assert_array_equal(second.q0, first.q0)
     with pytest.raises(TrialAborted, match=r"^iteration 0 was invalid \(a clip repeats .*\): \d+ commands clipped"):
         OfflineExperiment(config, seed=2).run(3)
+
+
+def test_the_realtime_tick_schedule_keeps_one_grid_through_a_stall() -> None:
+    from etilc_ros.control.hold import TickSchedule
+
+    dt = 1_000_000
+    schedule = TickSchedule(dt)
+    t0 = 7_000_300  # the first tick fixes the grid at its own phase
+    assert schedule.advance(t0) == 1 and schedule.stamp_ns == t0
+    assert schedule.advance(t0 + dt + 900_000) == 1 and schedule.stamp_ns == t0 + dt  # late within its period
+    assert schedule.advance(t0 + 2 * dt + 10) == 1  # the next, on time
+    assert schedule.advance(t0 + 7 * dt + 5) == 5 and schedule.stamp_ns == t0 + 7 * dt  # a stall: 4 periods missed
+    assert schedule.advance(t0 + 8 * dt) == 1 and schedule.stamp_ns == t0 + 8 * dt  # the same grid after it

@@ -48,6 +48,7 @@ from etilc_msgs_py.convert import (
 from etilc_msgs_py.wire import Float64ArrayReader, JointStateReader, JointStateWriter, clock_bytes
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, clock_qos, loop_qos
 from etilc_ros.config import build_shared, build_sim
+from etilc_ros.control.hold import TickSchedule
 from etilc_ros.metrics import (
     LoopStatistics,
     PublishedStates,
@@ -143,9 +144,9 @@ class SimNode(Node):
             self.republish_held_s = REPUBLISH_HELD_LINKED_S if intra is not None else REPUBLISH_MAX_S
             self.create_timer(REPUBLISH_CHECK_S, self.on_republish_timer, clock=steady_clock())
         else:
-            self.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
-            self.stamp_ns = self.base_ns
-            self.tick_index = 0
+            self.schedule = TickSchedule(self.dt_ns)
+            self.schedule.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
+            self.stamp_ns = self.schedule.base_ns
             # The loop is paced by `spin_with`; the timer serves an executor spun by others.
             self.tick_timer = self.create_timer(self.shared.grid.dt_s, self.on_tick)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
@@ -359,14 +360,7 @@ class SimNode(Node):
         """One period of the wall-clock loop at ROS time `now_ns`. A callback that runs late but
         within its period is still that period's tick; only a stall past a whole period adds
         (late) steps."""
-        if self.tick_index == 0:
-            self.base_ns = now_ns - self.dt_ns  # the schedule follows the timer's own phase
-        index = self.tick_index + 1
-        behind_ns = now_ns - (self.base_ns + index * self.dt_ns)
-        if behind_ns >= self.dt_ns:
-            index += behind_ns // self.dt_ns
-        steps = int(index - self.tick_index)
-        self.tick_index = index
+        steps = self.schedule.advance(now_ns)
         pending, self.pending = self.pending, None
         if self.phase == HELD and self.release_origin_ns is not None:
             self.release()
@@ -388,9 +382,9 @@ class SimNode(Node):
             self.tick_s.append(time.perf_counter() - started)
             if self.trial_tick() >= self.n_ticks:
                 self.finish_trial()
-                self.stamp_ns = self.base_ns + index * self.dt_ns
+                self.stamp_ns = self.schedule.stamp_ns
             return
-        self.stamp_ns = self.base_ns + index * self.dt_ns
+        self.stamp_ns = self.schedule.stamp_ns
         self.publish_state()
 
     # -- reset -----------------------------------------------------------------------------
