@@ -14,8 +14,10 @@ def limit_effort(tau: np.ndarray, last: np.ndarray, limit: np.ndarray, rate_step
     and, per row (...), whether anything was clipped."""
     tau = np.asarray(tau, dtype=float)
     last = np.asarray(last, dtype=float)
-    command = np.clip(np.clip(tau, -limit, limit), last - rate_step, last + rate_step)
-    return command, np.any(command != tau, axis=-1)
+    # np.clip(x, low, high) is minimum(maximum(x, low), high): the same numbers for finite values,
+    # without np.clip's wrapper (a third of the cost on a handful of joints)
+    command = np.minimum(np.maximum(np.minimum(np.maximum(tau, -limit), limit), last - rate_step), last + rate_step)
+    return command, (command != tau).any(axis=-1)
 
 
 def within_limits(tau: Sequence[float], last: Sequence[float], limit: Sequence[float], rate_step: float) -> bool:
