@@ -55,7 +55,8 @@ def test_diverging_run_exits_non_zero_without_nan(tmp_path: Path, capsys: pytest
     literal = tmp_path / "literal.yaml"
     literal.write_text("etilc_controller:\n  ros__parameters:\n    sampling:\n      mode: literal\n", encoding="utf-8")
     out = tmp_path / "diverged.json"
-    status = main(["offline", "--config", PAPER, "--config", str(literal), "--iterations", "6", "--json", str(out)])
+    status = main(["offline", "--config", PAPER, "--config", str(Path(PAPER).parent / "unbounded.yaml"), "--config",
+                   str(literal), "--iterations", "6", "--json", str(out)])
     captured = capsys.readouterr()
     assert status == EXIT_DIVERGED != 0
     assert "ERROR: iteration " in captured.err and " diverged at t = " in captured.err
@@ -310,5 +311,6 @@ def test_record_under_an_unwritable_directory_is_refused(tmp_path: Path, launch_
 
 def test_the_readme_states_the_exit_statuses() -> None:
     readme = " ".join((REPO / "README.md").read_text(encoding="utf-8").split())
-    assert "3 aborted (launch: a bound passed, or a node stopped answering: `status: aborted`" in readme
+    assert ("3 aborted (a bound passed, or a clipped iteration; launch also: a node stopped answering: "
+            "`status: aborted`") in readme
     assert "64 usage error" in readme and "--iterations 0" in readme and "--rt-priority 100" in readme
