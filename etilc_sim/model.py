@@ -69,7 +69,12 @@ class RobotModel(RegressorModel, Protocol):
         ...
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
-        """Forward dynamics: ddq solving eq. (1) for the applied torque `tau`."""
+        """Forward dynamics: ddq solving eq. (1) for the applied torque `tau`; `q, dq, tau` of shape
+        `(n,)`, or `(B, n)` for a batch of arms of this model."""
+        ...
+
+    def held_step(self, config: object, t: float, x: Vector, tau: Vector) -> Vector:
+        """`x = [q, dq]` one sample on with `tau` held (`etilc_sim.integrate.rk4`); `(2 n,)` or `(B, 2 n)`."""
         ...
 
 

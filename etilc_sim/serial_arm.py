@@ -23,6 +23,7 @@ from etilc_sim import chain_dynamics as dyn
 from etilc_sim.chain import N_PARAMETERS, ChainData, ChainKinematics, SerialChain, frozen, parameters_from_com
 from etilc_sim.chain_regressor import payload_rate_regressor, slotine_li_regressor
 from etilc_sim.errors import ModelError
+from etilc_sim.integrate import IntegratorConfig, held_step_arrays
 from etilc_sim.model import Matrix, Vector
 from etilc_sim.payload import PayloadProfile
 from etilc_sim.pinocchio_backend import PinocchioForwardDynamics, PinocchioRegressor
@@ -201,7 +202,10 @@ class SerialChainArm:
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
         """Forward dynamics of eq. (1) with the clipped torque: Pinocchio's ABA (backend
-        `pinocchio`), or CRBA, RNEA and a Cholesky solve (`numpy`)."""
+        `pinocchio`), or CRBA, RNEA and a Cholesky solve (`numpy`). A batch `(B, n)` is taken arm
+        by arm (both backends' algorithms are per arm)."""
+        if np.ndim(q) > 1:
+            return np.stack([self.acceleration(t, *row) for row in zip(q, dq, np.broadcast_to(tau, np.shape(q)))])
         if self._aba is not None:
             ddq = self._aba.acceleration(t, q, dq, self.applied_torque(tau))
             if ddq is not None:
@@ -210,3 +214,6 @@ class SerialChainArm:
                                     self.parameters(t), self.payload_rate(), self.gravity_vector_mps2,
                                     self.armature_kgm2)
 
+    def held_step(self, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:
+        """One held sample of `x = [q, dq]`, `(2 n,)` or `(B, 2 n)`: `rk4` on the array."""
+        return held_step_arrays(self, config, t, x, tau)

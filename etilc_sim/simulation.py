@@ -52,7 +52,10 @@ class SinusoidalDisturbance:
 
 
 class ArmSimulation:
-    """State `x = [q, dq]` at trial time `t`, advanced with the torque held over each sample."""
+    """State `x = [q, dq]` at trial time `t`, advanced with the torque held over each sample.
+
+    One arm (`x` of shape `(2 n,)`) or a batch of B arms of the same model, each with its own
+    state and disturbance phases (`x` of shape `(B, 2 n)`, `reset` with `(B, n)` arrays)."""
 
     def __init__(
         self, model: RobotModel, integrator: IntegratorConfig, disturbance: SinusoidalDisturbance | None = None
@@ -72,15 +75,15 @@ class ArmSimulation:
 
     @property
     def q(self) -> Vector:
-        return self.x[: self.model.n_joints]
+        return self.x[..., : self.model.n_joints]
 
     @property
     def dq(self) -> Vector:
-        return self.x[self.model.n_joints :]
+        return self.x[..., self.model.n_joints :]
 
     def reset(self, q0: Vector, dq0: Vector, phases: Vector | None = None) -> None:
         """Start a trial at `t = 0` from `(q0, dq0)`; `phases` of the disturbance d_k."""
-        self.x = np.concatenate([np.asarray(q0, dtype=float), np.asarray(dq0, dtype=float)])
+        self.x = np.concatenate([np.asarray(q0, dtype=float), np.asarray(dq0, dtype=float)], axis=-1)
         self.tick = 0
         if phases is not None:
             self._phases = np.asarray(phases, dtype=float)

@@ -14,10 +14,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
 from etilc_sim.errors import ModelError
+from etilc_sim.integrate import IntegratorConfig, rk4
 from etilc_sim.model import Matrix, Vector
 from etilc_sim.payload import PayloadProfile
 
@@ -28,6 +30,17 @@ def _pair(v: Vector) -> tuple[float, float]:
         a, b = v.tolist()
         return a, b
     return float(v[0]), float(v[1])
+
+
+COEFFICIENT_MEMO = 1 << 16  # stage times whose coefficients of (48) an arm remembers (3 per sample and sub-step)
+
+
+def _complex_array(real: np.ndarray, imag: np.ndarray) -> np.ndarray:
+    """`real + i imag` for arrays."""
+    out = np.empty(np.shape(real), dtype=complex)
+    out.real = real
+    out.imag = imag
+    return out
 
 
 @dataclass(frozen=True)
@@ -120,6 +133,41 @@ class TwoLinkGeometry:
             w_r[0, 2] += g / l1 * c12
             w_r[1, 2] += g / l1 * c12
         return w_r
+
+
+def forward_dynamics_48(coefficients: tuple[float, ...], q1, q2, dq1, dq2, tau1, tau2):  # type: ignore[no-untyped-def]
+    """Eq. (48) solved for `(ddq1, ddq2)`, on floats or on arrays of one shape (the same operations).
+
+    With the coefficients of `TwoLinkArm.dynamics_coefficients(t)`:
+
+        M(q2, t) = [[m11a + m11b c2, m12a + m12b c2], [m12a + m12b c2, m22]]
+        b = tau - C dq - F dq - G
+          = [tau1 + h dq2 (2 dq1 + dq2) - f1 dq1 - f2 dq2 - G1 c1 - G2 c12,
+             tau2 - h dq1^2 - f2 dq1 - f3 dq2 - G2 c12],  h = H s2,  f_i = v_i dm_p + dI_p
+        M ddq = b by elimination: r = m12 / m22, schur = m11 - r m12,
+        ddq1 = (b1 - r b2) / schur,  ddq2 = b2 / m22 - r ddq1.
+    """
+    f1a, f1b, f2a, f2b, f3, ra, rb, s0, s1a, s1b, inv_m22, hh, g1, g2 = coefficients
+    if type(q2) is float:
+        c2, s2 = math.cos(q2), math.sin(q2)
+    else:
+        c2, s2 = np.cos(q2), np.sin(q2)
+    hs = hh * s2
+    hv2 = hs * dq2
+    f2 = f2a + f2b * c2
+    b1 = tau1 + (dq1 * ((hv2 + hv2) - (f1a + f1b * c2)) + dq2 * (hv2 - f2))
+    b2 = tau2 - (dq1 * (hs * dq1 + f2) + f3 * dq2)
+    if g1 != 0.0 or g2 != 0.0:
+        if type(q1) is float:
+            c1, c12 = math.cos(q1), math.cos(q1 + q2)
+        else:
+            c1, c12 = np.cos(q1), np.cos(q1 + q2)
+        g12 = g2 * c12
+        b1 = b1 - (g1 * c1 + g12)
+        b2 = b2 - g12
+    r = ra + rb * c2
+    ddq1 = (b1 - r * b2) / (s0 + c2 * (s1a + s1b * c2))
+    return ddq1, b2 * inv_m22 - r * ddq1
 
 
 @dataclass(frozen=True)
@@ -218,52 +266,81 @@ class TwoLinkArm:
         return np.array([self.p1 - self.p3 + l1 * l1 * m_p, self.p3 + l2 * l2 * m_p + i_p, self.p2 + l1 * l2 * m_p])
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
-        ddq1, ddq2 = self.acceleration2(t, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]),
-                                        float(tau[0]), float(tau[1]))
-        return np.array([ddq1, ddq2])
+        """Forward dynamics of eq. (48) for `q, dq, tau` of shape `(..., 2)` (a leading batch axis or none)."""
+        q, dq, tau = (np.asarray(v, dtype=float) for v in (q, dq, tau))
+        if q.ndim == 1:
+            return np.array(self.acceleration2(t, *q.tolist(), *dq.tolist(), *tau.tolist()))
+        ddq1, ddq2 = self.acceleration2(t, q[..., 0], q[..., 1], dq[..., 0], dq[..., 1], tau[..., 0], tau[..., 1])
+        return np.stack((ddq1, ddq2), axis=-1)
 
-    def acceleration_into(
-        self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float, out: Vector
-    ) -> None:
-        """Scalar forward dynamics of eq. (48) written into `out` (`acceleration2` into an array)."""
-        out[0], out[1] = self.acceleration2(t, q1, q2, dq1, dq2, tau1, tau2)
+    def acceleration2(self, t: float, q1, q2, dq1, dq2, tau1, tau2):  # type: ignore[no-untyped-def]
+        """Forward dynamics of eq. (48), `(ddq1, ddq2)`, on Python floats (one arm) or on arrays of
+        one shape (a batch of arms): `forward_dynamics_48` at the coefficients of time t."""
+        return forward_dynamics_48(self.dynamics_coefficients(t), q1, q2, dq1, dq2, tau1, tau2)
 
-    def acceleration2(
-        self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
-    ) -> tuple[float, float]:
-        """Scalar forward dynamics of eq. (48): `(ddq1, ddq2)`; the integrator's hot path.
+    def dynamics_coefficients(self, t: float) -> tuple[float, ...]:
+        """`_dynamics_coefficients(t)`, remembered for the times asked (a trial asks for the same
+        stage times in every iteration; the memo is bounded)."""
+        memo = self._coefficient_memo
+        found = memo.get(t)
+        if found is None:
+            if len(memo) >= COEFFICIENT_MEMO:
+                memo.clear()
+            found = memo[t] = self._dynamics_coefficients(t)
+        return found
 
-        Python floats throughout (no small arrays): the same operations, in the same order, as
-        `mass_matrix`, `coriolis_matrix`, `payload_rate_matrix` and `gravity` with a 2x2 solve.
-        """
-        l1, l2, g, l1l1_l2l2, two_l1l2, l2l2, l1l2, half_r2, mass0, rate = self._constants
+    @cached_property
+    def _coefficient_memo(self) -> dict[float, tuple[float, ...]]:
+        """A cache of the pure function `_dynamics_coefficients`, not part of the model's constants."""
+        return {}
+
+    def _dynamics_coefficients(self, t: float) -> tuple[float, ...]:
+        """What eq. (48) at time t needs besides the state, on floats: F's rows `f1 = f1a + f1b c2`,
+        `f2 = f2a + f2b c2`, `f3`; `r = m12 / m22 = ra + rb c2`; `schur = m11 - m12^2 / m22 = s0 +
+        c2 (s1a + s1b c2)`; `1 / m22`; `H` of `h = H s2`; gravity's `G1` (of cos q1), `G2` (of cos(q1 + q2))."""
+        l1, l2, g, ll, two_l1l2, l2l2, l1l2, half_r2, mass0, rate = self._constants
+        p1, p2, p3 = self.p1, self.p2, self.p3
         m_p = mass0 + rate * t
         i_p = m_p * half_r2
         dm_p = rate
         di_p = dm_p * half_r2
-        c2, s2 = math.cos(q2), math.sin(q2)
-        v1 = l1l1_l2l2 + two_l1l2 * c2
-        v2 = l2l2 + l1l2 * c2
-        v3 = l2l2
-        p1, p2, p3 = self.p1, self.p2, self.p3
-        m11 = p1 + 2.0 * p2 * c2 + v1 * m_p + i_p
-        m12 = p3 + p2 * c2 + v2 * m_p + i_p
-        m22 = p3 + v3 * m_p + i_p
-        h = (p2 + l1l2 * m_p) * s2
-        # C dq + F dq
-        r1 = -dq2 * h * dq1 - (dq1 + dq2) * h * dq2 + (v1 * dm_p + di_p) * dq1 + (v2 * dm_p + di_p) * dq2
-        r2 = dq1 * h * dq1 + (v2 * dm_p + di_p) * dq1 + (v3 * dm_p + di_p) * dq2
-        if g != 0.0:
-            c1, c12 = math.cos(q1), math.cos(q1 + q2)
-            r1 += g / l1 * ((p1 - p3) * c1 + p2 * c12) + m_p * g * (l1 * c1 + l2 * c12)
-            r2 += g / l1 * p2 * c12 + m_p * g * l2 * c12
-        b1, b2 = tau1 - r1, tau2 - r2
-        det = m11 * m22 - m12 * m12
-        return (m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det
+        m11a, m11b = p1 + ll * m_p + i_p, 2.0 * p2 + two_l1l2 * m_p
+        m12a, m12b = p3 + l2l2 * m_p + i_p, p2 + l1l2 * m_p
+        m22 = m12a
+        f3 = l2l2 * dm_p + di_p
+        return (ll * dm_p + di_p, two_l1l2 * dm_p, f3, l1l2 * dm_p, f3, m12a / m22, m12b / m22,
+                m11a - m12a * m12a / m22, m11b - 2.0 * m12a * m12b / m22, -m12b * m12b / m22, 1.0 / m22, m12b,
+                g / l1 * (p1 - p3) + m_p * g * l1, g / l1 * p2 + m_p * g * l2)
+
+    def held_step(self, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:
+        """Advance `x = [q1, q2, dq1, dq2]` (shape `(..., 4)`) over one sample with `tau` (`(..., 2)`)
+        held: `etilc_sim.integrate.rk4` on the joint pairs as complex numbers `q1 + i q2`, `dq1 + i dq2`
+        (floats for one arm, arrays for a batch)."""
+        x = np.asarray(x, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        if x.ndim == 1:
+            q1, q2, v1, v2 = x.tolist()
+            u1, u2 = tau.tolist()
+            q, dq = complex(q1, q2), complex(v1, v2)
+            pair = complex
+        else:
+            u1, u2 = tau[..., 0], tau[..., 1]
+            q, dq = x[..., 0] + 1j * x[..., 1], x[..., 2] + 1j * x[..., 3]
+            pair = _complex_array
+        coefficients = self.dynamics_coefficients
+
+        def acceleration(ti: float, qi: Any, dqi: Any) -> Any:
+            a1, a2 = forward_dynamics_48(coefficients(ti), qi.real, qi.imag, dqi.real, dqi.imag, u1, u2)
+            return pair(a1, a2)
+
+        q, dq = rk4(acceleration, t, config.dt_s / config.substeps, config.substeps, q, dq)
+        if x.ndim == 1:
+            return np.array([q.real, q.imag, dq.real, dq.imag])
+        return np.stack((q.real, q.imag, dq.real, dq.imag), axis=-1)
 
     @cached_property
     def _constants(self) -> tuple[float, ...]:
-        """The geometry and payload constants of `acceleration2`, computed once per arm."""
+        """The geometry and payload constants of `dynamics_coefficients`, computed once per arm."""
         geo, pay = self.geometry, self.payload
         l1, l2 = geo.l1_m, geo.l2_m
         return (

@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 
 from etilc_sim import IntegratorConfig, PayloadProfile, TwoLinkArm, TwoLinkGeometry, step_zoh
 from etilc_sim.errors import ModelError
+from etilc_sim.integrate import held_step_arrays
 
 DT = 1e-3
 N_STEPS = 400
@@ -78,24 +79,21 @@ def test_step_does_not_modify_its_input() -> None:
     assert not np.array_equal(new, X0)
 
 
-def test_generic_model_path_matches_the_fast_path() -> None:
-    """A model without the scalar acceleration2 is integrated on arrays; the numbers are the same."""
-
-    class Generic:
-        def __init__(self, arm: TwoLinkArm) -> None:
-            self._arm = arm
-            self.n_joints = 2
-
-        def acceleration(self, t, q, dq, tau):
-            return self._arm.acceleration(t, q, dq, tau)
-
+def test_the_array_path_and_a_batch_match_the_float_path() -> None:
+    """The two-link arm's RK4 on floats (its joint pairs as complex numbers), the same RK4 on arrays
+    through `acceleration`, and a batch of three arms: the same numbers."""
     arm = TwoLinkArm(geometry=TwoLinkGeometry(gravity_mps2=9.81))
     config = IntegratorConfig(dt_s=DT, substeps=2)
     x_fast, x_generic = X0.copy(), X0.copy()
+    batch = np.stack([X0, X0 + 0.1, X0])
     for j in range(50):
         x_fast = step_zoh(arm, config, j * DT, x_fast, held_torque(j))
-        x_generic = step_zoh(Generic(arm), config, j * DT, x_generic, held_torque(j))  # type: ignore[arg-type]
+        x_generic = held_step_arrays(arm, config, j * DT, x_generic, held_torque(j))
+        batch = step_zoh(arm, config, j * DT, batch, np.stack([held_torque(j)] * 3))
     np.testing.assert_array_equal(x_fast, x_generic)
+    np.testing.assert_array_equal(batch[0], x_fast)
+    np.testing.assert_array_equal(batch[2], x_fast)
+    assert not np.array_equal(batch[1], x_fast)
 
 
 @pytest.mark.parametrize(

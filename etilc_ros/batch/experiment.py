@@ -15,9 +15,9 @@ import numpy as np
 
 from etilc_ros.batch.errors import BatchError
 from etilc_ros.batch.laws import BatchLaw, make_batch_law
-from etilc_ros.batch.plant import BatchArm
 from etilc_ros.config import ExperimentConfig, rectified_geometry
 from etilc_ros.experiment import DIVERGENCE_LIMIT
+from etilc_sim.simulation import ArmSimulation
 from etilc_sim.two_link import TwoLinkArm, TwoLinkGeometry
 
 #: the laws with a vectorized form (all of them)
@@ -75,7 +75,7 @@ class BatchExperiment:
         self.n_trials = len(configs)
         grid = first.shared.grid
         self.n_ticks = grid.n_ticks
-        self.plant = BatchArm(first.sim.arm, first.sim.integrator, first.sim.disturbance, self.n_trials, self.n_ticks)
+        self.plant = ArmSimulation(first.sim.arm, first.sim.integrator, first.sim.disturbance)  # over a batch of states
         g = rectified_geometry(first.controller, first.shared).gravity_mps2  # W_r's g/l1 columns (55)
         self.law: BatchLaw = make_batch_law(name, self.configs, g)
         times = grid.times()
@@ -87,27 +87,26 @@ class BatchExperiment:
         """One iteration of every trial; `on_progress(samples done, samples in all)` now and then."""
         k = self.iteration
         initial = [c.sim.initial_state.draw(seed, k) for c, seed in zip(self.configs, self.seeds)]
-        q0 = np.stack([q for q, _ in initial], axis=1)
-        dq0 = np.stack([dq for _, dq in initial], axis=1)
-        phases = np.stack([c.sim.disturbance.phases(seed, k) for c, seed in zip(self.configs, self.seeds)], axis=1)
+        q0 = np.stack([q for q, _ in initial])
+        dq0 = np.stack([dq for _, dq in initial])
+        phases = np.stack([c.sim.disturbance.phases(seed, k) for c, seed in zip(self.configs, self.seeds)])
         plant, law = self.plant, self.law
         plant.reset(q0, dq0, phases)
-        law.start_iteration(plant.x[0:2].copy(), plant.x[2:4].copy())
+        law.start_iteration(plant.q.T.copy(), plant.dq.T.copy())
         n = self.n_ticks
         torque, step, cos, sin = law.torque, plant.step, np.cos, np.sin
-        x = plant.x  # updated in place by the plant
-        q2 = x[1]
         with np.errstate(all="ignore"):
             for j in range(n):
-                c2, s2 = cos(q2), sin(q2)
-                tau1, tau2 = torque(j, x, c2, s2)
-                step(j, tau1, tau2, c2, s2)
+                x = plant.x.T  # (4, B), what the laws read
+                tau1, tau2 = torque(j, x, cos(x[1]), sin(x[1]))
+                step(np.stack((tau1, tau2), axis=-1))
                 if on_progress is not None and j % PROGRESS_TICKS == 0:
                     on_progress(j, n + 1)
-            torque(n, x, cos(q2), sin(q2))  # the command at t = T: computed and learned, never held
+            x = plant.x.T
+            torque(n, x, cos(x[1]), sin(x[1]))  # the command at t = T: computed and learned, never held
             law.end_iteration()
             j_k, peak = law.figures(self.j_eps)
-            state = np.abs(plant.x)
+            state = np.abs(plant.x.T)
             failed = (~np.isfinite(peak) | (peak > DIVERGENCE_LIMIT) | ~np.isfinite(j_k)
                       | ~np.all(np.isfinite(state), axis=0) | np.any(state > DIVERGENCE_LIMIT, axis=0))
             theta_norm, eta_norm = law.norms()
