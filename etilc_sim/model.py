@@ -37,6 +37,11 @@ class RegressorModel(Protocol):
         """Return `(Phi, W)` of eq. (2): shapes `(n, n_theta)` and `(n, n_eta)`."""
         ...
 
+    def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        """`[Phi | W]` in one array, `(n, n_theta + n_eta)`; for inputs `(B, n)` (a batch of arms of
+        this model) `(B, n, n_theta + n_eta)`."""
+        ...
+
 
 @runtime_checkable
 class RobotModel(RegressorModel, Protocol):

@@ -104,7 +104,10 @@ class ChainRegressorModel:
 
     def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`[Phi | W]`, `(n, 11 n + 20)`, in one array: the links' Slotine-Li columns, the
-        armature's `diag(ddb)`, the payload's columns, then its rate's."""
+        armature's `diag(ddb)`, the payload's columns, then its rate's. A batch `(B, n)` of inputs
+        gives `(B, n, 11 n + 20)`, arm by arm (both backends' algorithms are per arm)."""
+        if np.ndim(q) > 1:
+            return np.stack([self.stacked_regressor(*row) for row in zip(q, dq, db, ddb)])
         if not all(type(v) is np.ndarray for v in (q, dq, db, ddb)):
             q, dq, db, ddb = (np.asarray(v, dtype=float) for v in (q, dq, db, ddb))
         n, links, n_theta = self.n_joints, self.n_links, self.n_theta
@@ -174,6 +177,9 @@ class SerialChainArm:
 
     def regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> tuple[Matrix, Matrix]:
         return self.geometry.regressors(q, dq, db, ddb)
+
+    def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        return self.geometry.stacked_regressor(q, dq, db, ddb)
 
     def mass_matrix(self, q: Vector, t: float) -> Matrix:
         return dyn.crba(self.chain.kinematics, self._data, q, self.parameters(t)) + np.diag(self.armature_kgm2)

@@ -75,13 +75,21 @@ class TwoLinkGeometry:
         return y[:, :3], y[:, 3:]
 
     def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
-        """`[Phi | W]` (2x7) of eq. (49) in one array, on floats: the law's per-sample call."""
+        """`[Phi | W]` (2x7) of eq. (49) in one array: on floats for one arm (the law's per-sample
+        call), or `(B, 2, 7)` for `(B, 2)` inputs (a batch); the cells of `regressor_cells` either way."""
+        if np.ndim(q) == 1:
+            return np.array(self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb)))
+        cells = self.regressor_cells(*(v[..., i] for v in (q, dq, db, ddb) for i in (0, 1)))
+        out = np.empty(np.shape(q)[:-1] + (2, 7))
+        for i, row in enumerate(cells):
+            for m, cell in enumerate(row):
+                out[..., i, m] = cell
+        return out
+
+    def regressor_cells(self, q1, q2, dq1, dq2, db1, db2, a1, a2):  # type: ignore[no-untyped-def]
+        """The rows of `[Phi | W]` of eq. (49) at `(q, dq, dq_z = db, ddq_z = a)`, on floats or arrays."""
         l1, l2, g = self.l1_m, self.l2_m, self.gravity_mps2
-        q1, q2 = _pair(q)
-        dq1, dq2 = _pair(dq)
-        db1, db2 = _pair(db)
-        a1, a2 = _pair(ddb)
-        c2, s2 = math.cos(q2), math.sin(q2)
+        c2, s2 = (math.cos(q2), math.sin(q2)) if type(q2) is float else (np.cos(q2), np.sin(q2))
         xi1, xi2 = 0.5 * (db1 + dq1), 0.5 * (db2 + dq2)
         cor1 = dq2 * s2 * db1 + (dq1 + dq2) * s2 * db2
         cor2 = dq1 * s2 * db1
@@ -94,20 +102,16 @@ class TwoLinkGeometry:
         w00 = v1 * a1 + v2 * a2 - l1 * l2 * cor1
         w10 = v2 * a1 + v3 * a2 + l1 * l2 * cor2
         if g != 0.0:
-            c1, c12 = math.cos(q1), math.cos(q1 + q2)
-            phi00 += g / l1 * c1
-            phi01 += g / l1 * c12
-            phi02 -= g / l1 * c1
-            phi11 += g / l1 * c12
-            w00 += g * (l1 * c1 + l2 * c12)
-            w10 += g * l2 * c12
+            c1, c12 = (math.cos(q1), math.cos(q1 + q2)) if type(q1) is float else (np.cos(q1), np.cos(q1 + q2))
+            phi00 = phi00 + g / l1 * c1
+            phi01 = phi01 + g / l1 * c12
+            phi02 = phi02 - g / l1 * c1
+            phi11 = phi11 + g / l1 * c12
+            w00 = w00 + g * (l1 * c1 + l2 * c12)
+            w10 = w10 + g * l2 * c12
         xi = xi1 + xi2
-        return np.array(
-            [
-                [phi00, phi01, phi02, w00, a12, v1 * xi1 + v2 * xi2, xi],
-                [phi10, phi11, a12, w10, a12, v2 * xi1 + v3 * xi2, xi],
-            ]
-        )
+        return ((phi00, phi01, phi02, w00, a12, v1 * xi1 + v2 * xi2, xi),
+                (phi10, phi11, a12, w10, a12, v2 * xi1 + v3 * xi2, xi))
 
     def lumped_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """W_r (2x3) of eq. (55) for Comparison B: the arm with a constant lumped payload.

@@ -101,7 +101,7 @@ def test_bad_batches() -> None:
         BatchExperiment([c, other], [0, 0])
 
 
-def test_only_the_two_link_arm_is_vectorized() -> None:
+def test_an_arm_without_a_batch_form_is_refused() -> None:
     import dataclasses
 
     class OtherArm:  # any other arm model (e.g. one built from a URDF)
@@ -109,5 +109,19 @@ def test_only_the_two_link_arm_is_vectorized() -> None:
 
     c = config("etilc")
     other = dataclasses.replace(c, sim=dataclasses.replace(c.sim, arm=OtherArm()))
-    with pytest.raises(BatchError, match=r"the vectorized trials know the two-link arm of eq. \(48\) only, not OtherArm"):
+    with pytest.raises(BatchError, match=r"the vectorized trials need an arm model with a batch form .*, not OtherArm"):
         BatchExperiment([other], [0])
+
+
+@pytest.mark.parametrize("law", ["etilc", "robust", "iteration_domain", "time_domain", "ptype", "pdtype"])
+def test_a_panda_batch_is_the_single_runs(law: str) -> None:
+    """The 7-joint Panda (config/panda.yaml): a batch of two seeds and another gain equals the single runs."""
+    def panda(gain: tuple[str, object] | None = None):
+        over: dict = {"/**": {"trial.period_s": 0.3, "trial.t_eps_s": 0.1}, "etilc_controller": {"law": law}}
+        if gain is not None:
+            over["etilc_controller"][gain[0]] = gain[1]
+        return load_config([CONFIG / "panda.yaml"], over)
+    other = {"etilc": ("gains.gamma3", 20.0), "robust": ("robust.gamma4", 5.0), "iteration_domain": ("gains.gamma2", 4.0),
+             "time_domain": ("gains.lambda", 8.0), "ptype": ("ptype.learning_gain", [0.5] * 7),
+             "pdtype": ("feedback.kp", [150.0] * 7)}[law]
+    compare([panda(), panda(), panda(other)], [0, 3, 1])

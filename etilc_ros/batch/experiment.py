@@ -18,7 +18,7 @@ from etilc_ros.batch.laws import BatchLaw, make_batch_law
 from etilc_ros.config import ExperimentConfig, rectified_geometry
 from etilc_ros.experiment import DIVERGENCE_LIMIT
 from etilc_sim.simulation import ArmSimulation
-from etilc_sim.two_link import TwoLinkArm, TwoLinkGeometry
+from etilc_sim.model import RegressorModel, RobotModel
 
 #: the laws with a vectorized form (all of them)
 BATCH_LAWS = ("etilc", "robust", "iteration_domain", "time_domain", "ptype", "pdtype", "qfiltered", "rectified")
@@ -39,18 +39,23 @@ class BatchIterationResult:
 
 
 def check_batchable(config: ExperimentConfig) -> None:
-    """Raise BatchError unless the vectorized plant and laws know the config's arm (the two-link arm of (48))."""
+    """Raise BatchError unless the config's arm has a batch form: its plant `held_step` and its
+    regressor `stacked_regressor` take a leading batch axis (the RobotModel and RegressorModel
+    protocols of etilc_sim.model; the two-link arm of (48) and any serial chain do)."""
     arm, geometry = config.sim.arm, config.shared.geometry
-    if not isinstance(arm, TwoLinkArm) or not isinstance(geometry, TwoLinkGeometry):
-        raise BatchError(f"the vectorized trials know the two-link arm of eq. (48) only, not {type(arm).__name__}")
+    if not isinstance(arm, RobotModel) or not isinstance(geometry, RegressorModel):
+        raise BatchError(f"the vectorized trials need an arm model with a batch form (etilc_sim.model.RobotModel), "
+                         f"not {type(arm).__name__}")
 
 
 def batch_signature(config: ExperimentConfig, law: str) -> tuple[object, ...]:
-    """What trials must share to run in one pass: the arm, grid, reference, simulation, the law and
-    its non-numeric options. Numeric gains and seeds may differ."""
+    """What trials must share to run in one pass: the arm, grid, reference, simulation (every
+    parameter of the shared and simulator sections, as resolved), the law and its non-numeric
+    options. Numeric gains and seeds may differ."""
     controller = config.raw.get("etilc_controller", {})
     options = tuple(sorted((k, v) for k, v in controller.items() if isinstance(v, str) and k != "checkpoint_dir"))
-    return (config.shared, config.sim.arm, config.sim.integrator, config.sim.initial_state, config.sim.disturbance,
+    sections = tuple(repr(sorted(config.raw.get(name, {}).items())) for name in ("/**", "etilc_sim"))
+    return (sections, config.shared.grid, config.sim.integrator, config.sim.initial_state, config.sim.disturbance,
             law, options)
 
 
@@ -76,7 +81,7 @@ class BatchExperiment:
         grid = first.shared.grid
         self.n_ticks = grid.n_ticks
         self.plant = ArmSimulation(first.sim.arm, first.sim.integrator, first.sim.disturbance)  # over a batch of states
-        g = rectified_geometry(first.controller, first.shared).gravity_mps2  # W_r's g/l1 columns (55)
+        g = rectified_geometry(first.controller, first.shared).gravity_mps2 if name == "rectified" else 0.0  # (55)
         self.law: BatchLaw = make_batch_law(name, self.configs, g)
         times = grid.times()
         self.j_eps = int(np.argmax(times >= first.shared.t_eps_s - 1e-12))  # J_k counts from t_eps (metrics.py)
@@ -97,9 +102,8 @@ class BatchExperiment:
         torque, step, cos, sin = law.torque, plant.step, np.cos, np.sin
         with np.errstate(all="ignore"):
             for j in range(n):
-                x = plant.x.T  # (4, B), what the laws read
-                tau1, tau2 = torque(j, x, cos(x[1]), sin(x[1]))
-                step(np.stack((tau1, tau2), axis=-1))
+                x = plant.x.T  # (2 n, B), what the laws read
+                step(np.stack(torque(j, x, cos(x[1]), sin(x[1])), axis=-1))
                 if on_progress is not None and j % PROGRESS_TICKS == 0:
                     on_progress(j, n + 1)
             x = plant.x.T

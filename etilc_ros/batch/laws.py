@@ -20,7 +20,9 @@ from typing import Sequence
 import numpy as np
 
 from etilc_ros.config import ExperimentConfig
-from etilc_ros.laws import desired_error_trajectory, quintic_blend
+from etilc_ros.laws import desired_error_trajectory, quintic_blend, saturate
+from etilc_ros.laws.etilc import advance_toward, combined_law_step, project, reference_terms, tracking_terms_at
+from etilc_ros.laws.sampling import implicit_error
 from etilc_ros.laws.qfiltered import apply_q_filter, q_filter_sections
 
 ONE, HALF = np.array(1.0), np.array(0.5)
@@ -82,14 +84,14 @@ class BatchLaw(ABC):
     def start_traces(self) -> None:
         """Per iteration: `error` (n_samples, 2, B), q minus the law's reference (q_d itself from t_eps on,
         exactly), and `tau`, the torques; both written by the per-sample law."""
-        n, b = self.grid.n_samples, self.n_trials
-        self.error = np.empty((n, 2, b))
-        self.tau = np.empty((n, b, 2) if self.tau_joint_axis == 2 else (n, 2, b))
+        n, b, nj = self.grid.n_samples, self.n_trials, self.qd.shape[1]
+        self.error = np.empty((n, nj, b))
+        self.tau = np.empty((n, b, nj) if self.tau_joint_axis == 2 else (n, nj, b))
 
     def figures(self, j_eps: int) -> tuple[np.ndarray, np.ndarray]:
         """J_k (max over t_j >= t_eps of |q~1| + |q~2|, etilc_ros.metrics) and max |tau| per trial; NaN is kept."""
         error = np.abs(self.error[j_eps:])
-        return np.max(error[:, 0] + error[:, 1], axis=0), np.max(np.abs(self.tau), axis=(0, self.tau_joint_axis))
+        return np.max(np.sum(error, axis=1), axis=0), np.max(np.abs(self.tau), axis=(0, self.tau_joint_axis))
 
     @abstractmethod
     def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
@@ -114,9 +116,11 @@ class BatchLaw(ABC):
 
 
 class BatchEtilc(BatchLaw):
-    """etilc (13)-(15), robust (57)-(60), iteration_domain (19) and time_domain (20).
+    """etilc (13)-(15), robust (57)-(60), iteration_domain (19) and time_domain (20) on any arm:
+    the per-sample kernels of `etilc_ros.laws.etilc` on arrays with a leading batch axis, the
+    regressor of the arm's model in its batch form (`stacked_regressor` on `(B, n)`).
 
-    Memory: `[theta | eta]` (n_samples, B, 7) and for robust `d_hat` (n_samples, B, 2).
+    Memory: `[theta | eta]` (n_samples, B, m) and for robust `d_hat` (n_samples, B, n).
     """
 
     tracks_s = True
@@ -124,187 +128,104 @@ class BatchEtilc(BatchLaw):
     def __init__(self, configs: Sequence[ExperimentConfig], name: str) -> None:
         super().__init__(configs)
         self.name = name
-        n, b = self.grid.n_samples, self.n_trials
+        model = configs[0].shared.geometry
+        self.model = model
+        n, b, nj = self.grid.n_samples, self.n_trials, model.n_joints
+        self.n_joints, self.n_theta = nj, model.n_theta
+        m = model.n_theta + model.n_eta
         gains = [c.controller.gains for c in configs]
         self.t_eps = configs[0].shared.t_eps_s
         self.literal = gains[0].sampling.mode == "literal"
-        lam = per_trial([g.lam for g in gains])
-        self.lam = rows(lam, b)
-        gamma1 = per_trial([g.gamma1 for g in gains])
-        gamma2 = per_trial([g.gamma2 for g in gains])
-        gamma3 = per_trial([g.gamma3 for g in gains])
-        self.gamma1_col = column(gamma1)
-        self.gamma3_col = column(gamma3)
+        self.lam = column(per_trial([g.lam for g in gains]))
+        self.gamma1 = column(per_trial([g.gamma1 for g in gains]))
         self.c = per_trial([self.dt / g.sampling.inertia_bound_kgm2 for g in gains])
         mu = np.array([g.mu for g in gains])
         self.theta_decay = column(per_trial(list(np.exp(-mu / (1.0 - mu) * self.dt))))
-        self.theta_rate = column(per_trial([g.gamma2 / g.mu for g in gains]))
         self.time_rate = column(per_trial([self.dt * g.gamma2 for g in gains]))
         self.eta_bar = np.array([g.eta_bar for g in gains])[None, :, None]
-        # A = I + c K = (1 + c gamma1) I + R diag(c weights) R^T: gamma3 on W's columns, gamma2 on Phi's for (19)
-        every = np.ones(b)
-        weights = np.zeros((b, 1, 7))
-        if name == "iteration_domain":
-            weights[:, 0, :3] = (every * gamma2)[:, None]
-        weights[:, 0, 3:] = (every * gamma3)[:, None]
-        self.weights_c = weights * (every * self.c)[:, None, None]
-        self.diagonal = ONE + self.c * gamma1
-        if name == "iteration_domain":
-            self.update_gain = weights[:, 0, :]  # theta by (19), eta by (15)
+        gamma2 = np.array([g.gamma2 for g in gains])[:, None]
+        gamma3 = np.array([g.gamma3 for g in gains])[:, None]
+        nt = model.n_theta
+        theta_rate = gamma2 if name == "iteration_domain" else gamma2 / mu[:, None]
+        self.p_rate = np.hstack((np.broadcast_to(theta_rate, (b, nt)), np.broadcast_to(gamma3, (b, model.n_eta))))
+        # K = gamma1 I + Y diag(weights) Y^T: gamma3 on W's columns, and gamma2 on Phi's for (19)
+        self.weights = np.hstack((np.broadcast_to(gamma2 if name == "iteration_domain" else 0.0 * gamma2, (b, nt)),
+                                  np.broadcast_to(gamma3, (b, model.n_eta))))[:, None, :]
+        self.identity = np.eye(nj)
         self.robust = name == "robust"
         if self.robust:
             robust = [c.controller.robust for c in configs]
-            self.nu_col = column(per_trial([r.nu for r in robust]))
-            self.c_over_nu = self.c / per_trial([r.nu for r in robust])
+            self.nu = column(per_trial([r.nu for r in robust]))
             self.gamma4 = column(per_trial([r.gamma4 for r in robust]))
             self.d_bar = np.array([r.d_bar for r in robust])[None, :, None]
-            self.memory_d = np.zeros((n, b, 2))
-        self.memory = np.zeros((n, b, 7))
-        self._workspace(b)
+            self.memory_d = np.zeros((n, b, nj))
+        self.memory = np.zeros((n, b, m))
         self.iteration_domain, self.time_domain = name == "iteration_domain", name == "time_domain"
-        geo = self.geometry
-        self.l1, self.l2, self.g = geo.l1_m, geo.l2_m, geo.gravity_mps2
-        self.gravity = self.g != 0.0
-        self.ll, self.two_l1l2, self.l1l2, self.l2l2 = (
-            np.array(v) for v in (self.l1 ** 2 + self.l2 ** 2, 2.0 * self.l1 * self.l2, self.l1 * self.l2, self.l2 ** 2))
 
     def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
-        shape = (self.grid.n_samples, 2, self.n_trials)
+        nj, b = self.n_joints, self.n_trials
+        shape = (self.grid.n_samples, nj, b)
         # (4)-(6) for every joint of every trial at once: the quintic is elementwise (joint-major order)
         e0, de0 = q0 - self.qd[0][:, None], dq0 - self.dqd[0][:, None]
-        e_d, de_d, dde_d = (part.reshape(shape) for part in
+        e_d, de_d, dde_d = (part.reshape(shape).transpose(0, 2, 1) for part in
                             desired_error_trajectory(e0.ravel(), de0.ravel(), self.t_eps).sample(self.times))
-        # q_d + q~d, dq_d + dq~d, ddq_d + ddq~d of every trial, one (2, B) array per sample
-        self._p = self.qd[:, :, None] + e_d
-        self._v = self.dqd[:, :, None] + de_d
-        self._a = self.ddqd[:, :, None] + dde_d
+        # r = q_d + q~d of every trial (n_samples, B, n), and what (7), (9) take from it
+        self._r = self.qd[:, None, :] + e_d
+        self._s_reference, self._z_reference = reference_terms(
+            self._r, self.dqd[:, None, :] + de_d, self.ddqd[:, None, :] + dde_d, self.lam)
         memory = self.memory
-        self.theta_previous = memory[:, :, :3]
-        self.eta_previous = np.minimum(np.maximum(memory[:, :, 3:], -self.eta_bar), self.eta_bar)
-        if self.name == "iteration_domain":
-            self.previous = np.concatenate([self.theta_previous, self.eta_previous], axis=2)
+        eta_previous = np.minimum(np.maximum(memory[:, :, self.n_theta:], -self.eta_bar), self.eta_bar)
+        self.p_previous = np.concatenate([memory[:, :, :self.n_theta], eta_previous], axis=2)
         if self.robust:
             self.d_previous = np.minimum(np.maximum(self.memory_d, -self.d_bar), self.d_bar)
             self.current_d = self.memory_d.copy()
         self.current = memory.copy()
-        self.current[0, :, :3] = memory[-1, :, :3]  # theta_k(0) = theta_{k-1}(T)
+        self.p = np.zeros((b, memory.shape[2]))
+        self.p[:, :self.n_theta] = memory[-1, :, :self.n_theta]  # theta_k(0) = theta_{k-1}(T)
         self.start_traces()
-        self.s_trace = np.empty((self.grid.n_samples, 2, self.n_trials))
+        self.s_trace = np.empty((self.grid.n_samples, nj, b))
         self.s_sq_integral = None
-        self._hot = (self.lam, self.s_trace, self.error, self._p, self._v, self._a, self.weights_c, self.diagonal,
-                     self.current, self.gamma1_col, self.gamma3_col, self.theta_previous, self.theta_rate,
-                     self.theta_decay, self.tau)
 
-    def _workspace(self, b: int) -> None:
-        """The per-sample buffers and, made once, the views into them that the law reads and writes."""
-        R = self.R = np.zeros((b, 2, 7))
-        self.s_bar = np.zeros((b, 2))
-        buffers = {name: np.zeros((2, b)) for name in ("dz", "db", "xi")}
-        self._buffers = buffers
-        k, projected, tau = np.zeros((b, 2, 2)), np.zeros((b, 1, 7)), np.zeros((b, 2, 1))
-        self._matrices = (R, R.transpose(0, 2, 1), k, projected, tau, self.s_bar[:, None, :])
-        # ddq_z is written straight into Phi's columns 0 and 2 (row 0), seen as (2, B)
-        self._acc = R[:, 0, 0:3:2].T
-        self._cells = (
-            (R[:, 0, 0], R[:, 0, 2], buffers["db"][0], buffers["db"][1], buffers["xi"][0], buffers["xi"][1]),
-            (R[:, 0, 6], R[:, 1, 2], R[:, :, 4], R[:, 0, 1], R[:, 1, 1], R[:, 0, 3], R[:, 1, 3], R[:, 0, 5],
-             R[:, 1, 5], R[:, 1, 6]),
-            (k[:, 0, 0], k[:, 0, 1], k[:, 1, 1], self.s_bar[:, 0], self.s_bar[:, 1]),
-            (projected[:, 0, :], projected[:, 0, :3], projected[:, 0, 3:], tau[:, :, 0]),
-        )
-
-    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        sub, add, mul, matmul = np.subtract, np.add, np.multiply, np.matmul
-        (lam, s_trace, error, p, v, a, weights_c, diagonal, current_all, gamma1, gamma3, theta_previous, theta_rate,
-         theta_decay, tau_trace) = self._hot
-        R, RT, k, projected_buffer, tau_buffer, s_bar_row = self._matrices
-        (a1, a2, db1, db2, xi1, xi2), (r06, r12, r_w1, r01, r11, r03, r13, r05, r15, r16), \
-            (k00, k01, k11, s_bar1, s_bar2), (projected, projected_phi, projected_w, tau_column) = self._cells
-        buffers, s_bar = self._buffers, self.s_bar
-        l1l2, l2l2 = self.l1l2, self.l2l2
-        v_j = v[j]
-        velocity = x[2:4]
-        v1, v2 = x[2], x[3]
-        # (7) and the q_z of (9), both joints at once (2, B); z = q - (q_d + q~d)
-        dz = sub(velocity, v_j, out=buffers["dz"])
-        lz = mul(lam, sub(x[0:2], p[j], out=error[j]))
-        s = add(dz, lz, out=s_trace[j])
-        db = sub(v_j, lz, out=buffers["db"])
-        sub(a[j], mul(lam, dz), out=self._acc)  # ddq_z = Phi[0, 0], Phi[0, 2]
-        mul(HALF, add(db, velocity), out=buffers["xi"])
-        # Phi (columns 0-2) and W (columns 3-6) of (49), as TwoLinkGeometry.regressors
-        cor1 = mul(s2, add(mul(v2, db1), mul(add(v1, v2), db2)))
-        cor2 = mul(s2, mul(v1, db1))
-        w1 = add(self.ll, mul(self.two_l1l2, c2))
-        w2 = add(l2l2, mul(l1l2, c2))
-        a12 = add(a1, a2, out=r12)
-        r_w1[...] = a12[:, None]
-        sub(mul(add(a1, a12), c2), cor1, out=r01)
-        add(mul(a1, c2), cor2, out=r11)
-        sub(add(mul(w1, a1), mul(w2, a2)), mul(l1l2, cor1), out=r03)
-        add(add(mul(w2, a1), mul(l2l2, a2)), mul(l1l2, cor2), out=r13)
-        add(mul(w1, xi1), mul(w2, xi2), out=r05)
-        add(mul(w2, xi1), mul(l2l2, xi2), out=r15)
-        add(xi1, xi2, out=r06)
-        add(xi1, xi2, out=r16)
-        if self.gravity:
-            self._add_gravity(x)
-        # the sampled error s_bar (etilc_ros.laws.sampling)
+    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, ...]:
+        nj, nt = self.n_joints, self.n_theta
+        xb = x.T
+        q, dq = xb[:, :nj], xb[:, nj:]
+        s, z = tracking_terms_at(q, dq, self.lam, self._s_reference[j], self._z_reference[j])  # (7), [dq_z, ddq_z]
+        self.s_trace[j] = s.T
+        self.error[j] = (q - self._r[j]).T
+        y = self.model.stacked_regressor(q, dq, z[:, :nj], z[:, nj:])
         if self.literal:
-            s_bar[...] = s.T
+            s_bar = s
         else:
-            matmul(mul(R, weights_c), RT, out=k)
-            a00, a11 = add(k00, diagonal), add(k11, diagonal)
-            if self.robust:  # + c diag(d_hat_{k-1} / nu), the boundary layer's slope
-                d_prev = self.d_previous[j]
-                a00 = add(a00, mul(self.c_over_nu, d_prev[:, 0]))
-                a11 = add(a11, mul(self.c_over_nu, d_prev[:, 1]))
-            det = sub(mul(a00, a11), mul(k01, k01))
-            s1, s2_ = s[0], s[1]
-            np.divide(sub(mul(a11, s1), mul(k01, s2_)), det, out=s_bar1)
-            np.divide(sub(mul(a00, s2_), mul(k01, s1)), det, out=s_bar2)
-        matmul(s_bar_row, R, out=projected_buffer)  # [Phi^T s_bar | W^T s_bar]
-        current = current_all[j]  # theta_k(t_j) is there already (written by the last sample's step of (14))
-        if self.iteration_domain:
-            sub(self.previous[j], mul(self.update_gain, projected), out=current)  # (19) and (15)
-        else:
-            sub(self.eta_previous[j], mul(gamma3, projected_w), out=current[:, 3:])  # (15)
-        matmul(R, current[:, :, None], out=tau_buffer)
+            gain = (y * self.weights) @ y.transpose(0, 2, 1) + self.gamma1[..., None] * self.identity
+            if self.robust:  # + diag(d_hat_{k-1} / nu), the boundary layer's slope
+                gain = gain + self.identity * (self.d_previous[j] / self.nu)[:, :, None]
+            s_bar = implicit_error(self.c, gain, s)
+        n_theta = 0 if self.iteration_domain else nt  # (19) learns theta as (15) learns eta
+        tau, target = combined_law_step(y, s_bar, self.p_previous[j], self.p_rate, self.p, n_theta, self.gamma1)
         if self.robust:
-            tau = sub(tau_column, mul(gamma1, s_bar))
-            d_hat = add(self.d_previous[j], mul(self.gamma4, np.abs(s_bar)), out=self.current_d[j])  # (60)
-            tau = sub(tau, mul(d_hat, np.minimum(np.maximum(s_bar / self.nu_col, -1.0), 1.0)), out=tau_trace[j])  # (57)
-        else:
-            tau = sub(tau_column, mul(gamma1, s_bar), out=tau_trace[j])  # (13)
+            d_hat = self.d_previous[j] + self.gamma4 * np.abs(s_bar)  # (60)
+            self.current_d[j] = d_hat
+            tau = tau - d_hat * saturate(s_bar / self.nu, 1.0)  # (57)
+        self.current[j] = self.p
+        self.tau[j] = tau
         if j < self.n_ticks and not self.iteration_domain:  # theta_k(t_{j+1}); t = T is not held
-            theta, theta_next = current[:, :3], current_all[j + 1, :, :3]
+            theta = self.p[:, :nt]
             if self.time_domain:
-                sub(theta, mul(self.time_rate, projected_phi), out=theta_next)  # (20) over the held sample
+                theta -= self.time_rate * project(s_bar, y[:, :, :nt])  # (20) over the held sample
             else:
-                equilibrium = sub(theta_previous[j], mul(theta_rate, projected_phi))  # (14), exact
-                add(equilibrium, mul(theta_decay, sub(theta, equilibrium)), out=theta_next)
-        return tau[:, 0], tau[:, 1]
-
-    def _add_gravity(self, x: np.ndarray) -> None:
-        """The g columns of Phi and W (TwoLinkGeometry.regressors with gravity_mps2 > 0)."""
-        R, g, l1, l2 = self.R, self.g, self.l1, self.l2
-        c1, c12 = np.cos(x[0]), np.cos(x[0] + x[1])
-        gc1, gc12 = (g / l1) * c1, (g / l1) * c12
-        R[:, 0, 0] += gc1
-        R[:, 0, 1] += gc12
-        R[:, 0, 2] -= gc1
-        R[:, 1, 1] += gc12
-        R[:, 0, 3] += g * (l1 * c1 + l2 * c12)
-        R[:, 1, 3] += g * l2 * c12
+                advance_toward(theta, target[:, :nt], self.theta_decay)  # (14), exact
+        return tuple(tau.T)
 
     def end_iteration(self) -> None:
         self.memory = self.current
         if self.robust:
             self.memory_d = self.current_d
-        self.s_sq_integral = self._integrate_s(self.s_trace)
+        held = self.s_trace[:-1]
+        self.s_sq_integral = np.sum(held * held, axis=(0, 1)) * self.dt
 
     def norms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
-        return _sup_norm(self.memory[:, :, :3]), _sup_norm(self.memory[:, :, 3:])
+        return _sup_norm(self.memory[:, :, :self.n_theta]), _sup_norm(self.memory[:, :, self.n_theta:])
 
 
 class BatchFeedforward(BatchLaw):
@@ -340,7 +261,8 @@ class BatchFeedforward(BatchLaw):
                 filters.setdefault((c.qfiltered.cutoff_hz, c.qfiltered.order), []).append(i)
             self.filters = [(q_filter_sections(cutoff, order, self.dt), trials)
                             for (cutoff, order), trials in filters.items()]
-        self.memory = np.zeros((n, 2, b))
+        self.n_joints = nj = self.qd.shape[1]
+        self.memory = np.zeros((n, nj, b))
         self._qd = list(self.qd[:, :, None])
         self._dqd = list(self.dqd[:, :, None])
 
@@ -350,16 +272,17 @@ class BatchFeedforward(BatchLaw):
 
     def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sub, mul = np.subtract, np.multiply
-        error = sub(x[0:2], self._qd[j], out=self.error[j])  # q - q_d = -e
+        nj = self.n_joints
+        error = sub(x[:nj], self._qd[j], out=self.error[j])  # q - q_d = -e
         u = self.memory[j]
         if self.name == "ptype":
             tau = sub(u, mul(self.gamma, error), out=self.current[j])  # (50)
             self.tau[j] = tau
         else:
-            rate_error = sub(x[2:4], self._dqd[j])  # dq - dq_d = -de
+            rate_error = sub(x[nj:], self._dqd[j])  # dq - dq_d = -de
             sub(sub(u, mul(self.lp, error)), mul(self.ld, rate_error), out=self.current[j])  # u + Lp e + Ld de
             tau = sub(sub(u, mul(self.kp, error)), mul(self.kd, rate_error), out=self.tau[j])  # u + Kp e + Kd de
-        return tau[0], tau[1]
+        return tuple(tau)
 
     def end_iteration(self) -> None:
         if self.name == "qfiltered":

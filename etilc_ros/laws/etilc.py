@@ -51,6 +51,48 @@ class TrackingTerms:
     w: Matrix
 
 
+def reference_terms(r: np.ndarray, dr: np.ndarray, ddr: np.ndarray, lam: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What (7) and (9) take from the reference `r = q_d + q~d` alone, on `(..., n)`: `dr + lambda r`
+    (s = dq + lambda q - (dr + lambda r)) and `[dr + lambda r, ddr + lambda dr]` ([dq_z, ddq_z] + lambda [q, dq])."""
+    s_reference = dr + lam * r
+    return s_reference, np.concatenate((s_reference, ddr + lam * dr), axis=-1)
+
+
+def tracking_terms_at(q: Vector, dq: Vector, lam: float | np.ndarray, s_reference: Vector, z_reference: Vector
+                      ) -> tuple[Vector, Vector]:
+    """`s` of (7) and `[dq_z, ddq_z]` (after (9)) at one sample, on `(..., n)` (one arm or a batch)."""
+    n = q.shape[-1]
+    lam_x = lam * np.concatenate((q, dq), axis=-1)
+    return dq + lam_x[..., :n] - s_reference, z_reference - lam_x
+
+
+def project(s: Vector, y: Matrix) -> Vector:
+    """`Y^T s` on `(n,)`, `(n, m)` or with a leading batch axis."""
+    return s @ y if s.ndim == 1 else (s[..., None, :] @ y)[..., 0, :]
+
+
+def regress(y: Matrix, p: Vector) -> Vector:
+    """`Y p` on `(n, m)`, `(m,)` or with a leading batch axis."""
+    return y @ p if p.ndim == 1 else (y @ p[..., None])[..., 0]
+
+
+def combined_law_step(y: Matrix, s_bar: Vector, p_previous: Vector, p_rate: Vector | float, p: Vector, n_theta: int,
+                      gamma1: float | np.ndarray) -> tuple[Vector, Vector]:
+    """(13) and (15) at one sample with `Y = [Phi | W]`, `p = [theta; eta]` (written in place from
+    column n_theta on), on one arm or a batch: `target = p_{k-1} - rate Y^T s_bar` is (15) for eta and
+    (14)'s equilibrium (or (19)) for theta; returns `(tau, target)`, `tau = Y p - gamma1 s_bar`."""
+    target = p_previous - p_rate * project(s_bar, y)
+    p[..., n_theta:] = target[..., n_theta:]
+    return regress(y, p) - gamma1 * s_bar, target
+
+
+def advance_toward(theta: Vector, equilibrium: Vector, decay: float | np.ndarray) -> None:
+    """(14) over one held sample, exactly and in place: theta <- equilibrium + decay (theta - equilibrium)."""
+    theta -= equilibrium
+    theta *= decay
+    theta += equilibrium
+
+
 BLEND_CHUNK = 64  # samples of the desired error trajectory put on the grid at a time (`_ensure_blend`)
 
 
@@ -79,8 +121,7 @@ class EtilcLaw(LearningLaw):
         self._eta_previous = self.memory.signals["eta"]
         # the rates of (14) and (15) applied to [Phi^T s; W^T s]: gamma2/mu for theta, gamma3 for eta
         self._p_rate = np.concatenate((np.full(model.n_theta, self._theta_rate), np.full(model.n_eta, gains.gamma3)))
-        stacked = getattr(model, "stacked_regressor", None)
-        self._stacked_regressor = stacked if stacked is not None else self._stack_regressors
+        self._stacked_regressor = model.stacked_regressor
 
     def signal_sizes(self) -> dict[str, int]:
         return {"theta": self.model.n_theta, "eta": self.model.n_eta}
@@ -103,10 +144,7 @@ class EtilcLaw(LearningLaw):
         self._current["eta"] = self._learned[:, self._n_theta :]
         # from t_eps on the desired error trajectory is zero, so r = q_d there whatever q0 is:
         # s and [dq_z, ddq_z] of every sample are known now; `_begin` overwrites those before t_eps
-        qd, dqd, ddqd = self._reference_on_grid
-        lam = self.gains.lam
-        self._s_reference = dqd + lam * qd
-        self._z_reference = np.hstack((self._s_reference, ddqd + lam * dqd))
+        self._s_reference, self._z_reference = reference_terms(*self._reference_on_grid, self.gains.lam)
         self._times = self.grid.times()
         self._n_blend = int(np.count_nonzero(self._times < self.gains.t_eps_s))
         self._error_blend = tuple(np.zeros((self._n_blend, self.n_joints)) for _ in range(3))  # q~d, dq~d, ddq~d
@@ -132,16 +170,9 @@ class EtilcLaw(LearningLaw):
         for grid, part in zip(self._error_blend, (e_d, de_d, dde_d)):
             grid[start:stop] = part
         qd, dqd, ddqd = (x[start:stop] for x in self._reference_on_grid)
-        lam = self.gains.lam
-        r, dr, ddr = qd + e_d, dqd + de_d, ddqd + dde_d
-        self._s_reference[start:stop] = dr + lam * r
-        self._z_reference[start:stop, : self.n_joints] = self._s_reference[start:stop]
-        self._z_reference[start:stop, self.n_joints :] = ddr + lam * dr
+        self._s_reference[start:stop], self._z_reference[start:stop] = reference_terms(
+            qd + e_d, dqd + de_d, ddqd + dde_d, self.gains.lam)
         self._blend_filled = stop
-
-    def _stack_regressors(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
-        """`[Phi | W]` for a model that gives only `regressors`."""
-        return np.hstack(self.model.regressors(q, dq, db, ddb))
 
     def tracking_terms(self, t: float, q: Vector, dq: Vector) -> TrackingTerms:
         """s_k (7) and Phi_k, W_k (49) at the sample (t, q, dq)."""
@@ -184,18 +215,13 @@ class EtilcLaw(LearningLaw):
         n, n_theta = self.n_joints, self._n_theta
         if j < self._n_blend:
             self._ensure_blend(j)
-        lam_x = g.lam * np.concatenate((q, dq))
-        s = dq + lam_x[:n] - self._s_reference[j]  # s = dz + lambda z (7)
+        s, b = tracking_terms_at(q, dq, g.lam, self._s_reference[j], self._z_reference[j])  # (7), [dq_z, ddq_z]
         self._accumulate_s(j, s, dt)  # what the proof tracks: the integral of s^T s
-        b = self._z_reference[j] - lam_x  # [dq_z, ddq_z]
         y = self._stacked_regressor(q, dq, b[:n], b[n:])
         w = y[:, n_theta:]
         s_bar = g.sampling.sampled_error_ww(s, w @ w.T, g.gamma1, g.gamma3, dt)
-        # [theta_{k-1} - gamma2/mu Phi^T s_bar; sat(eta_{k-1}) - gamma3 W^T s_bar]: (14)'s equilibrium, (15)
-        target = self._p_previous[j] - self._p_rate * (s_bar @ y)
         p = self._p
-        p[n_theta:] = target[n_theta:]
-        tau = y @ p - g.gamma1 * s_bar  # (13)
+        tau, target = combined_law_step(y, s_bar, self._p_previous[j], self._p_rate, p, n_theta, g.gamma1)  # (13)-(15)
         self._learned[j] = p
         self._advance_theta_toward(target[:n_theta], y[:, :n_theta], s_bar, dt)
         return tau
@@ -203,7 +229,4 @@ class EtilcLaw(LearningLaw):
     def _advance_theta_toward(self, equilibrium: Vector, phi: Matrix, s_bar: Vector, dt: float) -> None:
         """(14) over the held sample, exactly and in place: theta <- equilibrium + decay (theta - equilibrium),
         with `equilibrium = theta_{k-1}(t_j) - gamma2/mu Phi^T s_bar` (Remark 3's laws override it)."""
-        theta = self._theta
-        theta -= equilibrium
-        theta *= self._theta_decay
-        theta += equilibrium
+        advance_toward(self._theta, equilibrium, self._theta_decay)

@@ -48,10 +48,7 @@ class SamplingConfig:
         if gain.shape == (2, 2):
             # A = I + c K and A^-1 s by Cramer's rule, on floats (no 2x2 array work)
             (k00, k01), (k10, k11) = gain.tolist()
-            a00, a01, a10, a11 = c * k00 + 1.0, c * k01, c * k10, c * k11 + 1.0
-            s0, s1 = float(s[0]), float(s[1])
-            det = a00 * a11 - a01 * a10
-            return np.array([(a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det])
+            return np.array(implicit_error2(c, k00, k01, k10, k11, float(s[0]), float(s[1])))
         a = c * gain
         a.flat[:: a.shape[0] + 1] += 1.0
         # A is symmetric positive definite (K is): LAPACK's Cholesky solve, a third of np.linalg.solve's cost
@@ -71,7 +68,25 @@ class SamplingConfig:
         c = dt / self.inertia_bound_kgm2
         (m00, m01), (m10, m11) = ww.tolist()
         k00, k01, k10, k11 = gamma1 + gamma3 * m00, 0.0 + gamma3 * m01, 0.0 + gamma3 * m10, gamma1 + gamma3 * m11
-        a00, a01, a10, a11 = c * k00 + 1.0, c * k01, c * k10, c * k11 + 1.0
         s0, s1 = s.tolist()
-        det = a00 * a11 - a01 * a10
-        return np.array([(a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det])
+        return np.array(implicit_error2(c, k00, k01, k10, k11, s0, s1))
+
+
+def implicit_error2(c, k00, k01, k10, k11, s0, s1):  # type: ignore[no-untyped-def]
+    """`s_bar = (I + c K)^-1 s` for two joints by Cramer's rule, on floats or on arrays over a batch."""
+    a00, a01, a10, a11 = c * k00 + 1.0, c * k01, c * k10, c * k11 + 1.0
+    det = a00 * a11 - a01 * a10
+    return (a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det
+
+
+def implicit_error(c, gain: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """`s_bar = (I + c K)^-1 s` for a batch: `gain` `(B, n, n)`, `s` `(B, n)`, `c` a float or `(B,)`."""
+    n = s.shape[-1]
+    c = np.asarray(c, dtype=float)
+    if n == 2:
+        cc = c if c.ndim == 0 else c
+        return np.stack(implicit_error2(cc, gain[:, 0, 0], gain[:, 0, 1], gain[:, 1, 0], gain[:, 1, 1], s[:, 0], s[:, 1]),
+                        axis=-1)
+    a = (c[..., None, None] if c.ndim else c) * gain
+    a += np.eye(n)
+    return np.linalg.solve(a, s[..., None])[..., 0]
