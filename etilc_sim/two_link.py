@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from functools import partial
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -139,10 +140,31 @@ class TwoLinkGeometry:
         return w_r
 
 
-def forward_dynamics_48(coefficients: tuple[float, ...], q1, q2, dq1, dq2, tau1, tau2):  # type: ignore[no-untyped-def]
-    """Eq. (48) solved for `(ddq1, ddq2)`, on floats or on arrays of one shape (the same operations).
+class CoefficientMemo(dict):  # type: ignore[type-arg]
+    """`memo[t]`: `TwoLinkArm._dynamics_coefficients(t)`, computed on the first ask (a trial asks for
+    the same stage times in every iteration; the memo is bounded). A cache of a pure function, not
+    part of the model's constants: a hit is one dict lookup."""
 
-    With the coefficients of `TwoLinkArm.dynamics_coefficients(t)`:
+    def __init__(self, compute: Callable[[float], tuple[float, ...]]) -> None:
+        super().__init__()
+        self._compute = compute
+
+    def __missing__(self, t: float) -> tuple[float, ...]:
+        if len(self) >= COEFFICIENT_MEMO:
+            self.clear()
+        found = self[t] = self._compute(t)
+        return found
+
+
+def forward_dynamics_48(coefficients_at: Mapping[float, tuple[float, ...]], cos: Callable[[Any], Any],  # type: ignore[no-untyped-def]
+                        sin: Callable[[Any], Any], pair: Callable[[Any, Any], Any], tau1, tau2, t: float, q, dq):
+    """Eq. (48) solved for `ddq = pair(ddq1, ddq2)` at time t, with the joint pairs as complex
+    numbers `q = q1 + i q2`, `dq = dq1 + i dq2`: Python complex numbers with `math.cos, math.sin`
+    (one arm), or complex arrays of one shape with numpy's (a batch); the same operations either way.
+    The leading arguments are what a trial holds fixed (bound once, `functools.partial`), the last
+    three what `etilc_sim.integrate.rk4` passes.
+
+    With the coefficients `coefficients_at[t]` (`TwoLinkArm._dynamics_coefficients`):
 
         M(q2, t) = [[m11a + m11b c2, m12a + m12b c2], [m12a + m12b c2, m22]]
         b = tau - C dq - F dq - G
@@ -151,27 +173,22 @@ def forward_dynamics_48(coefficients: tuple[float, ...], q1, q2, dq1, dq2, tau1,
         M ddq = b by elimination: r = m12 / m22, schur = m11 - r m12,
         ddq1 = (b1 - r b2) / schur,  ddq2 = b2 / m22 - r ddq1.
     """
-    f1a, f1b, f2a, f2b, f3, ra, rb, s0, s1a, s1b, inv_m22, hh, g1, g2 = coefficients
-    if type(q2) is float:
-        c2, s2 = math.cos(q2), math.sin(q2)
-    else:
-        c2, s2 = np.cos(q2), np.sin(q2)
-    hs = hh * s2
+    f1a, f1b, f2a, f2b, f3, ra, rb, s0, s1a, s1b, inv_m22, hh, g1, g2 = coefficients_at[t]
+    q2, dq1, dq2 = q.imag, dq.real, dq.imag
+    c2 = cos(q2)
+    hs = hh * sin(q2)
     hv2 = hs * dq2
     f2 = f2a + f2b * c2
     b1 = tau1 + (dq1 * ((hv2 + hv2) - (f1a + f1b * c2)) + dq2 * (hv2 - f2))
     b2 = tau2 - (dq1 * (hs * dq1 + f2) + f3 * dq2)
     if g1 != 0.0 or g2 != 0.0:
-        if type(q1) is float:
-            c1, c12 = math.cos(q1), math.cos(q1 + q2)
-        else:
-            c1, c12 = np.cos(q1), np.cos(q1 + q2)
-        g12 = g2 * c12
-        b1 = b1 - (g1 * c1 + g12)
+        q1 = q.real
+        g12 = g2 * cos(q1 + q2)
+        b1 = b1 - (g1 * cos(q1) + g12)
         b2 = b2 - g12
     r = ra + rb * c2
     ddq1 = (b1 - r * b2) / (s0 + c2 * (s1a + s1b * c2))
-    return ddq1, b2 * inv_m22 - r * ddq1
+    return pair(ddq1, b2 * inv_m22 - r * ddq1)
 
 
 @dataclass(frozen=True)
@@ -274,29 +291,21 @@ class TwoLinkArm:
         q, dq, tau = (np.asarray(v, dtype=float) for v in (q, dq, tau))
         if q.ndim == 1:
             return np.array(self.acceleration2(t, *q.tolist(), *dq.tolist(), *tau.tolist()))
-        ddq1, ddq2 = self.acceleration2(t, q[..., 0], q[..., 1], dq[..., 0], dq[..., 1], tau[..., 0], tau[..., 1])
-        return np.stack((ddq1, ddq2), axis=-1)
+        ddq = forward_dynamics_48(self.coefficient_memo, np.cos, np.sin, _complex_array, tau[..., 0], tau[..., 1], t,
+                                  _complex_array(q[..., 0], q[..., 1]), _complex_array(dq[..., 0], dq[..., 1]))
+        return np.stack((ddq.real, ddq.imag), axis=-1)
 
-    def acceleration2(self, t: float, q1, q2, dq1, dq2, tau1, tau2):  # type: ignore[no-untyped-def]
-        """Forward dynamics of eq. (48), `(ddq1, ddq2)`, on Python floats (one arm) or on arrays of
-        one shape (a batch of arms): `forward_dynamics_48` at the coefficients of time t."""
-        return forward_dynamics_48(self.dynamics_coefficients(t), q1, q2, dq1, dq2, tau1, tau2)
-
-    def dynamics_coefficients(self, t: float) -> tuple[float, ...]:
-        """`_dynamics_coefficients(t)`, remembered for the times asked (a trial asks for the same
-        stage times in every iteration; the memo is bounded)."""
-        memo = self._coefficient_memo
-        found = memo.get(t)
-        if found is None:
-            if len(memo) >= COEFFICIENT_MEMO:
-                memo.clear()
-            found = memo[t] = self._dynamics_coefficients(t)
-        return found
+    def acceleration2(self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
+                      ) -> tuple[float, float]:
+        """Forward dynamics of eq. (48) on Python floats, `(ddq1, ddq2)`: `forward_dynamics_48`."""
+        ddq = forward_dynamics_48(self.coefficient_memo, math.cos, math.sin, complex, float(tau1), float(tau2), t,
+                                  complex(q1, q2), complex(dq1, dq2))
+        return ddq.real, ddq.imag
 
     @cached_property
-    def _coefficient_memo(self) -> dict[float, tuple[float, ...]]:
-        """A cache of the pure function `_dynamics_coefficients`, not part of the model's constants."""
-        return {}
+    def coefficient_memo(self) -> CoefficientMemo:
+        """`_dynamics_coefficients(t)` remembered for the times asked (`CoefficientMemo`)."""
+        return CoefficientMemo(self._dynamics_coefficients)
 
     def _dynamics_coefficients(self, t: float) -> tuple[float, ...]:
         """What eq. (48) at time t needs besides the state, on floats: F's rows `f1 = f1a + f1b c2`,
@@ -318,28 +327,22 @@ class TwoLinkArm:
 
     def held_step(self, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:
         """Advance `x = [q1, q2, dq1, dq2]` (shape `(..., 4)`) over one sample with `tau` (`(..., 2)`)
-        held: `etilc_sim.integrate.rk4` on the joint pairs as complex numbers `q1 + i q2`, `dq1 + i dq2`
-        (floats for one arm, arrays for a batch)."""
+        held: `etilc_sim.integrate.rk4` of `forward_dynamics_48` on the joint pairs as complex numbers
+        `q1 + i q2`, `dq1 + i dq2` (Python complex numbers for one arm, the integrator's hot path;
+        complex arrays for a batch)."""
+        h, substeps = config.dt_s / config.substeps, config.substeps
+        if type(x) is not np.ndarray or x.ndim == 1:
+            q1, q2, v1, v2 = x.tolist() if type(x) is np.ndarray else (float(v) for v in x)
+            u1, u2 = tau.tolist() if type(tau) is np.ndarray else (float(v) for v in tau)
+            acceleration = partial(forward_dynamics_48, self.coefficient_memo, math.cos, math.sin, complex, u1, u2)
+            q, dq = rk4(acceleration, t, h, substeps, complex(q1, q2), complex(v1, v2))
+            return np.array((q.real, q.imag, dq.real, dq.imag))
         x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        if x.ndim == 1:
-            q1, q2, v1, v2 = x.tolist()
-            u1, u2 = tau.tolist()
-            q, dq = complex(q1, q2), complex(v1, v2)
-            pair = complex
-        else:
-            u1, u2 = tau[..., 0], tau[..., 1]
-            q, dq = x[..., 0] + 1j * x[..., 1], x[..., 2] + 1j * x[..., 3]
-            pair = _complex_array
-        coefficients = self.dynamics_coefficients
-
-        def acceleration(ti: float, qi: Any, dqi: Any) -> Any:
-            a1, a2 = forward_dynamics_48(coefficients(ti), qi.real, qi.imag, dqi.real, dqi.imag, u1, u2)
-            return pair(a1, a2)
-
-        q, dq = rk4(acceleration, t, config.dt_s / config.substeps, config.substeps, q, dq)
-        if x.ndim == 1:
-            return np.array([q.real, q.imag, dq.real, dq.imag])
+        accelerations = partial(forward_dynamics_48, self.coefficient_memo, np.cos, np.sin, _complex_array,
+                                tau[..., 0], tau[..., 1])
+        q, dq = rk4(accelerations, t, h, substeps, _complex_array(x[..., 0], x[..., 1]),
+                    _complex_array(x[..., 2], x[..., 3]))
         return np.stack((q.real, q.imag, dq.real, dq.imag), axis=-1)
 
     @cached_property
