@@ -78,19 +78,20 @@ class TwoLinkGeometry:
     def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`[Phi | W]` (2x7) of eq. (49) in one array: on floats for one arm (the law's per-sample
         call), or `(B, 2, 7)` for `(B, 2)` inputs (a batch); the cells of `regressor_cells` either way."""
-        if np.ndim(q) == 1:
-            return np.array(self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb)))
-        cells = self.regressor_cells(*(v[..., i] for v in (q, dq, db, ddb) for i in (0, 1)))
+        if type(q) is not np.ndarray or q.ndim == 1:
+            return np.array(self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb), math.cos, math.sin))
+        cells = self.regressor_cells(*(v[..., i] for v in (q, dq, db, ddb) for i in (0, 1)), np.cos, np.sin)
         out = np.empty(np.shape(q)[:-1] + (2, 7))
         for i, row in enumerate(cells):
             for m, cell in enumerate(row):
                 out[..., i, m] = cell
         return out
 
-    def regressor_cells(self, q1, q2, dq1, dq2, db1, db2, a1, a2):  # type: ignore[no-untyped-def]
-        """The rows of `[Phi | W]` of eq. (49) at `(q, dq, dq_z = db, ddq_z = a)`, on floats or arrays."""
+    def regressor_cells(self, q1, q2, dq1, dq2, db1, db2, a1, a2, cos=np.cos, sin=np.sin):  # type: ignore[no-untyped-def]
+        """The rows of `[Phi | W]` of eq. (49) at `(q, dq, dq_z = db, ddq_z = a)`, on floats (with
+        `math.cos, math.sin`) or arrays (numpy's, the default)."""
         l1, l2, g = self.l1_m, self.l2_m, self.gravity_mps2
-        c2, s2 = (math.cos(q2), math.sin(q2)) if type(q2) is float else (np.cos(q2), np.sin(q2))
+        c2, s2 = cos(q2), sin(q2)
         xi1, xi2 = 0.5 * (db1 + dq1), 0.5 * (db2 + dq2)
         cor1 = dq2 * s2 * db1 + (dq1 + dq2) * s2 * db2
         cor2 = dq1 * s2 * db1
@@ -103,7 +104,7 @@ class TwoLinkGeometry:
         w00 = v1 * a1 + v2 * a2 - l1 * l2 * cor1
         w10 = v2 * a1 + v3 * a2 + l1 * l2 * cor2
         if g != 0.0:
-            c1, c12 = (math.cos(q1), math.cos(q1 + q2)) if type(q1) is float else (np.cos(q1), np.cos(q1 + q2))
+            c1, c12 = cos(q1), cos(q1 + q2)
             phi00 = phi00 + g / l1 * c1
             phi01 = phi01 + g / l1 * c12
             phi02 = phi02 - g / l1 * c1

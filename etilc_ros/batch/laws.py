@@ -20,9 +20,8 @@ from typing import Sequence
 import numpy as np
 
 from etilc_ros.config import ExperimentConfig
-from etilc_ros.laws import desired_error_trajectory, quintic_blend, saturate
-from etilc_ros.laws.etilc import advance_toward, combined_law_step, project, reference_terms, tracking_terms_at
-from etilc_ros.laws.sampling import implicit_error
+from etilc_ros.laws import desired_error_trajectory, quintic_blend
+from etilc_ros.laws.etilc import EtilcFamilyStep, reference_terms, tracking_terms_at
 from etilc_ros.laws.qfiltered import apply_q_filter, q_filter_sections
 
 ONE, HALF = np.array(1.0), np.array(0.5)
@@ -135,30 +134,28 @@ class BatchEtilc(BatchLaw):
         m = model.n_theta + model.n_eta
         gains = [c.controller.gains for c in configs]
         self.t_eps = configs[0].shared.t_eps_s
-        self.literal = gains[0].sampling.mode == "literal"
         self.lam = column(per_trial([g.lam for g in gains]))
-        self.gamma1 = column(per_trial([g.gamma1 for g in gains]))
-        self.c = per_trial([self.dt / g.sampling.inertia_bound_kgm2 for g in gains])
         mu = np.array([g.mu for g in gains])
-        self.theta_decay = column(per_trial(list(np.exp(-mu / (1.0 - mu) * self.dt))))
-        self.time_rate = column(per_trial([self.dt * g.gamma2 for g in gains]))
-        self.eta_bar = np.array([g.eta_bar for g in gains])[None, :, None]
         gamma2 = np.array([g.gamma2 for g in gains])[:, None]
         gamma3 = np.array([g.gamma3 for g in gains])[:, None]
         nt = model.n_theta
         theta_rate = gamma2 if name == "iteration_domain" else gamma2 / mu[:, None]
-        self.p_rate = np.hstack((np.broadcast_to(theta_rate, (b, nt)), np.broadcast_to(gamma3, (b, model.n_eta))))
-        # K = gamma1 I + Y diag(weights) Y^T: gamma3 on W's columns, and gamma2 on Phi's for (19)
-        self.weights = np.hstack((np.broadcast_to(gamma2 if name == "iteration_domain" else 0.0 * gamma2, (b, nt)),
-                                  np.broadcast_to(gamma3, (b, model.n_eta))))[:, None, :]
-        self.identity = np.eye(nj)
+        p_rate = np.hstack((np.broadcast_to(theta_rate, (b, nt)), np.broadcast_to(gamma3, (b, model.n_eta))))
         self.robust = name == "robust"
+        extra = {}
         if self.robust:
             robust = [c.controller.robust for c in configs]
-            self.nu = column(per_trial([r.nu for r in robust]))
-            self.gamma4 = column(per_trial([r.gamma4 for r in robust]))
+            extra = {"nu": column(per_trial([r.nu for r in robust])), "gamma4": column(per_trial([r.gamma4 for r in robust]))}
             self.d_bar = np.array([r.d_bar for r in robust])[None, :, None]
             self.memory_d = np.zeros((n, b, nj))
+        literal = gains[0].sampling.mode == "literal"
+        self.family = EtilcFamilyStep(  # the single law's per-sample law, on (B, ...) arrays
+            name, nt, column(per_trial([g.gamma1 for g in gains])), column(per_trial([g.gamma2 for g in gains])),
+            column(per_trial([g.gamma3 for g in gains])), p_rate,
+            None if literal else column(per_trial([self.dt / g.sampling.inertia_bound_kgm2 for g in gains])),
+            column(per_trial(list(np.exp(-mu / (1.0 - mu) * self.dt)))),
+            column(per_trial([self.dt * g.gamma2 for g in gains])), **extra)
+        self.eta_bar = np.array([g.eta_bar for g in gains])[None, :, None]
         self.memory = np.zeros((n, b, m))
         self.iteration_domain, self.time_domain = name == "iteration_domain", name == "time_domain"
 
@@ -187,34 +184,21 @@ class BatchEtilc(BatchLaw):
         self.s_sq_integral = None
 
     def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, ...]:
-        nj, nt = self.n_joints, self.n_theta
+        nj = self.n_joints
         xb = x.T
         q, dq = xb[:, :nj], xb[:, nj:]
         s, z = tracking_terms_at(q, dq, self.lam, self._s_reference[j], self._z_reference[j])  # (7), [dq_z, ddq_z]
         self.s_trace[j] = s.T
         self.error[j] = (q - self._r[j]).T
         y = self.model.stacked_regressor(q, dq, z[:, :nj], z[:, nj:])
-        if self.literal:
-            s_bar = s
-        else:
-            gain = (y * self.weights) @ y.transpose(0, 2, 1) + self.gamma1[..., None] * self.identity
-            if self.robust:  # + diag(d_hat_{k-1} / nu), the boundary layer's slope
-                gain = gain + self.identity * (self.d_previous[j] / self.nu)[:, :, None]
-            s_bar = implicit_error(self.c, gain, s)
-        n_theta = 0 if self.iteration_domain else nt  # (19) learns theta as (15) learns eta
-        tau, target = combined_law_step(y, s_bar, self.p_previous[j], self.p_rate, self.p, n_theta, self.gamma1)
+        family, p = self.family, self.p
+        tau, s_bar, target, d_hat = family.torque(y, s, p, self.p_previous[j], self.d_previous[j] if self.robust else None)
         if self.robust:
-            d_hat = self.d_previous[j] + self.gamma4 * np.abs(s_bar)  # (60)
             self.current_d[j] = d_hat
-            tau = tau - d_hat * saturate(s_bar / self.nu, 1.0)  # (57)
-        self.current[j] = self.p
+        self.current[j] = p
         self.tau[j] = tau
-        if j < self.n_ticks and not self.iteration_domain:  # theta_k(t_{j+1}); t = T is not held
-            theta = self.p[:, :nt]
-            if self.time_domain:
-                theta -= self.time_rate * project(s_bar, y[:, :, :nt])  # (20) over the held sample
-            else:
-                advance_toward(theta, target[:, :nt], self.theta_decay)  # (14), exact
+        if j < self.n_ticks:  # theta_k(t_{j+1}); t = T is not held
+            family.advance(p, y, s_bar, target)
         return tuple(tau.T)
 
     def end_iteration(self) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
 from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory
 from etilc_ros.laws.reference import CosineReference
-from etilc_ros.laws.sampling import SamplingConfig
+from etilc_ros.laws.sampling import SamplingConfig, implicit_error
 from etilc_sim.model import Matrix, RegressorModel, Vector
 
 
@@ -61,9 +61,11 @@ def reference_terms(r: np.ndarray, dr: np.ndarray, ddr: np.ndarray, lam: float |
 def tracking_terms_at(q: Vector, dq: Vector, lam: float | np.ndarray, s_reference: Vector, z_reference: Vector
                       ) -> tuple[Vector, Vector]:
     """`s` of (7) and `[dq_z, ddq_z]` (after (9)) at one sample, on `(..., n)` (one arm or a batch)."""
-    n = q.shape[-1]
+    if q.ndim == 1:
+        lam_x = lam * np.concatenate((q, dq))
+        return dq + lam_x[: q.shape[0]] - s_reference, z_reference - lam_x
     lam_x = lam * np.concatenate((q, dq), axis=-1)
-    return dq + lam_x[..., :n] - s_reference, z_reference - lam_x
+    return dq + lam_x[..., : q.shape[-1]] - s_reference, z_reference - lam_x
 
 
 def project(s: Vector, y: Matrix) -> Vector:
@@ -81,6 +83,10 @@ def combined_law_step(y: Matrix, s_bar: Vector, p_previous: Vector, p_rate: Vect
     """(13) and (15) at one sample with `Y = [Phi | W]`, `p = [theta; eta]` (written in place from
     column n_theta on), on one arm or a batch: `target = p_{k-1} - rate Y^T s_bar` is (15) for eta and
     (14)'s equilibrium (or (19)) for theta; returns `(tau, target)`, `tau = Y p - gamma1 s_bar`."""
+    if s_bar.ndim == 1:
+        target = p_previous - p_rate * (s_bar @ y)
+        p[n_theta:] = target[n_theta:]
+        return y @ p - gamma1 * s_bar, target
     target = p_previous - p_rate * project(s_bar, y)
     p[..., n_theta:] = target[..., n_theta:]
     return regress(y, p) - gamma1 * s_bar, target
@@ -91,6 +97,74 @@ def advance_toward(theta: Vector, equilibrium: Vector, decay: float | np.ndarray
     theta -= equilibrium
     theta *= decay
     theta += equilibrium
+
+
+def transposed(y: Matrix) -> Matrix:
+    """`Y^T` of `(n, m)`, or of each `(n, m)` of a batch `(B, n, m)`."""
+    return y.T if y.ndim == 2 else y.transpose(0, 2, 1)
+
+
+def scaled(gain: float | np.ndarray, matrix: Matrix) -> Matrix:
+    """`gain * matrix` for a float gain or a per-trial column `(B, 1)` against `(B, n, n)`."""
+    return gain[..., None] * matrix if np.ndim(gain) == 2 else gain * matrix
+
+
+@dataclass(frozen=True)
+class EtilcFamilyStep:
+    """The per-sample law of etilc (13)-(15) and of its variants, robust (57)-(60),
+    iteration_domain (19) and time_domain (20), written once for one arm and for a batch.
+
+    The gains are floats (one arm) or columns `(B, 1)` (a batch whose trials' gains differ);
+    `p_rate` is the rate on `Y^T s_bar` of `[theta; eta]`, `(m,)` or `(B, m)`: gamma2/mu on theta
+    (14) (gamma2 for (19)) and gamma3 on eta (15). `c = dt / m_lb` of the sampled error
+    (`etilc_ros.laws.sampling`), None in `literal` mode.
+    """
+
+    name: str
+    n_theta: int
+    gamma1: float | np.ndarray
+    gamma2: float | np.ndarray
+    gamma3: float | np.ndarray
+    p_rate: np.ndarray
+    c: float | np.ndarray | None
+    theta_decay: float | np.ndarray  # exp(-mu / (1 - mu) dt) of (14)
+    time_rate: float | np.ndarray  # dt gamma2 of (20)
+    nu: float | np.ndarray = 1.0  # of (57), robust only
+    gamma4: float | np.ndarray = 0.0  # of (60), robust only
+
+    def torque(self, y: Matrix, s: Vector, p: Vector, p_previous: Vector, d_previous: Vector | None
+               ) -> tuple[Vector, Vector, Vector, Vector | None]:
+        """At one sample with `Y = [Phi | W]` and `s` (7): `(tau, s_bar, target, d_hat)`, `p = [theta; eta]`
+        written in place where the law learns within the sample (eta; theta too for (19)).
+
+        The sampled error takes the same-sample feedback `K = gamma1 I + gamma3 W W^T` (13),
+        `+ gamma2 Phi Phi^T` for (19), `+ diag(d^_{k-1} / nu)` for (57)'s boundary layer."""
+        nt, name = self.n_theta, self.name
+        if self.c is None:
+            s_bar = s
+        else:
+            w = y[..., nt:]
+            ww, weight = w @ transposed(w), self.gamma3
+            if name == "iteration_domain":
+                phi = y[..., :nt]
+                ww, weight = scaled(self.gamma2, phi @ transposed(phi)) + scaled(weight, ww), 1.0
+            diagonal = self.gamma1 if d_previous is None else self.gamma1 + d_previous / self.nu
+            s_bar = implicit_error(self.c, ww, weight, diagonal, s)
+        learned = 0 if name == "iteration_domain" else nt  # (19) learns theta within the sample, as (15) eta
+        tau, target = combined_law_step(y, s_bar, p_previous, self.p_rate, p, learned, self.gamma1)  # (13)-(15)
+        d_hat = None
+        if d_previous is not None:
+            d_hat = d_previous + self.gamma4 * np.abs(s_bar)  # (60)
+            tau = tau - d_hat * saturate(s_bar / self.nu, 1.0)  # (57)
+        return tau, s_bar, target, d_hat
+
+    def advance(self, p: Vector, y: Matrix, s_bar: Vector, target: Vector) -> None:
+        """theta over the held sample, in place: (14) exactly, or (20); (19) has learned it already."""
+        nt = self.n_theta
+        if self.name == "time_domain":
+            p[..., :nt] -= self.time_rate * project(s_bar, y[..., :nt])  # (20)
+        elif self.name != "iteration_domain":
+            advance_toward(p[..., :nt], target[..., :nt], self.theta_decay)  # (14)
 
 
 BLEND_CHUNK = 64  # samples of the desired error trajectory put on the grid at a time (`_ensure_blend`)
@@ -109,9 +183,6 @@ class EtilcLaw(LearningLaw):
         self.gains = gains
         super().__init__(reference=reference, grid=grid, n_joints=model.n_joints)
         self._theta_decay = math.exp(-gains.mu / (1.0 - gains.mu) * grid.dt_s)
-        self._theta_rate = gains.gamma2 / gains.mu
-        self._identity = np.eye(model.n_joints)
-        self._gamma1_identity = gains.gamma1 * self._identity
         self._error_trajectory: DesiredErrorTrajectory | None = None
         self._n_theta = model.n_theta
         # [theta_k(t); eta_k(t)]: the parameters of (13) in one vector (theta advanced in place)
@@ -119,9 +190,18 @@ class EtilcLaw(LearningLaw):
         self._theta = self._p[: model.n_theta]
         self._theta_previous = self.memory.signals["theta"]
         self._eta_previous = self.memory.signals["eta"]
-        # the rates of (14) and (15) applied to [Phi^T s; W^T s]: gamma2/mu for theta, gamma3 for eta
-        self._p_rate = np.concatenate((np.full(model.n_theta, self._theta_rate), np.full(model.n_eta, gains.gamma3)))
         self._stacked_regressor = model.stacked_regressor
+        self._family = self._family_step(gains, grid.dt_s)
+
+    def _family_step(self, gains: EtilcGains, dt: float) -> EtilcFamilyStep:
+        """The per-sample law of this variant (`EtilcFamilyStep`) with this law's gains."""
+        # the rates on [Phi^T s; W^T s]: gamma2/mu for theta (14) (gamma2 for (19)), gamma3 for eta (15)
+        theta_rate = gains.gamma2 if self.name == "iteration_domain" else gains.gamma2 / gains.mu
+        p_rate = np.concatenate((np.full(self.model.n_theta, theta_rate), np.full(self.model.n_eta, gains.gamma3)))
+        return EtilcFamilyStep(
+            self.name, self.model.n_theta, gains.gamma1, gains.gamma2, gains.gamma3, p_rate,
+            None if gains.sampling.mode == "literal" else dt / gains.sampling.inertia_bound_kgm2,
+            self._theta_decay, dt * gains.gamma2)
 
     def signal_sizes(self) -> dict[str, int]:
         return {"theta": self.model.n_theta, "eta": self.model.n_eta}
@@ -202,31 +282,25 @@ class EtilcLaw(LearningLaw):
         phi, w = self.model.regressors(q, dq, dqz, ddqz)
         return TrackingTerms(s=dz + lam_z, phi=phi, w=w)
 
-    def _advance_theta(self, j: int, phi: Matrix, s_bar: Vector, dt: float) -> None:
-        """(14) over one held sample: exact solution of the linear ODE."""
-        equilibrium = self._theta_previous[j] - self._theta_rate * (phi.T @ s_bar)  # theta_{k-1} - gamma2/mu Phi^T s
-        self._theta[:] = equilibrium + self._theta_decay * (self._theta - equilibrium)
-
     def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
-        """(7), (13)-(15) at sample j with the stacked regressor `Y = [Phi | W]` and the stacked
-        parameters `p = [theta; eta]`, so each equation is one array operation whatever n:
-        `Y^T s_bar` gives both `Phi^T s_bar` (14) and `W^T s_bar` (15); the torque is `Y p`."""
-        g = self.gains
-        n, n_theta = self.n_joints, self._n_theta
+        """(7) and the law of `EtilcFamilyStep` at sample j, with the stacked regressor `Y = [Phi | W]`
+        and the stacked parameters `p = [theta; eta]`, so each equation is one array operation
+        whatever n: `Y^T s_bar` gives both `Phi^T s_bar` (14) and `W^T s_bar` (15); the torque is `Y p`."""
+        n = self.n_joints
         if j < self._n_blend:
             self._ensure_blend(j)
-        s, b = tracking_terms_at(q, dq, g.lam, self._s_reference[j], self._z_reference[j])  # (7), [dq_z, ddq_z]
+        s, b = tracking_terms_at(q, dq, self.gains.lam, self._s_reference[j], self._z_reference[j])  # (7), [dq_z, ddq_z]
         self._accumulate_s(j, s, dt)  # what the proof tracks: the integral of s^T s
         y = self._stacked_regressor(q, dq, b[:n], b[n:])
-        w = y[:, n_theta:]
-        s_bar = g.sampling.sampled_error_ww(s, w @ w.T, g.gamma1, g.gamma3, dt)
         p = self._p
-        tau, target = combined_law_step(y, s_bar, self._p_previous[j], self._p_rate, p, n_theta, g.gamma1)  # (13)-(15)
+        family = self._family
+        tau, s_bar, target, d_hat = family.torque(y, s, p, self._p_previous[j], self._d_previous_at(j))
         self._learned[j] = p
-        self._advance_theta_toward(target[:n_theta], y[:, :n_theta], s_bar, dt)
+        if d_hat is not None:
+            self._current["d_hat"][j] = d_hat
+        family.advance(p, y, s_bar, target)
         return tau
 
-    def _advance_theta_toward(self, equilibrium: Vector, phi: Matrix, s_bar: Vector, dt: float) -> None:
-        """(14) over the held sample, exactly and in place: theta <- equilibrium + decay (theta - equilibrium),
-        with `equilibrium = theta_{k-1}(t_j) - gamma2/mu Phi^T s_bar` (Remark 3's laws override it)."""
-        advance_toward(self._theta, equilibrium, self._theta_decay)
+    def _d_previous_at(self, j: int) -> Vector | None:
+        """sat(d^_{k-1}(t_j)) of (60) for the robust law; None for the others."""
+        return None

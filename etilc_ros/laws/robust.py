@@ -5,17 +5,17 @@
     d^_k = sat_dbar(d^_{k-1}) + gamma4 |s|,  d^_{-1} = 0                 (60)
 
 The boundary layer adds the slope `d^/nu` to the same-sample feedback; the sampled error
-accounts for it with the last iteration's estimate.
+accounts for it with the last iteration's estimate. The per-sample law is
+`etilc_ros.laws.etilc.EtilcFamilyStep` (named `robust`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
-import numpy as np
-
 from etilc_ros.laws.base import TrialGrid, saturate
-from etilc_ros.laws.etilc import EtilcGains, EtilcLaw
+from etilc_ros.laws.etilc import EtilcFamilyStep, EtilcGains, EtilcLaw
 from etilc_ros.laws.reference import CosineReference
 from etilc_sim.model import RegressorModel, Vector
 
@@ -54,20 +54,8 @@ class RobustLaw(EtilcLaw):
         # sat(d^_{k-1}(t)) of (60) on the whole grid, once per iteration
         self._d_previous = saturate(self.memory.signals["d_hat"], self.robust.d_bar)
 
-    def _step(self, j: int, t: float, dt: float, q: Vector, dq: Vector, skipped: int) -> Vector:
-        g, r = self.gains, self.robust
-        terms = self._tracking_terms_at(j, q, dq)
-        w = terms.w
-        d_memory = self._d_previous[j]
-        gain = self._gamma1_identity + g.gamma3 * (w @ w.T)
-        gain.flat[:: self.n_joints + 1] += d_memory / r.nu  # + diag(d^_{k-1} / nu)
-        s_bar = g.sampling.sampled_error(terms.s, gain, dt)
-        self._accumulate_s(j, terms.s, dt)
-        eta = self._eta_previous[j] - g.gamma3 * (w.T @ s_bar)
-        d_hat = d_memory + r.gamma4 * np.abs(s_bar)
-        tau = -g.gamma1 * s_bar + terms.phi @ self._theta + w @ eta - d_hat * saturate(s_bar / r.nu, 1.0)
-        self._current["eta"][j] = eta
-        self._current["theta"][j] = self._theta
-        self._current["d_hat"][j] = d_hat
-        self._advance_theta(j, terms.phi, s_bar, dt)
-        return tau
+    def _family_step(self, gains: EtilcGains, dt: float) -> EtilcFamilyStep:
+        return dataclasses.replace(super()._family_step(gains, dt), nu=self.robust.nu, gamma4=self.robust.gamma4)
+
+    def _d_previous_at(self, j: int) -> Vector:
+        return self._d_previous[j]

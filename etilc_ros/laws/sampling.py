@@ -44,32 +44,13 @@ class SamplingConfig:
         """`s_bar` for the feedback gain matrix `gain` (symmetric, positive semi-definite)."""
         if self.mode == "literal":
             return s
-        c = dt / self.inertia_bound_kgm2
-        if gain.shape == (2, 2):
-            # A = I + c K and A^-1 s by Cramer's rule, on floats (no 2x2 array work)
-            (k00, k01), (k10, k11) = gain.tolist()
-            return np.array(implicit_error2(c, k00, k01, k10, k11, float(s[0]), float(s[1])))
-        a = c * gain
-        a.flat[:: a.shape[0] + 1] += 1.0
-        # A is symmetric positive definite (K is): LAPACK's Cholesky solve, a third of np.linalg.solve's cost
-        _, x, info = dposv(a, s)
-        return x if info == 0 else np.linalg.solve(a, s)
+        return implicit_error(dt / self.inertia_bound_kgm2, gain, 1.0, 0.0, np.asarray(s, dtype=float))
 
     def sampled_error_ww(self, s: Vector, ww: Matrix, gamma1: float, gamma3: float, dt: float) -> Vector:
-        """`sampled_error(s, gamma1 I + gamma3 ww, dt)` (ww = W W^T of (13)), forming the gain
-        here: on floats for two joints, with the same operations as the array expression."""
+        """`sampled_error(s, gamma1 I + gamma3 ww, dt)` (ww = W W^T of (13)): `implicit_error`."""
         if self.mode == "literal":
             return s
-        if ww.shape != (2, 2):
-            a = (dt / self.inertia_bound_kgm2 * gamma3) * ww
-            a.flat[:: a.shape[0] + 1] += dt / self.inertia_bound_kgm2 * gamma1 + 1.0  # I + c (gamma1 I + gamma3 ww)
-            _, x, info = dposv(a, s)
-            return x if info == 0 else np.linalg.solve(a, s)
-        c = dt / self.inertia_bound_kgm2
-        (m00, m01), (m10, m11) = ww.tolist()
-        k00, k01, k10, k11 = gamma1 + gamma3 * m00, 0.0 + gamma3 * m01, 0.0 + gamma3 * m10, gamma1 + gamma3 * m11
-        s0, s1 = s.tolist()
-        return np.array(implicit_error2(c, k00, k01, k10, k11, s0, s1))
+        return implicit_error(dt / self.inertia_bound_kgm2, ww, gamma3, gamma1, s)
 
 
 def implicit_error2(c, k00, k01, k10, k11, s0, s1):  # type: ignore[no-untyped-def]
@@ -79,14 +60,38 @@ def implicit_error2(c, k00, k01, k10, k11, s0, s1):  # type: ignore[no-untyped-d
     return (a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det
 
 
-def implicit_error(c, gain: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """`s_bar = (I + c K)^-1 s` for a batch: `gain` `(B, n, n)`, `s` `(B, n)`, `c` a float or `(B,)`."""
+def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
+    """`s_bar = (I + c K)^-1 s` with `K = weight ww + diag(diagonal)` (ww symmetric), for one arm
+    (`s` of shape `(n,)`, `ww` `(n, n)`, the others floats or `(n,)`) or a batch (`s` `(B, n)`, `ww`
+    `(B, n, n)`, `c` and `weight` floats or `(B, 1)`, `diagonal` a float, `(B, 1)` or `(B, n)`).
+
+    Two joints by Cramer's rule (`implicit_error2`: on Python floats for one arm); more by
+    LAPACK's Cholesky solve for one arm (A is symmetric positive definite) and `np.linalg.solve`
+    for a batch."""
     n = s.shape[-1]
-    c = np.asarray(c, dtype=float)
+    if s.ndim == 1:
+        if n == 2:
+            (m00, m01), (m10, m11) = ww.tolist()
+            if type(diagonal) is np.ndarray:
+                d0, d1 = diagonal.tolist()
+            else:
+                d0 = d1 = diagonal
+            s0, s1 = s.tolist()
+            return np.array(implicit_error2(c, d0 + weight * m00, 0.0 + weight * m01, 0.0 + weight * m10,
+                                            d1 + weight * m11, s0, s1))
+        a = (c * weight) * ww
+        a.flat[:: n + 1] += c * diagonal + 1.0  # I + c (weight ww + diag(diagonal))
+        _, x, info = dposv(a, s)
+        return x if info == 0 else np.linalg.solve(a, s)
+    diagonal = np.broadcast_to(diagonal, s.shape)
     if n == 2:
-        cc = c if c.ndim == 0 else c
-        return np.stack(implicit_error2(cc, gain[:, 0, 0], gain[:, 0, 1], gain[:, 1, 0], gain[:, 1, 1], s[:, 0], s[:, 1]),
+        w = np.broadcast_to(weight, (s.shape[0], 1))[:, 0]
+        cc = np.broadcast_to(c, (s.shape[0], 1))[:, 0]
+        return np.stack(implicit_error2(cc, diagonal[:, 0] + w * ww[:, 0, 0], 0.0 + w * ww[:, 0, 1],
+                                        0.0 + w * ww[:, 1, 0], diagonal[:, 1] + w * ww[:, 1, 1], s[:, 0], s[:, 1]),
                         axis=-1)
-    a = (c[..., None, None] if c.ndim else c) * gain
+    cw = np.broadcast_to(np.multiply(c, weight), (s.shape[0], 1))[:, :, None]
+    a = cw * ww
     a += np.eye(n)
+    a[:, np.arange(n), np.arange(n)] += np.multiply(c, diagonal)
     return np.linalg.solve(a, s[..., None])[..., 0]

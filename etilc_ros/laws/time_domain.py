@@ -6,23 +6,16 @@
 
 (20) is the limit mu -> 0 of (14): a classical adaptive law whose estimate carries over from
 the end of one trial to the start of the next. Over a held sample the forcing is constant,
-so `theta+ = theta - dt gamma2 Phi^T s_bar` is its exact solution.
+so `theta+ = theta - dt gamma2 Phi^T s_bar` is its exact solution. The per-sample law is
+`etilc_ros.laws.etilc.EtilcFamilyStep` (named `time_domain`).
 """
 
 from __future__ import annotations
 
 from etilc_ros.laws.etilc import EtilcLaw
-from etilc_sim.model import Matrix, Vector
 
 
 class TimeDomainLaw(EtilcLaw):
     """Memory `theta` (n_theta, only theta_{k-1}(T) is used) and `eta` (n_eta); mu is not used."""
 
     name = "time_domain"
-
-    def _advance_theta(self, j: int, phi: Matrix, s_bar: Vector, dt: float) -> None:
-        """(20) over one held sample (in place: theta is a view of the law's parameter vector)."""
-        self._theta -= (dt * self.gains.gamma2) * (phi.T @ s_bar)
-
-    def _advance_theta_toward(self, equilibrium: Vector, phi: Matrix, s_bar: Vector, dt: float) -> None:
-        self._advance_theta(0, phi, s_bar, dt)  # (20) has no equilibrium: mu -> 0
