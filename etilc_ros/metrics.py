@@ -80,9 +80,11 @@ class ProofFigures:
         return {"s_sq_integral": self.s_sq_integral, "theta_norm": self.theta_norm, "eta_norm": self.eta_norm}
 
 
-def sup_norm(signal: np.ndarray) -> float:
-    """`max_j |x(t_j)|` of a signal on the grid, shape (n_samples, dim)."""
-    return float(np.max(np.sqrt(np.sum(signal * signal, axis=1))))
+def sup_norm(signal: np.ndarray) -> np.ndarray:
+    """`max_j |x(t_j)|` (Euclidean norm) of a signal on the grid: `(n_samples, dim)` gives a 0-d
+    array, `(n_samples, B, dim)` (a batch of trials) one norm per trial, `(B,)`; NaN is kept.
+    (sqrt is monotone, so it is taken last.)"""
+    return np.sqrt(np.max(np.sum(signal * signal, axis=-1), axis=0))
 
 
 def proof_figures(law: LearningLaw) -> ProofFigures:
@@ -91,8 +93,8 @@ def proof_figures(law: LearningLaw) -> ProofFigures:
     theta, eta = signals.get("theta"), signals.get("eta")
     return ProofFigures(
         s_sq_integral=law.s_sq_integral,
-        theta_norm=None if theta is None else sup_norm(theta),
-        eta_norm=None if eta is None else sup_norm(eta),
+        theta_norm=None if theta is None else float(sup_norm(theta)),
+        eta_norm=None if eta is None else float(sup_norm(eta)),
     )
 
 

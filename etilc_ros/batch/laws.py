@@ -20,6 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from etilc_ros.config import ExperimentConfig
+from etilc_ros.metrics import sup_norm
 from etilc_ros.laws import desired_error_trajectory, quintic_blend
 from etilc_ros.laws.etilc import EtilcFamilyStep, reference_terms, tracking_terms_at
 from etilc_ros.laws.qfiltered import apply_q_filter, q_filter_sections
@@ -43,11 +44,6 @@ def column(value: np.ndarray) -> np.ndarray:
 def rows(value: np.ndarray, n_trials: int) -> np.ndarray:
     """A per-trial value for both joints, (2, B); a 0-d array stays one."""
     return np.broadcast_to(value, (2, n_trials)).copy() if value.ndim == 1 else value
-
-
-def _sup_norm(signal: np.ndarray) -> np.ndarray:
-    """max over samples of the Euclidean norm, per trial: (n_samples, B, dim) -> (B,) (sqrt is monotone: taken last)."""
-    return np.sqrt(np.max(np.einsum("nbi,nbi->nb", signal, signal), axis=0))
 
 
 def _solve_sampled(a00: np.ndarray, a01: np.ndarray, a11: np.ndarray, s1: np.ndarray, s2: np.ndarray,
@@ -109,9 +105,9 @@ class BatchLaw(ABC):
         return None, None
 
     def _integrate_s(self, s: np.ndarray) -> np.ndarray:
-        """sum_{j<N} s^T s dt from the trace of s (n_samples, 2, B): samples 0..N-1 are held, t = T is not."""
+        """sum_{j<N} s^T s dt from the trace of s (n_samples, n, B): samples 0..N-1 are held, t = T is not."""
         held = s[:-1]
-        return np.sum(held[:, 0] * held[:, 0] + held[:, 1] * held[:, 1], axis=0) * self.dt
+        return np.sum(held * held, axis=(0, 1)) * self.dt
 
 
 class BatchEtilc(BatchLaw):
@@ -205,11 +201,10 @@ class BatchEtilc(BatchLaw):
         self.memory = self.current
         if self.robust:
             self.memory_d = self.current_d
-        held = self.s_trace[:-1]
-        self.s_sq_integral = np.sum(held * held, axis=(0, 1)) * self.dt
+        self.s_sq_integral = self._integrate_s(self.s_trace)
 
     def norms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
-        return _sup_norm(self.memory[:, :, :self.n_theta]), _sup_norm(self.memory[:, :, self.n_theta:])
+        return sup_norm(self.memory[:, :, :self.n_theta]), sup_norm(self.memory[:, :, self.n_theta:])
 
 
 class BatchFeedforward(BatchLaw):
@@ -358,7 +353,7 @@ class BatchRectified(BatchLaw):
         self.s_sq_integral = self._integrate_s(self.s_trace)
 
     def norms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
-        return _sup_norm(self.memory), None
+        return sup_norm(self.memory), None
 
 
 def make_batch_law(name: str, configs: Sequence[ExperimentConfig], rectified_gravity_mps2: float) -> BatchLaw:
