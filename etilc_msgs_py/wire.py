@@ -232,15 +232,19 @@ class Float64ArrayWriter:
 
 class Float64ArrayReader:
     """The `width` values of a serialized Float64MultiArray in the layout seen last, or None
-    (the caller deserializes and checks it; `learn` takes the layout of one that passed)."""
+    (the caller deserializes and checks it; `learn` takes the layout of one that passed).
+    The layout is compared on the bytes read, not on the padding (which serializers may leave
+    unset), as JointStateReader does."""
 
     def __init__(self, width: int) -> None:
         self.width = width
-        self._head = b""
+        self._key: tuple[tuple[int, int, bytes], ...] = ()  # (start, end, bytes) of the layout and the count
+        self._start = 0
         self._size = -1
         self._data = _doubles_struct(width)
 
     def learn(self, raw: bytes) -> None:
+        self._size = -1
         try:
             reader = _Reader(raw)
             for _ in range(reader.u32()):
@@ -250,17 +254,20 @@ class Float64ArrayReader:
             reader.u32()  # data_offset
             _, start, count = reader.doubles_at()
         except WireError:
-            self._head = b""
             return
-        self._head = b""
-        if count == self.width:  # the bytes before the values, padding included: ours are zero
-            self._head, self._size = raw[:start], len(raw)
+        if count != self.width:
+            return
+        # the spans read before the values: the layout, the data offset and the count
+        self._key = tuple((a, min(b, start), raw[a:min(b, start)]) for a, b in reader.spans if a < start)
+        self._start, self._size = start, len(raw)
 
     def read(self, raw: bytes) -> list[float] | None:
-        head = self._head
-        if not head or len(raw) != self._size or raw[:len(head)] != head:
+        if len(raw) != self._size:
             return None
-        values = list(self._data.unpack_from(raw, len(head)))
+        for a, b, key in self._key:
+            if raw[a:b] != key:
+                return None
+        values = list(self._data.unpack_from(raw, self._start))
         total = sum(values)
         return values if total - total == 0.0 else None
 

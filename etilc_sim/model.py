@@ -37,6 +37,11 @@ class RegressorModel(Protocol):
         """Return `(Phi, W)` of eq. (2): shapes `(n, n_theta)` and `(n, n_eta)`."""
         ...
 
+    def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
+        """`[Phi | W]` in one array, `(n, n_theta + n_eta)`; for inputs `(B, n)` (a batch of arms of
+        this model) `(B, n, n_theta + n_eta)`."""
+        ...
+
 
 @runtime_checkable
 class RobotModel(RegressorModel, Protocol):
@@ -69,7 +74,12 @@ class RobotModel(RegressorModel, Protocol):
         ...
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
-        """Forward dynamics: ddq solving eq. (1) for the applied torque `tau`."""
+        """Forward dynamics: ddq solving eq. (1) for the applied torque `tau`; `q, dq, tau` of shape
+        `(n,)`, or `(B, n)` for a batch of arms of this model."""
+        ...
+
+    def held_step(self, config: object, t: float, x: Vector, tau: Vector) -> Vector:
+        """`x = [q, dq]` one sample on with `tau` held (`etilc_sim.integrate.rk4`); `(2 n,)` or `(B, 2 n)`."""
         ...
 
 

@@ -14,10 +14,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from functools import partial
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from etilc_sim.errors import ModelError
+from etilc_sim.integrate import IntegratorConfig, rk4
 from etilc_sim.model import Matrix, Vector
 from etilc_sim.payload import PayloadProfile
 
@@ -28,6 +31,17 @@ def _pair(v: Vector) -> tuple[float, float]:
         a, b = v.tolist()
         return a, b
     return float(v[0]), float(v[1])
+
+
+COEFFICIENT_MEMO = 1 << 16  # stage times whose coefficients of (48) an arm remembers (3 per sample and sub-step)
+
+
+def _complex_array(real: np.ndarray, imag: np.ndarray) -> np.ndarray:
+    """`real + i imag` for arrays."""
+    out = np.empty(np.shape(real), dtype=complex)
+    out.real = real
+    out.imag = imag
+    return out
 
 
 @dataclass(frozen=True)
@@ -62,13 +76,22 @@ class TwoLinkGeometry:
         return y[:, :3], y[:, 3:]
 
     def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
-        """`[Phi | W]` (2x7) of eq. (49) in one array, on floats: the law's per-sample call."""
+        """`[Phi | W]` (2x7) of eq. (49) in one array: on floats for one arm (the law's per-sample
+        call), or `(B, 2, 7)` for `(B, 2)` inputs (a batch); the cells of `regressor_cells` either way."""
+        if type(q) is not np.ndarray or q.ndim == 1:
+            return np.array(self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb), math.cos, math.sin))
+        cells = self.regressor_cells(*(v[..., i] for v in (q, dq, db, ddb) for i in (0, 1)), np.cos, np.sin)
+        out = np.empty(np.shape(q)[:-1] + (2, 7))
+        for i, row in enumerate(cells):
+            for m, cell in enumerate(row):
+                out[..., i, m] = cell
+        return out
+
+    def regressor_cells(self, q1, q2, dq1, dq2, db1, db2, a1, a2, cos=np.cos, sin=np.sin):  # type: ignore[no-untyped-def]
+        """The rows of `[Phi | W]` of eq. (49) at `(q, dq, dq_z = db, ddq_z = a)`, on floats (with
+        `math.cos, math.sin`) or arrays (numpy's, the default)."""
         l1, l2, g = self.l1_m, self.l2_m, self.gravity_mps2
-        q1, q2 = _pair(q)
-        dq1, dq2 = _pair(dq)
-        db1, db2 = _pair(db)
-        a1, a2 = _pair(ddb)
-        c2, s2 = math.cos(q2), math.sin(q2)
+        c2, s2 = cos(q2), sin(q2)
         xi1, xi2 = 0.5 * (db1 + dq1), 0.5 * (db2 + dq2)
         cor1 = dq2 * s2 * db1 + (dq1 + dq2) * s2 * db2
         cor2 = dq1 * s2 * db1
@@ -81,20 +104,16 @@ class TwoLinkGeometry:
         w00 = v1 * a1 + v2 * a2 - l1 * l2 * cor1
         w10 = v2 * a1 + v3 * a2 + l1 * l2 * cor2
         if g != 0.0:
-            c1, c12 = math.cos(q1), math.cos(q1 + q2)
-            phi00 += g / l1 * c1
-            phi01 += g / l1 * c12
-            phi02 -= g / l1 * c1
-            phi11 += g / l1 * c12
-            w00 += g * (l1 * c1 + l2 * c12)
-            w10 += g * l2 * c12
+            c1, c12 = cos(q1), cos(q1 + q2)
+            phi00 = phi00 + g / l1 * c1
+            phi01 = phi01 + g / l1 * c12
+            phi02 = phi02 - g / l1 * c1
+            phi11 = phi11 + g / l1 * c12
+            w00 = w00 + g * (l1 * c1 + l2 * c12)
+            w10 = w10 + g * l2 * c12
         xi = xi1 + xi2
-        return np.array(
-            [
-                [phi00, phi01, phi02, w00, a12, v1 * xi1 + v2 * xi2, xi],
-                [phi10, phi11, a12, w10, a12, v2 * xi1 + v3 * xi2, xi],
-            ]
-        )
+        return ((phi00, phi01, phi02, w00, a12, v1 * xi1 + v2 * xi2, xi),
+                (phi10, phi11, a12, w10, a12, v2 * xi1 + v3 * xi2, xi))
 
     def lumped_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """W_r (2x3) of eq. (55) for Comparison B: the arm with a constant lumped payload.
@@ -120,6 +139,57 @@ class TwoLinkGeometry:
             w_r[0, 2] += g / l1 * c12
             w_r[1, 2] += g / l1 * c12
         return w_r
+
+
+class CoefficientMemo(dict):  # type: ignore[type-arg]
+    """`memo[t]`: `TwoLinkArm._dynamics_coefficients(t)`, computed on the first ask (a trial asks for
+    the same stage times in every iteration; the memo is bounded). A cache of a pure function, not
+    part of the model's constants: a hit is one dict lookup."""
+
+    def __init__(self, compute: Callable[[float], tuple[float, ...]]) -> None:
+        super().__init__()
+        self._compute = compute
+
+    def __missing__(self, t: float) -> tuple[float, ...]:
+        if len(self) >= COEFFICIENT_MEMO:
+            self.clear()
+        found = self[t] = self._compute(t)
+        return found
+
+
+def forward_dynamics_48(coefficients_at: Mapping[float, tuple[float, ...]], cos: Callable[[Any], Any],  # type: ignore[no-untyped-def]
+                        sin: Callable[[Any], Any], pair: Callable[[Any, Any], Any], tau1, tau2, t: float, q, dq):
+    """Eq. (48) solved for `ddq = pair(ddq1, ddq2)` at time t, with the joint pairs as complex
+    numbers `q = q1 + i q2`, `dq = dq1 + i dq2`: Python complex numbers with `math.cos, math.sin`
+    (one arm), or complex arrays of one shape with numpy's (a batch); the same operations either way.
+    The leading arguments are what a trial holds fixed (bound once, `functools.partial`), the last
+    three what `etilc_sim.integrate.rk4` passes.
+
+    With the coefficients `coefficients_at[t]` (`TwoLinkArm._dynamics_coefficients`):
+
+        M(q2, t) = [[m11a + m11b c2, m12a + m12b c2], [m12a + m12b c2, m22]]
+        b = tau - C dq - F dq - G
+          = [tau1 + h dq2 (2 dq1 + dq2) - f1 dq1 - f2 dq2 - G1 c1 - G2 c12,
+             tau2 - h dq1^2 - f2 dq1 - f3 dq2 - G2 c12],  h = H s2,  f_i = v_i dm_p + dI_p
+        M ddq = b by elimination: r = m12 / m22, schur = m11 - r m12,
+        ddq1 = (b1 - r b2) / schur,  ddq2 = b2 / m22 - r ddq1.
+    """
+    f1a, f1b, f2a, f2b, f3, ra, rb, s0, s1a, s1b, inv_m22, hh, g1, g2 = coefficients_at[t]
+    q2, dq1, dq2 = q.imag, dq.real, dq.imag
+    c2 = cos(q2)
+    hs = hh * sin(q2)
+    hv2 = hs * dq2
+    f2 = f2a + f2b * c2
+    b1 = tau1 + (dq1 * ((hv2 + hv2) - (f1a + f1b * c2)) + dq2 * (hv2 - f2))
+    b2 = tau2 - (dq1 * (hs * dq1 + f2) + f3 * dq2)
+    if g1 != 0.0 or g2 != 0.0:
+        q1 = q.real
+        g12 = g2 * cos(q1 + q2)
+        b1 = b1 - (g1 * cos(q1) + g12)
+        b2 = b2 - g12
+    r = ra + rb * c2
+    ddq1 = (b1 - r * b2) / (s0 + c2 * (s1a + s1b * c2))
+    return pair(ddq1, b2 * inv_m22 - r * ddq1)
 
 
 @dataclass(frozen=True)
@@ -218,52 +288,67 @@ class TwoLinkArm:
         return np.array([self.p1 - self.p3 + l1 * l1 * m_p, self.p3 + l2 * l2 * m_p + i_p, self.p2 + l1 * l2 * m_p])
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
-        ddq1, ddq2 = self.acceleration2(t, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]),
-                                        float(tau[0]), float(tau[1]))
-        return np.array([ddq1, ddq2])
+        """Forward dynamics of eq. (48) for `q, dq, tau` of shape `(..., 2)` (a leading batch axis or none)."""
+        q, dq, tau = (np.asarray(v, dtype=float) for v in (q, dq, tau))
+        if q.ndim == 1:
+            return np.array(self.acceleration2(t, *q.tolist(), *dq.tolist(), *tau.tolist()))
+        ddq = forward_dynamics_48(self.coefficient_memo, np.cos, np.sin, _complex_array, tau[..., 0], tau[..., 1], t,
+                                  _complex_array(q[..., 0], q[..., 1]), _complex_array(dq[..., 0], dq[..., 1]))
+        return np.stack((ddq.real, ddq.imag), axis=-1)
 
-    def acceleration_into(
-        self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float, out: Vector
-    ) -> None:
-        """Scalar forward dynamics of eq. (48) written into `out` (`acceleration2` into an array)."""
-        out[0], out[1] = self.acceleration2(t, q1, q2, dq1, dq2, tau1, tau2)
+    def acceleration2(self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
+                      ) -> tuple[float, float]:
+        """Forward dynamics of eq. (48) on Python floats, `(ddq1, ddq2)`: `forward_dynamics_48`."""
+        ddq = forward_dynamics_48(self.coefficient_memo, math.cos, math.sin, complex, float(tau1), float(tau2), t,
+                                  complex(q1, q2), complex(dq1, dq2))
+        return ddq.real, ddq.imag
 
-    def acceleration2(
-        self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
-    ) -> tuple[float, float]:
-        """Scalar forward dynamics of eq. (48): `(ddq1, ddq2)`; the integrator's hot path.
+    @cached_property
+    def coefficient_memo(self) -> CoefficientMemo:
+        """`_dynamics_coefficients(t)` remembered for the times asked (`CoefficientMemo`)."""
+        return CoefficientMemo(self._dynamics_coefficients)
 
-        Python floats throughout (no small arrays): the same operations, in the same order, as
-        `mass_matrix`, `coriolis_matrix`, `payload_rate_matrix` and `gravity` with a 2x2 solve.
-        """
-        l1, l2, g, l1l1_l2l2, two_l1l2, l2l2, l1l2, half_r2, mass0, rate = self._constants
+    def _dynamics_coefficients(self, t: float) -> tuple[float, ...]:
+        """What eq. (48) at time t needs besides the state, on floats: F's rows `f1 = f1a + f1b c2`,
+        `f2 = f2a + f2b c2`, `f3`; `r = m12 / m22 = ra + rb c2`; `schur = m11 - m12^2 / m22 = s0 +
+        c2 (s1a + s1b c2)`; `1 / m22`; `H` of `h = H s2`; gravity's `G1` (of cos q1), `G2` (of cos(q1 + q2))."""
+        l1, l2, g, ll, two_l1l2, l2l2, l1l2, half_r2, mass0, rate = self._constants
+        p1, p2, p3 = self.p1, self.p2, self.p3
         m_p = mass0 + rate * t
         i_p = m_p * half_r2
         dm_p = rate
         di_p = dm_p * half_r2
-        c2, s2 = math.cos(q2), math.sin(q2)
-        v1 = l1l1_l2l2 + two_l1l2 * c2
-        v2 = l2l2 + l1l2 * c2
-        v3 = l2l2
-        p1, p2, p3 = self.p1, self.p2, self.p3
-        m11 = p1 + 2.0 * p2 * c2 + v1 * m_p + i_p
-        m12 = p3 + p2 * c2 + v2 * m_p + i_p
-        m22 = p3 + v3 * m_p + i_p
-        h = (p2 + l1l2 * m_p) * s2
-        # C dq + F dq
-        r1 = -dq2 * h * dq1 - (dq1 + dq2) * h * dq2 + (v1 * dm_p + di_p) * dq1 + (v2 * dm_p + di_p) * dq2
-        r2 = dq1 * h * dq1 + (v2 * dm_p + di_p) * dq1 + (v3 * dm_p + di_p) * dq2
-        if g != 0.0:
-            c1, c12 = math.cos(q1), math.cos(q1 + q2)
-            r1 += g / l1 * ((p1 - p3) * c1 + p2 * c12) + m_p * g * (l1 * c1 + l2 * c12)
-            r2 += g / l1 * p2 * c12 + m_p * g * l2 * c12
-        b1, b2 = tau1 - r1, tau2 - r2
-        det = m11 * m22 - m12 * m12
-        return (m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det
+        m11a, m11b = p1 + ll * m_p + i_p, 2.0 * p2 + two_l1l2 * m_p
+        m12a, m12b = p3 + l2l2 * m_p + i_p, p2 + l1l2 * m_p
+        m22 = m12a
+        f3 = l2l2 * dm_p + di_p
+        return (ll * dm_p + di_p, two_l1l2 * dm_p, f3, l1l2 * dm_p, f3, m12a / m22, m12b / m22,
+                m11a - m12a * m12a / m22, m11b - 2.0 * m12a * m12b / m22, -m12b * m12b / m22, 1.0 / m22, m12b,
+                g / l1 * (p1 - p3) + m_p * g * l1, g / l1 * p2 + m_p * g * l2)
+
+    def held_step(self, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:
+        """Advance `x = [q1, q2, dq1, dq2]` (shape `(..., 4)`) over one sample with `tau` (`(..., 2)`)
+        held: `etilc_sim.integrate.rk4` of `forward_dynamics_48` on the joint pairs as complex numbers
+        `q1 + i q2`, `dq1 + i dq2` (Python complex numbers for one arm, the integrator's hot path;
+        complex arrays for a batch)."""
+        h, substeps = config.dt_s / config.substeps, config.substeps
+        if type(x) is not np.ndarray or x.ndim == 1:
+            q1, q2, v1, v2 = x.tolist() if type(x) is np.ndarray else (float(v) for v in x)
+            u1, u2 = tau.tolist() if type(tau) is np.ndarray else (float(v) for v in tau)
+            acceleration = partial(forward_dynamics_48, self.coefficient_memo, math.cos, math.sin, complex, u1, u2)
+            q, dq = rk4(acceleration, t, h, substeps, complex(q1, q2), complex(v1, v2))
+            return np.array((q.real, q.imag, dq.real, dq.imag))
+        x = np.asarray(x, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        accelerations = partial(forward_dynamics_48, self.coefficient_memo, np.cos, np.sin, _complex_array,
+                                tau[..., 0], tau[..., 1])
+        q, dq = rk4(accelerations, t, h, substeps, _complex_array(x[..., 0], x[..., 1]),
+                    _complex_array(x[..., 2], x[..., 3]))
+        return np.stack((q.real, q.imag, dq.real, dq.imag), axis=-1)
 
     @cached_property
     def _constants(self) -> tuple[float, ...]:
-        """The geometry and payload constants of `acceleration2`, computed once per arm."""
+        """The geometry and payload constants of `dynamics_coefficients`, computed once per arm."""
         geo, pay = self.geometry, self.payload
         l1, l2 = geo.l1_m, geo.l2_m
         return (

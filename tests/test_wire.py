@@ -130,6 +130,12 @@ def test_float64_multi_array_bytes_both_ways(width: int) -> None:
     reader.learn(bytes(serialize_message(plain)))
     assert reader.read(bytes(serialize_message(plain))) == values
     assert reader.read(raw) is None
+    # the padding before the values is not compared: a serializer may leave it unset
+    unset = bytearray(serialize_message(plain))
+    unset[16:20] = b"\xab" * 4  # count at 12..16, the values 8-aligned from the header's end at 20
+    assert bytes(unset) != bytes(serialize_message(plain)) and reader.read(bytes(unset)) == values
+    unset[12] ^= 1  # the count itself is
+    assert reader.read(bytes(unset)) is None
 
 
 def test_clock_bytes() -> None:
