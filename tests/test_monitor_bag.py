@@ -87,3 +87,52 @@ def test_a_late_count_prints_bag_unknown_and_amends_the_summary(monitor) -> None
     assert len(lines) == 2 and node.iterations[0]["recorded"]["states_missing"] == 5  # type: ignore[index]
     node.on_part_stats(part_stats(3, ""))  # a part without a report (after the trial): nobody's
     assert all("recorded" in it for it in node.iterations)
+
+
+class LosingClient:
+    """A Trigger client whose first `lost` answers never come (the server's response was dropped)."""
+
+    def __init__(self, lost: int, message: str) -> None:
+        self.lost, self.message = lost, message
+        self.asked = 0
+        self.removed: list[object] = []
+
+    def service_is_ready(self) -> bool:
+        return True
+
+    def call_async(self, request):
+        from rclpy.task import Future
+        from std_srvs.srv import Trigger
+
+        self.asked += 1
+        future = Future()
+        if self.asked > self.lost:
+            future.set_result(Trigger.Response(success=True, message=self.message))
+        return future
+
+    def remove_pending_request(self, future) -> None:
+        self.removed.append(future)
+
+
+def test_a_lost_recorder_answer_is_asked_again(monitor, monkeypatch: pytest.MonkeyPatch) -> None:
+    from etilc_ros.launch import monitor as module
+
+    monkeypatch.setattr(module, "QUERY_RETRY_S", 0.05)
+    node, _ = monitor
+    node.recorder_client = client = LosingClient(lost=2, message="recording 7 topics")
+    deadline = time.monotonic() + 5.0
+    while not node.recorder_ready and time.monotonic() < deadline:
+        node.poll_recorder()
+        time.sleep(0.01)
+    assert node.recorder_ready and node.recorder_said == "recording 7 topics"
+    assert client.asked == 3 and len(client.removed) == 2  # two lost answers given up, the third taken
+
+    # the end of a recorded run: the flush question is asked again as well
+    node.on_report(report(0))
+    node.flush_client = flush = LosingClient(lost=1, message="reports=1 parts=1")
+    node.flushing = (0, "done", time.monotonic() + 5.0)
+    while node.flushing is not None and time.monotonic() < deadline:
+        node.poll_flush()
+        time.sleep(0.01)
+    assert node.finished and node.reason == "done" and node.recorder_counts.get("reports") == 1
+    assert flush.asked == 2 and len(flush.removed) == 1

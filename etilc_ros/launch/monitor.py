@@ -32,6 +32,10 @@ from etilc_ros.launch.processes import Processes
 RECORDER_SILENCE_S = 3.0  # the recorder beats every 0.5 s; silent this long, it stalled or died
 FLUSH_TIMEOUT_S = 15.0  # for the recorder to confirm the final report at the end
 RECORDER_COUNT_WAIT_S = 1.5  # how long a progress line waits for the bag's count of its iteration
+# A question to the recorder not answered this long is asked again: its answer may be lost (rmw_fastrtps
+# drops a response, "failed to send response (timeout)", when the server has not yet matched the
+# client's response reader, as on a machine where discovery lags); both questions are queries
+QUERY_RETRY_S = 2.0
 
 
 def recorded_counts(values: dict[str, str], state_topic: str, command_topic: str) -> dict[str, int]:
@@ -78,8 +82,10 @@ class MonitorNode(Node):
         self.recorder_counts: dict[str, int] = {}  # the recorder's last flush answer
         self.flushing: tuple[int, str, float] | None = None  # (status, reason, deadline) of a trial that ended
         self.flush_future = None
+        self.flush_asked = 0.0
         self.recorder_ready = not wait_for_recorder
         self.recorder_future = None
+        self.recorder_asked = 0.0
         self.recorder_said = ""
         self.flushed_at: float | None = None  # the recorder confirmed every report; waiting for the last counts
         # progress lines waiting for their iteration's count from the recorder: (entry, line, deadline)
@@ -163,8 +169,12 @@ class MonitorNode(Node):
                            f"{FLUSH_TIMEOUT_S:g} s (it holds {self.recorder_counts.get('reports', '?')})")
             self.say(f"ERROR: {self.reason}")
             return
+        if self.flush_future is not None and time.monotonic() - self.flush_asked > QUERY_RETRY_S:
+            self.flush_client.remove_pending_request(self.flush_future)  # its answer was lost: ask again
+            self.flush_future = None
         if self.flush_future is None and self.flush_client.service_is_ready():
             self.flush_future = self.flush_client.call_async(Trigger.Request())
+            self.flush_asked = time.monotonic()
 
     def recorder_silent(self) -> bool:
         if self.flush_client is None or not self.recorder_ready:
@@ -229,9 +239,14 @@ class MonitorNode(Node):
 
     def poll_recorder(self) -> None:
         assert self.recorder_client is not None
+        if self.recorder_future is not None and not self.recorder_future.done() \
+                and time.monotonic() - self.recorder_asked > QUERY_RETRY_S:
+            self.recorder_client.remove_pending_request(self.recorder_future)  # its answer was lost: ask again
+            self.recorder_future = None
         if self.recorder_future is None:
             if self.recorder_client.service_is_ready():
                 self.recorder_future = self.recorder_client.call_async(Trigger.Request())
+                self.recorder_asked = time.monotonic()
         elif self.recorder_future.done():
             answer = self.recorder_future.result()
             self.recorder_future = None
