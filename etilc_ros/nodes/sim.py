@@ -13,7 +13,8 @@ Publishes `/joint_states` and takes effort commands, as a torque-controlled arm'
 - `lockstep`: one step per command answering the current state; publishes `/clock`.
 
 After `/etilc_sim/reset` the arm is held at its new initial state (republished) until the
-first command answering it releases the trial; after `T` it is held again.
+first command answering it releases the trial; after `T` it is held again. Which command is held when is
+`etilc_ros.control.hold.ArmHold`, without ROS; this node turns messages into its calls.
 """
 
 from __future__ import annotations
@@ -35,8 +36,6 @@ from std_srvs.srv import Trigger
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import (
-    BEYOND_LIMITS,
-    STALE,
     UNEXPECTED,
     RejectedMessage,
     RejectionCounter,
@@ -46,38 +45,24 @@ from etilc_msgs_py.convert import (
     status,
 )
 from etilc_msgs_py.wire import Float64ArrayReader, JointStateReader, JointStateWriter, clock_bytes
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, clock_qos, loop_qos
-from etilc_ros.config import build_shared, build_sim
-from etilc_ros.control.hold import TickSchedule
-from etilc_ros.metrics import (
-    LoopStatistics,
-    PublishedStates,
-    count_by_phase,
-    encode_counts,
-    percentile_or_nan,
-    resident_memory_kb,
+from etilc_msgs_py.qos import (
+    DIAGNOSTICS_QOS,
+    LOOP_SUBSCRIPTION_QOS,
+    REPORT_QOS,
+    clock_qos,
+    loop_qos,
 )
+from etilc_ros.config import build_shared, build_sim
+from etilc_ros.control.hold import REPUBLISH_CHECK_S, ArmHold
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.nodes.intra import IntraProcessLink
 from etilc_ros.params import LOOP_RELIABLE, SHARED, SHARED_PARAMS, SIM, SIM_PARAMS
 from etilc_sim.simulation import ArmSimulation
 
-HELD, RUNNING = "held", "running"
-LOCKSTEP_START_NS = 1_000_000_000  # sim time of the first state (s = 1)
-# Lockstep over a best-effort loop: a held state, or one whose command was lost, is published
-# again after a timeout that follows the measured round trip (4x its median, within these bounds:
-# a controller that is only slow, on a loaded machine, should rarely be asked twice).
-REPUBLISH_MIN_S, REPUBLISH_MAX_S = 0.01, 0.02
-# Linked in one process (etilc_ros/nodes/intra.py), a held arm's state (between iterations) is
-# republished this often: a controller armed for the next iteration starts it at the next one.
-# Over DDS it stays REPUBLISH_MAX_S: a round trip slower than the period would answer the held
-# state twice, and the second answer arrives after the release, as a stale command.
-REPUBLISH_HELD_LINKED_S = 0.002  # = REPUBLISH_CHECK_S: every check
-REPUBLISH_CHECK_S = 0.002  # how often the timeout is checked (wall time)
-
 
 class SimNode(Node):
-    """One simulated arm; its parameters are the `/**` and `etilc_sim` tables."""
+    """One simulated arm; its parameters are the `/**` and `etilc_sim` tables. The hold of
+    commands is `etilc_ros.control.hold.ArmHold`; the node turns messages into its calls."""
 
     def __init__(self, *, intra: IntraProcessLink | None = None, **kwargs: object) -> None:
         """`intra`: the link of a stack composed in one process (`etilc_ros/nodes/intra.py`)."""
@@ -87,34 +72,15 @@ class SimNode(Node):
         self.config = build_sim(declare_table(self, SIM_PARAMS, SIM), self.shared)
         self.lockstep = self.config.mode == "lockstep"
         self.joint_names = list(self.shared.joint_names)
-        self.n_ticks = self.shared.grid.n_ticks
-        self.dt_ns = int(round(self.shared.grid.dt_s * 1e9))
-        self.sim = ArmSimulation(self.config.arm, self.config.integrator, self.config.disturbance)
-        self.rejections = RejectionCounter(log=self.get_logger().warning)
-        self.effort_limit = self.shared.limits.effort_nm  # the arm refuses (and counts) efforts beyond
-        self.stats = LoopStatistics()
-        self.trials = 0
-        self.states_published = 0  # every state published, republished ones too (liveness)
-
-        self.phase = HELD
-        self.can_start = True  # a trial may start (again false from T until the next reset)
-        self.release_origin_ns: int | None = None
-        self.origin_ns = 0  # stamp of trial time 0
-        self.stamp_ns = LOCKSTEP_START_NS  # stamp of the last published state
-        # every state of a trial (and some before it): when it left, when its first answer came
-        self.published = PublishedStates(self.n_ticks + 1024, self.dt_ns)
-        self.command_s: list[float] = []  # per command of a running trial: its callback's duration
-        self.tick_s: list[float] = []  # realtime, per tick of a running trial: integrate and publish
-        self.plant_s: list[float] = []  # per step integrated on a command's arrival: the plant alone
-        self.pending: tuple[int | None, np.ndarray] | None = None  # newest accepted command
-        self.pending_late = False  # it came after its state's stamp + dt (the controller's notion of late)
-        # realtime: (effort, state before, tick before) of the step integrated when its command came
-        self.prepared: tuple[np.ndarray, np.ndarray, int] | None = None
-        self.held_effort = np.zeros(len(self.joint_names))
-        self.last_command_wall = 0.0
-        self.applied = np.zeros(len(self.joint_names))
+        sim = ArmSimulation(self.config.arm, self.config.integrator, self.config.disturbance)
         q0, dq0 = self.config.initial_state.draw(0, 0)
-        self.sim.reset(q0, dq0, self.config.disturbance.phases(0, 0))
+        sim.reset(q0, dq0, self.config.disturbance.phases(0, 0))
+        self.hold = ArmHold(sim, n_ticks=self.shared.grid.n_ticks, dt_s=self.shared.grid.dt_s,
+                            effort_limit=self.shared.limits.effort_nm,  # the arm refuses (and counts) efforts beyond
+                            lockstep=self.lockstep, watchdog_timeout_s=self.config.watchdog_timeout_s,
+                            start_ns=self.get_clock().now().nanoseconds, linked=intra is not None,
+                            publish=self.publish_state, finished=self.publish_loop_stats)
+        self.rejections = RejectionCounter(log=self.get_logger().warning)
 
         # The loop's messages as CDR bytes (etilc_msgs_py/wire.py), as the controller sends them.
         n = len(self.joint_names)
@@ -140,17 +106,11 @@ class SimNode(Node):
                                  on_command, LOOP_SUBSCRIPTION_QOS, raw=True)
         self.create_service(Trigger, names.SIM_RESET, self.on_reset)
         if self.lockstep:
-            self.republish_after_s = REPUBLISH_MAX_S  # until round trips are measured
-            self.republish_held_s = REPUBLISH_HELD_LINKED_S if intra is not None else REPUBLISH_MAX_S
-            self.create_timer(REPUBLISH_CHECK_S, self.on_republish_timer, clock=steady_clock())
+            self.create_timer(REPUBLISH_CHECK_S, self.hold.republish_check, clock=steady_clock())
         else:
-            self.schedule = TickSchedule(self.dt_ns)
-            self.schedule.base_ns = self.get_clock().now().nanoseconds // self.dt_ns * self.dt_ns
-            self.stamp_ns = self.schedule.base_ns
             # The loop is paced by `spin_with`; the timer serves an executor spun by others.
             self.tick_timer = self.create_timer(self.shared.grid.dt_s, self.on_tick)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics, clock=steady_clock())
-        self.reset_stamp_ns = self.stamp_ns
         self.publish_state()
         self.get_logger().info(
             f"simulated arm ready: {self.config.mode}, dt {self.shared.grid.dt_s:g} s, "
@@ -159,36 +119,27 @@ class SimNode(Node):
 
     # -- publishing ------------------------------------------------------------------------
     def publish_state(self) -> None:
+        hold = self.hold
         if self.publish_clock is not None:
-            self.publish_clock(clock_bytes(self.stamp_ns))
-        raw = self.state_writer.pack(self.stamp_ns, self.sim.q.tolist(), self.sim.dq.tolist(), self.applied.tolist())
-        self.published.published(self.stamp_ns, time.monotonic())
+            self.publish_clock(clock_bytes(hold.stamp_ns))
+        sim = hold.sim
+        raw = self.state_writer.pack(hold.stamp_ns, sim.q.tolist(), sim.dq.tolist(), hold.applied.tolist())
+        hold.note_published(time.monotonic())
         self.publish_loop(raw)
-        self.states_published += 1
 
     def publish_diagnostics(self) -> None:
         # `published` moves while the arm publishes states, held or running: the trial manager's
         # progress marker (a held arm's stamp stands still, and in lockstep so does a running arm's
         # whose controller is frozen; that is the controller's fault, not the arm's)
-        values = {"phase": self.phase, "stamp_ns": self.stamp_ns, "published": self.states_published,
-                  "trials": self.trials}
-        text = f"{self.phase}, {self.rejections.total} rejected"
-        self.diag_pub.publish(node_diagnostics(names.SIM_NODE, self.stamp_ns, text, values, self.rejections))
+        hold = self.hold
+        values = {"phase": hold.phase, "stamp_ns": hold.stamp_ns, "published": hold.states_published,
+                  "trials": hold.trials}
+        text = f"{hold.phase}, {self.rejections.total} rejected"
+        self.diag_pub.publish(node_diagnostics(names.SIM_NODE, hold.stamp_ns, text, values, self.rejections))
 
-    def finish_trial(self) -> None:
-        """At T: hold the arm and publish the loop statistics of the trial."""
-        self.phase = HELD
-        self.can_start = False
-        self.release_origin_ns = None
-        self.trials += 1
-        self.published.collect(self.stats, self.origin_ns, self.n_ticks)  # answered and unanswered states
-        values = {"trial": self.trials, **self.stats.as_dict(),
-                  "sim_command_p50_s": percentile_or_nan(self.command_s, 50),
-                  "sim_tick_p50_s": percentile_or_nan(self.tick_s, 50),
-                  "sim_plant_p50_s": percentile_or_nan(self.plant_s, 50),
-                  "sim_rss_kb": resident_memory_kb(),
-                  "sim_late_bins": encode_counts(count_by_phase(self.stats.late_samples, self.shared.grid.dt_s))}
-        text = f"trial {self.trials}: {self.stats.ticks} ticks, {self.stats.late} late"
+    def publish_loop_stats(self, values: dict[str, object]) -> None:
+        """At T: the loop statistics of the trial."""
+        text = f"trial {values['trial']}: {values['ticks']} ticks, {values['late']} late"
         self.stats_pub.publish(status(names.SIM_NODE, text, values))
 
     # -- commands --------------------------------------------------------------------------
@@ -208,8 +159,7 @@ class SimNode(Node):
                 return
             self.command_reader.learn(raw)
             self.accept(command.stamp_ns, command.effort)
-        if self.phase == RUNNING:
-            self.command_s.append(time.perf_counter() - started)
+        self.hold.command_took(time.perf_counter() - started)
 
     def on_forward_bytes(self, raw: bytes) -> None:
         """An unstamped command (ros2_control's Float64MultiArray), as `on_command_bytes`."""
@@ -226,117 +176,15 @@ class SimNode(Node):
         self.accept(None, command.effort)
 
     def accept(self, stamp_ns: int | None, effort: np.ndarray) -> None:
-        """Check a command against the published states; keep it, or count why not.
+        """The hold keeps the command, or says why not (counted)."""
+        try:
+            self.hold.accept(stamp_ns, effort)
+        except RejectedMessage as err:
+            self.rejections.reject("command", err)
 
-        Running, a stamped command must answer the last published state. Held, it may answer
-        any state published since the reset (they are all the same state); the first one
-        accepted fixes the trial's time origin, so the plant's time is the controller's.
-        """
-        now = time.monotonic()
-        for value, limit in zip(effort.tolist(), self.effort_limit):
-            if not abs(value) <= limit:
-                self.rejections.reject("command", RejectedMessage(
-                    BEYOND_LIMITS, f"effort {effort.tolist()} beyond limits.effort_nm {list(self.effort_limit)}"))
-                return
-        if stamp_ns is not None:
-            oldest = self.reset_stamp_ns if self.phase == HELD else self.stamp_ns
-            if stamp_ns > self.stamp_ns:
-                self.rejections.reject("command", RejectedMessage(UNEXPECTED, f"stamp {stamp_ns} is in the future"))
-                return
-            self.published.answered(stamp_ns, now)  # its latency, whether it is late or not
-            if stamp_ns < oldest:
-                self.stats.stale_answer((self.stamp_ns - stamp_ns) // self.dt_ns)
-                self.rejections.reject(
-                    "command", RejectedMessage(STALE, f"stamp {stamp_ns} answers an old state ({self.stamp_ns})")
-                )
-                return
-        if self.phase == HELD and self.release_origin_ns is None and self.can_start:
-            self.release_origin_ns = self.stamp_ns if stamp_ns is None else stamp_ns
-        self.last_command_wall = now
-        self.pending = (stamp_ns, effort)
-        # Late, for the arm as for the controller: the command came more than one sample after
-        # the state it answers was stamped (a tick that itself runs late still applies it).
-        self.pending_late = time.time_ns() - self.stamp_ns > self.dt_ns
-        if self.lockstep:
-            self.lockstep_step()
-        elif self.phase == RUNNING and stamp_ns in (None, self.stamp_ns):
-            self.prepare(effort)
-
-    def prepare(self, effort: np.ndarray) -> None:
-        """Realtime: the command answering the last state is in, so the next state is known now.
-        Integrate it at once (the tick then only publishes it, at its deadline, instead of
-        integrating first): the plant's time leaves the loop's latency. A newer command for the
-        same state undoes it and integrates again; the tick integrates anew whenever the
-        prepared step is not the one it takes (a stall's later steps, the watchdog's zero)."""
-        if self.prepared is not None:
-            self.unprepare()
-        self.prepared = (effort, self.sim.x, self.sim.tick)
-        started = time.perf_counter()
-        self.sim.tick = self.trial_tick()
-        self.sim.step(effort)
-        self.plant_s.append(time.perf_counter() - started)
-
-    def unprepare(self) -> None:
-        assert self.prepared is not None
-        _, self.sim.x, self.sim.tick = self.prepared
-        self.prepared = None
-
-    # -- the two loops ---------------------------------------------------------------------
-    def trial_tick(self) -> int:
-        """Trial sample index of the last published state."""
-        return (self.stamp_ns - self.origin_ns) // self.dt_ns
-
-    def release(self) -> None:
-        """Start the trial at the state the first accepted command answered."""
-        assert self.release_origin_ns is not None
-        self.phase = RUNNING
-        self.can_start = False
-        self.origin_ns = self.release_origin_ns
-        self.release_origin_ns = None
-        self.stats.reset()
-        self.command_s, self.tick_s, self.plant_s = [], [], []
-        for _ in range(self.trial_tick()):  # samples the controller took while the arm was still held
-            self.stats.step(on_time=False)
-
-    def integrate(self, effort: np.ndarray) -> None:
-        self.applied = effort
-        if self.prepared is not None and self.prepared[0] is effort:
-            self.prepared = None  # integrated when the command came
-        else:
-            if self.prepared is not None:
-                self.unprepare()
-            self.sim.tick = self.trial_tick()
-            self.sim.step(effort)
-        self.stamp_ns += self.dt_ns
-
-    def lockstep_step(self) -> None:
-        assert self.pending is not None
-        _, effort = self.pending
-        self.pending = None
-        if self.phase == HELD:
-            if self.release_origin_ns is None:
-                return  # finished, waiting for a reset
-            self.release()
-        self.stats.step(on_time=True)
-        started = time.perf_counter()
-        self.integrate(effort)
-        self.plant_s.append(time.perf_counter() - started)
-        self.publish_state()
-        if self.trial_tick() >= self.n_ticks:
-            self.finish_trial()
-
-    def on_republish_timer(self) -> None:
-        """Lockstep over a best-effort loop: a held state, or one whose command was lost, is
-        published again (same stamp); the controller answers a repeated state again."""
-        waited = time.monotonic() - self.published.last_sent_s
-        if waited > self.republish_after_s or (self.phase == HELD and waited > self.republish_held_s):
-            self.publish_state()
-            recent = self.stats.latencies_s[-200:]
-            if len(recent) >= 20:  # adapt to the link: loopback ~0.3 ms, another host more
-                self.republish_after_s = min(max(4.0 * float(np.median(recent)), REPUBLISH_MIN_S), REPUBLISH_MAX_S)
-
+    # -- the loop --------------------------------------------------------------------------
     def on_tick(self) -> None:
-        self.tick(self.get_clock().now().nanoseconds)
+        self.hold.tick(self.get_clock().now().nanoseconds)
 
     def spin_with(self, executor: rclpy.executors.Executor, done: Callable[[], bool] = lambda: False) -> None:
         """The realtime loop: serve messages until each tick is due, then tick, until `done()`.
@@ -356,42 +204,12 @@ class SimNode(Node):
         self.tick_timer.cancel()
         pace(executor, self.shared.grid.dt_s, self.on_tick, done, drain)
 
-    def tick(self, now_ns: int) -> None:
-        """One period of the wall-clock loop at ROS time `now_ns`. A callback that runs late but
-        within its period is still that period's tick; only a stall past a whole period adds
-        (late) steps."""
-        steps = self.schedule.advance(now_ns)
-        pending, self.pending = self.pending, None
-        if self.phase == HELD and self.release_origin_ns is not None:
-            self.release()
-        if self.phase == RUNNING:
-            started = time.perf_counter()
-            answered = pending is not None and pending[0] in (None, self.stamp_ns)
-            on_time = answered and not self.pending_late
-            if pending is not None:
-                self.held_effort = pending[1]
-            zeroed = time.monotonic() - self.last_command_wall > self.config.watchdog_timeout_s
-            if zeroed:
-                self.held_effort = np.zeros(len(self.joint_names))
-            for step in range(steps):  # each step one sample of the trial: late <= ticks
-                self.stats.step(on_time and step == 0, zeroed, applied=answered and step == 0)
-                self.integrate(self.held_effort)
-                if self.trial_tick() >= self.n_ticks:
-                    break
-            self.publish_state()
-            self.tick_s.append(time.perf_counter() - started)
-            if self.trial_tick() >= self.n_ticks:
-                self.finish_trial()
-                self.stamp_ns = self.schedule.stamp_ns
-            return
-        self.stamp_ns = self.schedule.stamp_ns
-        self.publish_state()
-
     # -- reset -----------------------------------------------------------------------------
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.phase == RUNNING:  # a reset now would teleport the arm under a running iteration
+        refused = self.hold.refuse_reset()
+        if refused:
             response.success = False
-            response.message = f"a trial is running (sample {self.trial_tick()} of {self.n_ticks}): reset refused"
+            response.message = refused
             return response
         mode = self.get_parameter("reset.mode").value
         if mode == "given":
@@ -410,22 +228,7 @@ class SimNode(Node):
             q0, dq0 = self.config.initial_state.draw(seed, k)
             phases = self.config.disturbance.phases(seed, k)
             what = f"random seed {seed} iteration {k}"
-        self.sim.reset(q0, dq0, phases)
-        self.applied = np.zeros(len(self.joint_names))
-        self.held_effort = np.zeros(len(self.joint_names))
-        self.pending = None
-        self.prepared = None
-        self.phase = HELD
-        self.can_start = True
-        self.release_origin_ns = None
-        self.stats.reset()  # the last trial's per-sample figures are freed now, not at its release
-        self.command_s, self.tick_s, self.plant_s = [], [], []
-        if self.lockstep:
-            self.stamp_ns += self.dt_ns
-            self.publish_state()
-            self.reset_stamp_ns = self.stamp_ns  # the new state, published above
-        else:
-            self.reset_stamp_ns = self.stamp_ns + 1  # states of the next ticks, not the last one
+        self.hold.reset(q0, dq0, phases)
         response.success = True
         response.message = f"{what}: q0={[float(v) for v in q0]} dq0={[float(v) for v in dq0]}"
         return response
