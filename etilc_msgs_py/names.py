@@ -21,6 +21,7 @@ FORWARD_COMMAND = "/effort_controller/commands"  # std_msgs/msg/Float64MultiArra
 CLOCK = "/clock"  # rosgraph_msgs/msg/Clock (lockstep only)
 CONTROLLER_RESULT = "/etilc_controller/iteration_result"  # diagnostic_msgs/msg/DiagnosticStatus
 SIM_LOOP_STATS = "/etilc_sim/loop_stats"  # diagnostic_msgs/msg/DiagnosticStatus
+SIM_RESET_STATE = "/etilc_sim/reset_state"  # sensor_msgs/msg/JointState: the state of the last reset
 ITERATION_REPORT = "/etilc/iteration_report"  # diagnostic_msgs/msg/DiagnosticStatus
 TRIAL_STATUS = "/etilc/trial_status"  # diagnostic_msgs/msg/DiagnosticStatus
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/msg/DiagnosticArray: rejection counters per node
@@ -52,6 +53,7 @@ TOPICS: tuple[Endpoint, ...] = (
     Endpoint(EFFORT_COMMAND, JOINT_STATE_TYPE),
     Endpoint(CONTROLLER_RESULT, STATUS_TYPE),
     Endpoint(SIM_LOOP_STATS, STATUS_TYPE),
+    Endpoint(SIM_RESET_STATE, JOINT_STATE_TYPE),
     Endpoint(ITERATION_REPORT, STATUS_TYPE),
     Endpoint(TRIAL_STATUS, STATUS_TYPE),
     Endpoint(DIAGNOSTICS, DIAGNOSTIC_ARRAY_TYPE),

@@ -13,7 +13,9 @@ Publishes `/joint_states` and takes effort commands, as a torque-controlled arm'
 - `lockstep`: one step per command answering the current state; publishes `/clock`.
 
 After `/etilc_sim/reset` the arm is held at its new initial state (republished) until the
-first command answering it releases the trial; after `T` it is held again. Which command is held when is
+first command answering it releases the trial; after `T` it is held again. Before the reset
+answers, the new initial state goes out on `/etilc_sim/reset_state` (transient local), stamped
+so that the states stamped from then on show it (`ArmHold.reset_stamp_ns`). Which command is held when is
 `etilc_ros.control.hold.ArmHold`, without ROS; this node turns messages into its calls.
 """
 
@@ -41,6 +43,7 @@ from etilc_msgs_py.convert import (
     RejectionCounter,
     command_from_forward,
     command_from_joint_state,
+    joint_state,
     node_diagnostics,
     status,
 )
@@ -49,6 +52,7 @@ from etilc_msgs_py.qos import (
     DIAGNOSTICS_QOS,
     LOOP_SUBSCRIPTION_QOS,
     REPORT_QOS,
+    RESET_STATE_QOS,
     clock_qos,
     loop_qos,
 )
@@ -92,6 +96,7 @@ class SimNode(Node):
         self.state_pub = self.create_publisher(JointState, arm.state_topic, loop_qos(recorded))
         self.stats_pub = self.create_publisher(DiagnosticStatus, names.SIM_LOOP_STATS, REPORT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.reset_state_pub = self.create_publisher(JointState, names.SIM_RESET_STATE, RESET_STATE_QOS)
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, clock_qos(recorded)) if self.lockstep else None
         on_command = self.on_command_bytes if arm.command_stamped else self.on_forward_bytes
         self.publish_loop = self.state_pub.publish  # the state: on DDS, or by the in-process link
@@ -229,6 +234,9 @@ class SimNode(Node):
             phases = self.config.disturbance.phases(seed, k)
             what = f"random seed {seed} iteration {k}"
         self.hold.reset(q0, dq0, phases)
+        # the new initial state, before the answer: the trial manager waits for a state showing it
+        self.reset_state_pub.publish(joint_state(self.hold.reset_stamp_ns, self.joint_names, np.asarray(q0),
+                                                 np.asarray(dq0), self.hold.applied))
         response.success = True
         response.message = f"{what}: q0={[float(v) for v in q0]} dq0={[float(v) for v in dq0]}"
         return response

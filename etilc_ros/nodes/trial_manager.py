@@ -4,7 +4,9 @@ It talks to the arm only through the arm contract (docs/architecture.md). At the
 waits for a state carrying `joint_names` on `state.topic`. Per iteration k it resets the arm
 (`arm.reset`):
 - `sim`: set the simulator's `reset.seed` / `reset.iteration` (its parameter service), call
-  `/etilc_sim/reset`, wait until the state shows the new initial state;
+  `/etilc_sim/reset`, take the new initial state from `/etilc_sim/reset_state` (the latched
+  JointState the simulator publishes before it answers, stamped later than any state seen
+  before the call), wait until a state stamped from then on shows it;
 - `trigger`: call the std_srvs/Trigger `arm.reset_service` (a driver's home service);
 - `homing`: nothing here; the controller drives the arm home before sample 0.
 Then it calls `/etilc_controller/start_iteration`, waits for the controller's result (and, with
@@ -19,7 +21,6 @@ not answer within `timeout_s`; it says why on `/etilc/trial_status`. Nothing her
 
 from __future__ import annotations
 
-import re
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -38,13 +39,14 @@ from etilc_msgs_py.convert import (
     JointSelector,
     RejectedMessage,
     RejectionCounter,
+    StateSample,
     node_diagnostics,
     parse_number,
     state_from_joint_state,
     status,
     status_values,
 )
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, RESET_STATE_QOS
 from etilc_ros.config import build_shared, build_trial
 from etilc_ros.control.trial import ABORT, AGAIN, after_iteration
 from etilc_ros.metrics import PHASE_BIN_S, decode_counts, decode_micros
@@ -54,7 +56,6 @@ from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 OK, WARN, ERROR = 0, 1, 2
 TIMER_PERIOD_S = 0.01  # the state machine's timer
 SELF_STALL_S = 0.25  # a timer this much later than its period: the trial manager itself stalled
-_Q0 = re.compile(r"q0=\[([^\]]*)\]")
 CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "expired", "gap_max_s",
                         "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
                         "publish_p50_s", "callback_p50_s", "callback_p99_s", "controller_rss_kb")
@@ -118,7 +119,9 @@ class Health:
 class IterationState:
     k: int
     started: float
-    q0: np.ndarray | None = None  # arm.reset: sim: the state the simulator reported
+    q0: np.ndarray | None = None  # arm.reset: sim: the state the simulator reported on /etilc_sim/reset_state
+    reset_stamp_ns: int = 0  # ... stamped: the states from then on show it
+    reset_after_ns: int = -1  # the newest stamp seen before the reset was asked for: its reset state is later
     result: dict[str, str] | None = None
     loop: dict[str, str] | None = None  # the simulator's loop statistics (arm.driver: sim)
     running_since: float | None = None  # start_iteration answered
@@ -141,6 +144,8 @@ class TrialManagerNode(Node):
         self.state_deadline = 0.0
         self.names_seen: list[str] | None = None  # of the last state that lacked our joints
         self.retries = 0  # invalid runs of the current iteration
+        self.reset_state: StateSample | None = None  # the last one on /etilc_sim/reset_state (arm.reset: sim)
+        self.newest_stamp_ns = -1  # of the states and reset states seen in this trial
         # An iteration takes T of wall time when a driver runs the arm on its own clock (the simulator
         # may run in lockstep, as slow as the machine or the link makes it)
         self.wall_clock = self.arm.driver == "external"
@@ -151,6 +156,7 @@ class TrialManagerNode(Node):
         if self.arm.reset == "sim":
             self.sim_params = AsyncParameterClient(self, names.SIM_NODE)
             self.reset_client = self.create_client(Trigger, names.SIM_RESET)
+            self.create_subscription(JointState, names.SIM_RESET_STATE, self.on_reset_state, RESET_STATE_QOS)
         elif self.arm.reset == "trigger":
             self.reset_client = self.create_client(Trigger, self.arm.reset_service)
         self.report_pub = self.create_publisher(DiagnosticStatus, names.ITERATION_REPORT, REPORT_QOS)
@@ -195,6 +201,7 @@ class TrialManagerNode(Node):
             response.message = "a trial is running"
             return response
         self.state = "running"
+        self.reset_state, self.newest_stamp_ns = None, -1  # stamps are the arm's: it may have restarted
         self.publish_status(OK, f"waiting for the arm on {self.arm.state_topic}")
         self.wait_for_state("arm")
         response.success = True
@@ -258,6 +265,8 @@ class TrialManagerNode(Node):
         if failed:
             self.abort(f"{names.SIM_NODE} refused the reset parameters: {failed}")
             return
+        assert self.iteration is not None
+        self.iteration.reset_after_ns = self.newest_stamp_ns
         self.request(lambda: self.reset_client.call_async(Trigger.Request()), self.reset_client.service_is_ready,
                      names.SIM_NODE, names.SIM_RESET, self.after_reset)
 
@@ -266,12 +275,15 @@ class TrialManagerNode(Node):
         if not answer.success:  # type: ignore[attr-defined]
             self.abort(f"{names.SIM_RESET} failed: {answer.message}")  # type: ignore[attr-defined]
             return
-        match = _Q0.search(answer.message)  # type: ignore[attr-defined]
-        if match is None:
-            self.abort(f"{names.SIM_RESET} did not report q0: {answer.message!r}")  # type: ignore[attr-defined]
-            return
-        self.iteration.q0 = np.array([float(v) for v in match.group(1).split(",")])
         self.wait_for_state("reset state")  # the simulator holds the arm there: wait to see it
+        self.take_reset_state()
+
+    def take_reset_state(self) -> None:
+        """The iteration's q0: the reset state published for this reset (a later stamp than any
+        seen before it was asked for; an earlier one is a former reset's, latched)."""
+        it, reset = self.iteration, self.reset_state
+        if it is not None and it.q0 is None and reset is not None and reset.stamp_ns > it.reset_after_ns:
+            it.q0, it.reset_stamp_ns = reset.q, reset.stamp_ns
 
     def after_trigger(self, answer: object) -> None:
         if not answer.success:  # type: ignore[attr-defined]
@@ -344,6 +356,18 @@ class TrialManagerNode(Node):
             self.destroy_subscription(self.state_sub)
             self.state_sub = None
 
+    def on_reset_state(self, msg: JointState) -> None:
+        """/etilc_sim/reset_state: the state the simulator holds the arm at since its last reset."""
+        try:
+            sample = state_from_joint_state(msg, self.selector)
+        except RejectedMessage as err:
+            self.rejections.reject("reset state", err)
+            return
+        self.reset_state = sample
+        self.newest_stamp_ns = max(self.newest_stamp_ns, sample.stamp_ns)
+        if self.waiting_for == "reset state":
+            self.take_reset_state()
+
     def on_joint_state(self, msg: JointState) -> None:
         if not self.waiting_for or self.state != "running":
             return
@@ -352,13 +376,17 @@ class TrialManagerNode(Node):
         except RejectedMessage:
             self.names_seen = list(msg.name)
             return
+        self.newest_stamp_ns = max(self.newest_stamp_ns, sample.stamp_ns)
         if self.waiting_for == "arm":
             self.waiting_for = ""
             self.drop_state_subscription()
             self.begin_iteration(self.config.first_iteration)
             return
-        assert self.iteration is not None and self.iteration.q0 is not None
-        if np.allclose(sample.q, self.iteration.q0, rtol=0.0, atol=1e-12):
+        it = self.iteration
+        assert it is not None
+        if it.q0 is None or sample.stamp_ns < it.reset_stamp_ns:
+            return  # the reset state is not in yet, or this state left before the reset
+        if np.allclose(sample.q, it.q0, rtol=0.0, atol=1e-12):
             self.waiting_for = ""
             self.drop_state_subscription()
             self.start_controller()
@@ -448,6 +476,9 @@ class TrialManagerNode(Node):
         if self.with_sim and (sim is None or time.monotonic() - sim.heard > 2 * DIAGNOSTICS_PERIOD_S):
             return f"{names.SIM_NODE} stopped answering: nothing on {names.DIAGNOSTICS} while waiting for {topic}"
         if self.waiting_for == "reset state":
+            if self.iteration is not None and self.iteration.q0 is None:
+                return (f"{names.SIM_NODE} did not publish its new initial state on {names.SIM_RESET_STATE} within "
+                        f"{timeout:g} s")
             return f"the arm did not report its new initial state on {topic} within {timeout:g} s"
         if self.names_seen is not None:
             return (f"no state on {topic} carries joint_names {list(self.shared.joint_names)} (it has "
