@@ -5,5 +5,6 @@
 - `trial`: what a trial does after an iteration (next, run again, abort), the trial manager's
   and `etilc offline`'s rule;
 - `controller`: the controller's phase machine and per-sample path (`ControllerCore.on_state`);
-- `hold`: the simulated arm's hold/release and its realtime tick schedule.
+- `hold`: the simulated arm's command hold (`ArmHold`: which command is accepted when, which one
+  each step holds, the release and the hold at T, lockstep or realtime) and its realtime tick schedule.
 """
