@@ -269,6 +269,47 @@ def test_the_watchdog_zeroes_the_effort_after_its_timeout() -> None:
     now += DT_NS
     hold.tick(now)
     assert hold.applied.tolist() == [0.0, 0.0] and hold.stats.watchdog == 1 and hold.stats.held == 2
+    # a command integrated on arrival whose tick comes past the timeout: undone, zero integrated
+    x_before, tick_before = hold.sim.x.copy(), hold.trial_tick()
+    arm.accept(hold.stamp_ns, push)
+    assert not np.array_equal(hold.sim.x, x_before)
+    arm.clock.now += config.sim.watchdog_timeout_s * 1.5
+    now += DT_NS
+    hold.tick(now)
+    by_hand = ArmSimulation(config.sim.arm, config.sim.integrator, config.sim.disturbance)
+    by_hand.reset(x_before[:2], x_before[2:], config.sim.disturbance.phases(0, 0))
+    by_hand.tick = tick_before
+    by_hand.step(np.zeros(2))
+    assert np.array_equal(hold.sim.x, by_hand.x) and hold.stats.watchdog == 2
+
+
+def test_after_a_realtime_reset_only_a_state_published_since_releases_the_trial() -> None:
+    """Held after T, then reset: a command answering the last state before the reset is stale
+    (refused, no release); one answering a state of the next ticks releases the trial there."""
+    arm = Arm(short_config(), lockstep=False)
+    hold, zero = arm.hold, np.zeros(2)
+    arm.reset(0)
+    now = ticks_from_wall() + DT_NS
+    hold.tick(now)
+    while hold.trials == 0:
+        arm.accept(hold.stamp_ns, zero)
+        now += DT_NS
+        hold.tick(now)
+    now += DT_NS
+    hold.tick(now)  # held at T: the state is published again
+    before = hold.stamp_ns
+    assert hold.refuse_reset() == ""
+    arm.reset(1)
+    assert hold.reset_stamp_ns == before + 1 and hold.phase == HELD
+    arm.accept(before, zero)
+    assert arm.refused == [STALE] and hold.release_origin_ns is None
+    now += DT_NS
+    hold.tick(now)  # the new initial state, held
+    assert hold.phase == HELD and arm.states[-1][1] == arm.config.sim.initial_state.draw(0, 1)[0].tolist()
+    arm.accept(hold.stamp_ns, zero)
+    now += DT_NS
+    hold.tick(now)
+    assert hold.phase == RUNNING and hold.origin_ns == before + DT_NS and hold.stats.late == 0
 
 
 # -- lockstep ----------------------------------------------------------------------------
