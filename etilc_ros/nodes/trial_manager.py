@@ -56,6 +56,11 @@ from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
 OK, WARN, ERROR = 0, 1, 2
 TIMER_PERIOD_S = 0.01  # the state machine's timer
 SELF_STALL_S = 0.25  # a timer this much later than its period: the trial manager itself stalled
+# A request that may be repeated (the simulator's reset parameters and reset) is sent again when
+# not answered this long: rmw_fastrtps drops a response when the server has not matched the
+# client's response reader yet ("failed to send response (timeout)"), as on a machine where
+# discovery lags; the controller's start and an arm's own reset service are sent once
+RESEND_S = 1.0
 CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "expired", "gap_max_s",
                         "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
                         "publish_p50_s", "callback_p50_s", "callback_p99_s", "controller_rss_kb")
@@ -104,6 +109,8 @@ class Pending:
     on_done: Callable[[object], None]
     future: Future | None = None
     timeout_reason: str = ""  # what a timeout means, when "<node> stopped answering" would mislead
+    repeatable: bool = False  # sent again after RESEND_S without an answer (its answer may be lost)
+    sent_at: float = 0.0
 
 
 @dataclass
@@ -219,16 +226,22 @@ class TrialManagerNode(Node):
     # -- the sequence ----------------------------------------------------------------------
     def request(
         self, send: Callable[[], Future], ready: Callable[[], bool], node: str, what: str,
-        on_done: Callable[[object], None], timeout_reason: str = "",
+        on_done: Callable[[object], None], timeout_reason: str = "", repeatable: bool = False,
     ) -> None:
-        """Send when the server of `node` is discovered (a request sent earlier may be lost)."""
+        """Send when the server of `node` is discovered (a request sent earlier may be lost); a
+        `repeatable` one again while it is not answered (`RESEND_S`), until the deadline."""
         self.pending = Pending(send, ready, time.monotonic() + self.config.timeout_s, node, what, on_done,
-                               timeout_reason=timeout_reason)
+                               timeout_reason=timeout_reason, repeatable=repeatable)
         self.send_pending()
 
     def send_pending(self) -> None:
-        if self.pending is not None and self.pending.future is None and self.pending.ready():
-            self.pending.future = self.pending.send()
+        pending = self.pending
+        if pending is not None and pending.repeatable and pending.future is not None and not pending.future.done() \
+                and time.monotonic() - pending.sent_at > RESEND_S:
+            pending.future = None  # its answer is lost (or late): the answer to the request sent now is taken
+        if pending is not None and pending.future is None and pending.ready():
+            pending.sent_at = time.monotonic()
+            pending.future = pending.send()
             # the answer is taken as it comes (the 10 ms timer only retries and times out)
             self.pending.future.add_done_callback(lambda _future: self.on_timer())
 
@@ -250,7 +263,7 @@ class TrialManagerNode(Node):
             params = [Parameter("reset.mode", value="random"), Parameter("reset.seed", value=self.config.seed),
                       Parameter("reset.iteration", value=k)]
             self.request(lambda: self.sim_params.set_parameters(params), self.sim_params.services_are_ready,
-                         names.SIM_NODE, f"{names.SIM_NODE} parameter service", self.after_params)
+                         names.SIM_NODE, f"{names.SIM_NODE} parameter service", self.after_params, repeatable=True)
         elif self.arm.reset == "trigger":
             service = self.arm.reset_service
             self.request(lambda: self.reset_client.call_async(Trigger.Request()), self.reset_client.service_is_ready,
@@ -268,7 +281,7 @@ class TrialManagerNode(Node):
         assert self.iteration is not None
         self.iteration.reset_after_ns = self.newest_stamp_ns
         self.request(lambda: self.reset_client.call_async(Trigger.Request()), self.reset_client.service_is_ready,
-                     names.SIM_NODE, names.SIM_RESET, self.after_reset)
+                     names.SIM_NODE, names.SIM_RESET, self.after_reset, repeatable=True)
 
     def after_reset(self, answer: object) -> None:
         assert self.iteration is not None

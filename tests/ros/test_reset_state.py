@@ -84,3 +84,50 @@ def test_the_trial_manager_takes_q0_from_this_resets_state_only(domain_id: int) 
         assert tm.waiting_for == "reset state" and tm.pending is None
         tm.on_joint_state(state(seen_ns + DT_NS, new_q))
         assert tm.waiting_for == "" and tm.pending is not None and tm.pending.what == names.CONTROLLER_START
+
+
+def test_a_lost_answer_to_the_reset_is_asked_again_and_the_start_is_not(domain_id: int, monkeypatch) -> None:
+    """rmw_fastrtps drops a response its server cannot deliver yet: the simulator's reset (which
+    may be repeated) is sent again after RESEND_S, the controller's start (which may not) once."""
+    import time
+
+    from rclpy.task import Future
+
+    from etilc_ros.nodes import trial_manager as module
+
+    monkeypatch.setattr(module, "RESEND_S", 0.05)
+    with stack_node(TrialManagerNode, domain_id) as tm:
+        sent: list[Future] = []
+
+        def send() -> Future:
+            sent.append(Future())  # never answered
+            return sent[-1]
+
+        answers: list[object] = []
+        tm.request(send, lambda: True, names.SIM_NODE, names.SIM_RESET, answers.append, repeatable=True)
+        assert len(sent) == 1
+        tm.send_pending()
+        assert len(sent) == 1  # not yet: RESEND_S has not passed
+        time.sleep(0.1)
+        tm.send_pending()
+        assert len(sent) == 2 and tm.pending is not None and tm.pending.future is sent[1]
+        sent[1].set_result("answered")
+        tm.state = "running"
+        tm.on_timer()
+        assert answers == ["answered"] and tm.pending is None
+
+        tm.request(send, lambda: True, names.CONTROLLER_NODE, names.CONTROLLER_START, answers.append)
+        time.sleep(0.1)
+        tm.send_pending()
+        assert len(sent) == 3  # the start is sent once
+        # the simulator's two requests of a reset are repeatable, the controller's start is not
+        tm.iteration = None
+        tm.wait_for_state("arm")
+        tm.on_joint_state(state(5 * DT_NS, [0.5, 0.4]))
+        assert tm.pending is not None and tm.pending.repeatable  # the reset parameters
+        tm.pending = None
+        tm.after_params(SimpleNamespace(results=[SimpleNamespace(successful=True, reason="")] * 3))
+        assert tm.pending is not None and tm.pending.what == names.SIM_RESET and tm.pending.repeatable
+        tm.pending = None
+        tm.start_controller()
+        assert tm.pending is not None and not tm.pending.repeatable
