@@ -45,6 +45,11 @@ class TrialAborted(RuntimeError):
         super().__init__(reason)
         self.reason = reason
 
+    @classmethod
+    def by_controller(cls, reason: str) -> TrialAborted:
+        """The controller stopped the iteration (`IterationFailed`), and with it the trial."""
+        return cls(f"{names.CONTROLLER_NODE}: {reason}")
+
 
 @dataclass
 class Trace:
@@ -141,7 +146,7 @@ class OfflineExperiment:
                 core.abort()
                 if err.kind == NON_FINITE:
                     check_finite(k, t, self.sim.x, np.array([math.nan]))  # names the state when it is the culprit
-                raise TrialAborted(f"{names.CONTROLLER_NODE}: {err.reason}") from err
+                raise TrialAborted.by_controller(err.reason) from err
             check_finite(k, t, self.sim.x, core.tau)
             core.record()
             if trace is not None:

@@ -42,6 +42,11 @@ class IterationFailed(RuntimeError):
         self.kind = kind
 
 
+def torque_past_bound(j: int, peak: float, max_tau: float) -> str:
+    """Why the controller stops at sample `j`: the law's |tau| `peak` past `abort.max_tau_nm`."""
+    return f"|tau| = {peak:.6g} N m at sample {j} exceeds abort.max_tau_nm = {max_tau:g}"
+
+
 @dataclass
 class IterationOutcome:
     """An ended iteration: `reason` why it is invalid ('' when its memory was committed), `rerun`
@@ -189,7 +194,7 @@ class ControllerCore:
         peak = max(map(abs, values))
         if peak > self.max_tau:
             self.last_stamp_ns = stamp_ns  # the zero command answers this state
-            raise IterationFailed(f"|tau| = {peak:.6g} N m at sample {j} exceeds abort.max_tau_nm = {self.max_tau:g}")
+            raise IterationFailed(torque_past_bound(j, peak, self.max_tau))
         self.j, self.q, self.tau = j, q, values
         if j == self.n_ticks:  # the iteration is over: zero effort
             self.finished = True
