@@ -9,11 +9,20 @@ against its key's range (`ParamSpec.validate`), the seed range, the law against 
 takes, and every combination as a whole config. Trials that share all but numeric gains and
 the seed run as one batch (`etilc_ros.batch`): one numpy pass per sample advances all of them.
 
+Each trial is its `etilc offline` run: the controller's effort and rate limits on every
+command, `abort.max_tau_nm`, and the trial manager's rule after each iteration (a clipped
+iteration is invalid and ends the trial, as does J_k past `abort.max_j_rad`); a trial that ends
+stops there while the others of its batch run on.
+
 JSON: `{"runs": [{"set": {"gains.gamma3": 20.0}, "seed": 5, "law": "etilc", "J": [...],
 "max_abs_tau": [...], "s_sq_integral": [...], "theta_norm": [...], "eta_norm": [...],
-"diverged": false}, ...], ...}`; `J` lists the completed iterations (a diverged trial stops at
-the iteration before). `--out DIR`: `J.png` (median and range over seeds of J_k per setting,
-log scale) and `summary.md` (the same as a table).
+"clamped": [...], "status": "done", "reason": "", "diverged": false}, ...], ...}`: `J` lists
+the iterations that ran to T, as `etilc offline --json` lists its rows (an aborted trial's last
+one is its invalid iteration, or the one whose J_k passed the bound; a trial that stopped within
+an iteration, diverged or past `abort.max_tau_nm`, ends at the one before); `status` is `done`,
+`aborted` or `diverged` with `reason` the text `etilc offline` (and the trial manager) prints.
+`--out DIR`: `J.png` (median and range over seeds of J_k per setting, log scale) and
+`summary.md` (the same as a table).
 """
 
 from __future__ import annotations
@@ -33,15 +42,15 @@ import numpy as np
 import yaml
 
 from etilc_ros.batch import BatchError, BatchExperiment
-from etilc_ros.batch.experiment import batch_signature, check_batchable
+from etilc_ros.batch.experiment import ABORTED, DIVERGED, RUNNING, batch_signature, check_batchable
 from etilc_ros.config import ExperimentConfig, load_config, make_law, read_parameter_file
 from etilc_ros.params import CONTROLLER, LAW_KEYS, TABLES, TRIAL, ConfigError, ParamSpec, ParamValue
 from etilc_ros.summary import write_summary
 
 MAX_BATCH = 128  # trials per vectorized pass (memory grows with it: ~1 MB per trial)
 # keys an offline run never reads (the nodes, the launcher and the ROS transport do)
-ONLINE_ONLY = {"command.stamped", "command.topic", "abort.max_tau_nm", "joint_names", "mode", "watchdog_timeout_s",
-               "checkpoint_dir", "abort.max_j_rad", "timeout_s", "domain_id", "localhost_only"}
+ONLINE_ONLY = {"command.stamped", "command.topic", "joint_names", "mode", "watchdog_timeout_s", "checkpoint_dir",
+               "timeout_s", "domain_id", "localhost_only"}
 ONLINE_PREFIXES = ("reset.",)
 
 
@@ -255,6 +264,9 @@ def plan_sweep(config_paths: Sequence[str], sets: Sequence[str], seeds: str, ite
 
 
 # -- running --------------------------------------------------------------------------------
+DONE = "done"  # every iteration ran (`etilc offline --json`'s status)
+
+
 @dataclass
 class Trial:
     setting: Setting
@@ -265,12 +277,23 @@ class Trial:
     s_sq_integral: list[float] | None = None
     theta_norm: list[float] | None = None
     eta_norm: list[float] | None = None
-    diverged: bool = False
+    clamped: list[int] = field(default_factory=list)
+    status: str = DONE  # DONE, or as `etilc offline` ended: ABORTED or DIVERGED (etilc_ros.batch)
+    reason: str = ""  # ... and why, as `etilc offline` prints it
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == DIVERGED
+
+    @property
+    def ended(self) -> bool:
+        return self.status != DONE
 
     def as_dict(self) -> dict[str, Any]:
         return {"set": self.setting.as_dict(), "seed": self.seed, "law": self.law, "J": self.j,
                 "max_abs_tau": self.max_abs_tau, "s_sq_integral": self.s_sq_integral, "theta_norm": self.theta_norm,
-                "eta_norm": self.eta_norm, "diverged": self.diverged}
+                "eta_norm": self.eta_norm, "clamped": self.clamped, "status": self.status, "reason": self.reason,
+                "diverged": self.diverged}
 
 
 def batches(plan: SweepPlan) -> list[list[Trial]]:
@@ -339,13 +362,13 @@ def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
 
             result = experiment.run_iteration(report)
             for i, trial in enumerate(trials):
-                if trial.diverged:
-                    continue
-                if result.diverged[i]:
-                    trial.diverged = True
+                if result.status[i] != RUNNING and not trial.ended:
+                    trial.status, trial.reason = result.status[i], result.end_reason[i]
+                if not result.counted[i]:
                     continue
                 trial.j.append(float(result.j[i]))
                 trial.max_abs_tau.append(float(result.max_abs_tau[i]))
+                trial.clamped.append(int(result.clamped[i]))
                 for name, array in (("s_sq_integral", result.s_sq_integral), ("theta_norm", result.theta_norm),
                                     ("eta_norm", result.eta_norm)):
                     value = _values(array, i)
@@ -355,6 +378,11 @@ def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
                         getattr(trial, name).append(value)
             if progress is not None:
                 progress.update(base + n, f"{label}  iteration {k + 1}/{plan.iterations}", line=True)
+            if not experiment.running.any():  # every trial of the batch has ended
+                if progress is not None:
+                    progress.update(done + plan.iterations * n, f"{label}  every trial ended at iteration {k}",
+                                    line=True)
+                break
         done += plan.iterations * n
     if progress is not None:
         progress.close()
@@ -365,11 +393,13 @@ def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
 # -- output ---------------------------------------------------------------------------------
 @dataclass
 class SettingSummary:
-    """Median and range over the seeds of one setting."""
+    """Median and range of J_k over the seeds of one setting that have it (that ran iteration k
+    to T), and how many of them ended before the last iteration."""
 
     setting: Setting
     law: str
     seeds: int
+    aborted: int
     diverged: int
     median: list[float]
     low: list[float]
@@ -385,17 +415,20 @@ def summarize(plan: SweepPlan, trials: Sequence[Trial]) -> list[SettingSummary]:
     out = []
     for setting in plan.settings:
         group = [t for t in trials if t.setting == setting]
-        complete = [t for t in group if not t.diverged]
-        if complete:
-            j = np.array([t.j for t in complete])
-            median, low, high = np.median(j, axis=0), j.min(axis=0), j.max(axis=0)
-            peak = float(np.median([max(t.max_abs_tau) for t in complete]))
-        else:
-            median = low = high = np.array([])
-            peak = math.nan
-        out.append(SettingSummary(setting, plan.laws[setting], len(group), len(group) - len(complete),
-                                  median.tolist(), low.tolist(), high.tolist(), peak))
+        reached = [t for t in group if t.j]
+        per_k = [[t.j[k] for t in reached if len(t.j) > k] for k in range(max((len(t.j) for t in reached), default=0))]
+        peak = float(np.median([max(t.max_abs_tau) for t in reached])) if reached else math.nan
+        out.append(SettingSummary(setting, plan.laws[setting], len(group),
+                                  sum(t.status == ABORTED for t in group), sum(t.diverged for t in group),
+                                  [float(np.median(v)) for v in per_k], [min(v) for v in per_k],
+                                  [max(v) for v in per_k], peak))
     return out
+
+
+def ended_lines(trials: Sequence[Trial]) -> list[str]:
+    """One line per trial that ended before its last iteration: status and reason, as `etilc offline`."""
+    return [f"- {t.setting.label}, seed {t.seed} ({t.law}): {t.status}, {len(t.j)} iterations with J_k: {t.reason}"
+            for t in trials if t.ended]
 
 
 def sweep_json(plan: SweepPlan, trials: Sequence[Trial], wall_s: float) -> dict[str, Any]:
@@ -415,24 +448,34 @@ def markdown_table(plan: SweepPlan, summaries: Sequence[SettingSummary]) -> str:
     lines = [
         f"Sweep over {', '.join(k.name for k in plan.keys) or 'seeds only'}: seeds {plan.seeds[0]}-{plan.seeds[-1]}, "
         f"{plan.iterations} iterations, config {', '.join(plan.config_paths)}.",
-        "J in rad: median over the seeds that did not diverge [least, largest]; max |tau| in N m: median over "
-        "seeds of the largest over the iterations.",
+        "J in rad: median over the seeds that ran iteration k to T [least, largest] (an aborted trial's last, "
+        "invalid iteration among them, as `etilc offline` lists it); max |tau| in N m: median over seeds of the "
+        "largest over the iterations. aborted, diverged: trials that ended before the last iteration (the "
+        "reasons below the table).",
         "",
-        f"| setting | law | J_0 | J_{n} | least median J_k (k) | J_{n} / J_0 | max abs tau | diverged |",
-        "|---|---|---|---|---|---|---|---|",
+        f"| setting | law | J_0 | J_{n} | least median J_k (k) | J_{n} / J_0 | max abs tau | aborted | diverged |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
+        ended = f"{s.aborted}/{s.seeds} | {s.diverged}/{s.seeds} |"
         if not s.median:
-            lines.append(f"| {s.setting.label} | {s.law} | - | - | - | - | - | {s.diverged}/{s.seeds} |")
+            lines.append(f"| {s.setting.label} | {s.law} | - | - | - | - | - | {ended}")
             continue
         best = int(np.argmin(s.median))
         last = f"{s.median[-1]:.4g} [{s.low[-1]:.4g}, {s.high[-1]:.4g}]"
         full = len(s.median) == plan.iterations
         lines.append(
             f"| {s.setting.label} | {s.law} | {s.median[0]:.4g} | {last if full else '-'} | "
-            f"{s.median[best]:.4g} ({best}) | {s.median[-1] / s.median[0]:.3g} | {s.peak_tau:.4g} | "
-            f"{s.diverged}/{s.seeds} |")
+            f"{s.median[best]:.4g} ({best}) | {f'{s.median[-1] / s.median[0]:.3g}' if full else '-'} | "
+            f"{s.peak_tau:.4g} | {ended}")
     return "\n".join(lines) + "\n"
+
+
+def report_text(plan: SweepPlan, trials: Sequence[Trial]) -> str:
+    """The table, then the trials that ended and why."""
+    ended = ended_lines(trials)
+    return markdown_table(plan, summarize(plan, trials)) + (
+        "\nTrials that ended before the last iteration:\n\n" + "\n".join(ended) + "\n" if ended else "")
 
 
 def j_figure(path: Path, plan: SweepPlan, summaries: Sequence[SettingSummary], title: str | None = None) -> Path:
@@ -472,7 +515,7 @@ def write_outputs(out_dir: Path, plan: SweepPlan, trials: Sequence[Trial]) -> tu
     out_dir.mkdir(parents=True, exist_ok=True)
     figure = j_figure(out_dir / "J.png", plan, summaries)
     table = out_dir / "summary.md"
-    table.write_text(markdown_table(plan, summaries) + "\n![J_k per setting](J.png)\n", encoding="utf-8")
+    table.write_text(report_text(plan, trials) + "\n![J_k per setting](J.png)\n", encoding="utf-8")
     return figure, table
 
 
@@ -492,7 +535,7 @@ def cmd_sweep(args: Any, clock: Callable[[], float] = time.monotonic) -> int:
     trials = run_sweep(plan, Progress(total, stderr))
     wall = clock() - start
     path = write_summary(args.json, sweep_json(plan, trials, wall))
-    print(markdown_table(plan, summarize(plan, trials)), file=stdout)
+    print(report_text(plan, trials), file=stdout)
     print(f"wall {wall:.2f} s; json: {path}", file=stdout)
     if args.out:
         figure, table = write_outputs(Path(args.out), plan, trials)
