@@ -10,8 +10,9 @@ import pytest
 
 from etilc_ros.cli import main
 from etilc_ros.config import load_config
-from etilc_ros.experiment import OfflineExperiment
-from etilc_ros.sweep import Progress, SweepError, batches, parse_seeds, parse_set, plan_sweep, split_values
+from etilc_ros.experiment import OfflineExperiment, TrialAborted
+from etilc_ros.sweep import (Progress, SweepError, batches, parse_seeds, parse_set, plan_sweep, run_sweep, split_values,
+                             summarize)
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = str(REPO / "config" / "paper.yaml")
@@ -145,3 +146,50 @@ def test_progress_bar_on_a_terminal_and_elsewhere() -> None:
     assert text.startswith("\rsweep [##........]  25.0%  batch 1/1") and "\rsweep [#####.....]  50.0%" in text
     assert text.endswith("\n") and text.count("\n") == 1  # rewritten in place, one newline at the end
     assert log.getvalue().startswith("sweep [#####.....]  50.0%  batch 1/1") and log.getvalue().count("\n") == 1
+
+
+def test_a_clipped_trial_aborts_in_the_sweep_as_in_etilc_offline(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """ptype on the paper's bounded arm clips at k = 6 (joint 2 past 12 N m): the sweep's run lists J_0..J_6
+    as `etilc offline` does (the last one invalid), ends `aborted` with offline's reason, and says so."""
+    out, single_json = tmp_path / "sweep.json", tmp_path / "single.json"
+    assert main(["sweep", "--config", PAPER, "--law", "ptype", "--seeds", "0-1", "--iterations", "12",
+                 "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert main(["offline", "--config", PAPER, "--law", "ptype", "--iterations", "12", "--json", str(single_json)]) == 3
+    capsys.readouterr()
+    single = json.loads(single_json.read_text(encoding="utf-8"))
+    runs = json.loads(out.read_text(encoding="utf-8"))["runs"]
+    rows = single["iterations"]
+    assert len(rows) == 7 and [r["valid"] for r in rows] == [True] * 6 + [False]
+    assert runs[0]["J"] == pytest.approx([r["J"] for r in rows], rel=0, abs=1e-9)
+    assert runs[0]["max_abs_tau"] == pytest.approx([r["max_abs_tau"] for r in rows], rel=1e-9)
+    assert runs[0]["clamped"] == [r["clamped"] for r in rows] and runs[0]["clamped"][-1] > 0
+    assert (runs[0]["status"], runs[0]["reason"]) == (single["status"], single["reason"])
+    assert single["status"] == "aborted"
+    assert single["reason"].startswith("iteration 6 was invalid (a clip repeats when the iteration is run again")
+    assert runs[0]["diverged"] is False
+    rows1, status1, reason1 = [], "done", ""
+    try:
+        OfflineExperiment(load_config([PAPER], {"etilc_controller": {"law": "ptype"}}), seed=1).run(12, rows1.append)
+    except TrialAborted as err:
+        status1, reason1 = "aborted", err.reason
+    assert runs[1]["J"] == pytest.approx([r.j for r in rows1], rel=0, abs=1e-9)
+    assert (runs[1]["status"], runs[1]["reason"]) == (status1, reason1) and status1 == "aborted"
+    # printed: the count in the table, then each trial's status and reason
+    assert "| (config) | ptype | 1.618 | - |" in printed and "| 2/2 | 0/2 |" in printed
+    assert f"- (config), seed 0 (ptype): aborted, 7 iterations with J_k: {single['reason']}\n" in printed
+    assert f"- (config), seed 1 (ptype): aborted, {len(rows1)} iterations with J_k: {reason1}\n" in printed
+
+
+def test_abort_max_j_rad_swept_in_one_batch() -> None:
+    """The trial manager's J_k bound is read offline, so it may be swept; its values share a batch,
+    and the trial past its bound ends while the other runs on."""
+    plan = plan_sweep([PAPER], ["abort.max_j_rad=1,50", "trial.period_s=1.2"], "0", 4, law="ptype")
+    assert len(batches(plan)) == 1
+    bounded, free = run_sweep(plan)
+    assert (bounded.status, bounded.reason, len(bounded.j)) == ("aborted", "J_1 = 1.14462 rad exceeds abort.max_j_rad = 1", 2)
+    assert (free.status, free.reason, len(free.j)) == ("done", "", 4)
+    assert bounded.j == pytest.approx(free.j[:2], rel=0, abs=1e-12)  # the same trial until the bound stops it
+    summary = summarize(plan, [bounded, free])
+    assert [(s.aborted, s.diverged, len(s.median)) for s in summary] == [(1, 0, 2), (0, 0, 4)]
