@@ -124,7 +124,8 @@ def test_an_arm_without_a_batch_form_is_refused() -> None:
 def test_a_panda_batch_is_the_single_runs(law: str) -> None:
     """The 7-joint Panda (config/panda.yaml): a batch of two seeds and another gain equals the single runs."""
     def panda(gain: tuple[str, object] | None = None):
-        # the unbounded Panda, as config/unbounded.yaml is for the two-link arm: the batch applies no limits
+        # the unbounded Panda, as config/unbounded.yaml is for the two-link arm: the laws' math alone (with the
+        # limits: test_a_clipped_panda_and_one_past_abort_max_tau_as_the_single_runs)
         over: dict = {"/**": {"trial.period_s": 0.3, "trial.t_eps_s": 0.1, "limits.effort_nm": [1.0e9] * 7,
                               "limits.effort_rate_nm_per_s": 1.0e15, "abort.max_tau_nm": 1.0e15},
                       "etilc_trial_manager": {"abort.max_j_rad": 1.0e9}, "etilc_controller": {"law": law}}
