@@ -41,8 +41,8 @@ from typing import Any, Callable, Sequence, TextIO
 import numpy as np
 import yaml
 
-from etilc_ros.batch import BatchError, BatchExperiment
-from etilc_ros.batch.experiment import ABORTED, DIVERGED, RUNNING, batch_signature, check_batchable
+from etilc_ros.batch import BatchError, BatchExperiment, BatchIterationResult
+from etilc_ros.batch.experiment import ABORTED, DIVERGED, RUNNING, STOPPED, batch_signature, check_batchable
 from etilc_ros.config import ExperimentConfig, load_config, make_law, read_parameter_file
 from etilc_ros.params import CONTROLLER, LAW_KEYS, TABLES, TRIAL, ConfigError, ParamSpec, ParamValue
 from etilc_ros.summary import write_summary
@@ -278,7 +278,7 @@ class Trial:
     theta_norm: list[float] | None = None
     eta_norm: list[float] | None = None
     clamped: list[int] = field(default_factory=list)
-    status: str = DONE  # DONE, or as `etilc offline` ended: ABORTED or DIVERGED (etilc_ros.batch)
+    status: str = DONE  # DONE, or as `etilc offline` ended: ABORTED or DIVERGED (etilc_ros.batch); STOPPED from outside
     reason: str = ""  # ... and why, as `etilc offline` prints it
 
     @property
@@ -343,6 +343,57 @@ def _values(array: np.ndarray | None, i: int) -> float | None:
     return None if array is None else float(array[i])
 
 
+def record_iteration(trials: Sequence[Trial], result: BatchIterationResult) -> None:
+    """Add iteration `result.k` of a batch to its trials (column i is `trials[i]`): the figures of
+    the trials that ran it to T, and the status and reason of those that ended."""
+    for i, trial in enumerate(trials):
+        if result.status[i] != RUNNING and not trial.ended:
+            trial.status, trial.reason = result.status[i], result.end_reason[i]
+        if not result.counted[i]:
+            continue
+        trial.j.append(float(result.j[i]))
+        trial.max_abs_tau.append(float(result.max_abs_tau[i]))
+        trial.clamped.append(int(result.clamped[i]))
+        for name, array in (("s_sq_integral", result.s_sq_integral), ("theta_norm", result.theta_norm),
+                            ("eta_norm", result.eta_norm)):
+            value = _values(array, i)
+            if value is not None:
+                if getattr(trial, name) is None:
+                    setattr(trial, name, [])
+                getattr(trial, name).append(value)
+
+
+#: `on_iteration(experiment, result, trials)`, after each iteration of a batch has been recorded:
+#: it may end trials with `experiment.stop(i, reason)` (a tuner's pruner does)
+IterationHook = Callable[[BatchExperiment, BatchIterationResult, Sequence[Trial]], None]
+
+
+def run_batch(experiment: BatchExperiment, trials: Sequence[Trial], iterations: int,
+              on_iteration: IterationHook | None = None,
+              on_progress: Callable[[int, int], None] | None = None,
+              on_end: Callable[[int], None] | None = None) -> None:
+    """Run up to `iterations` iterations of one vectorized batch, recording each into `trials`
+    (column i is `trials[i]`), and call `on_iteration` after each. `on_progress(k, j)`: sample j
+    of iteration k, now and then. The batch stops when none of its trials runs any more
+    (`on_end(k)`, k the last iteration run)."""
+    for k in range(iterations):
+        def report(j: int, total: int, k: int = k) -> None:
+            if on_progress is not None:
+                on_progress(k, j)
+
+        result = experiment.run_iteration(report)
+        record_iteration(trials, result)
+        if on_iteration is not None:
+            on_iteration(experiment, result, trials)
+        for i, trial in enumerate(trials):  # ended from outside by the hook
+            if experiment.status[i] == STOPPED and not trial.ended:
+                trial.status, trial.reason = STOPPED, experiment.end_reason[i]
+        if not experiment.running.any():  # every trial of the batch has ended
+            if on_end is not None:
+                on_end(k)
+            break
+
+
 def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
     """Run every trial of the plan, batch by batch; the trials in the order of the plan."""
     groups = batches(plan)
@@ -352,37 +403,22 @@ def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
         n = configs[0].shared.grid.n_samples
         experiment = BatchExperiment(configs, [t.seed for t in trials], trials[0].law)
         label = f"batch {b + 1}/{len(groups)} ({trials[0].law}, {len(trials)} trials)"
-        for k in range(plan.iterations):
-            base = done + k * n
-            text = f"{label}  iteration {k + 1}/{plan.iterations}"
 
-            def report(j: int, total: int, base: int = base, text: str = text) -> None:
-                if progress is not None:
-                    progress.update(base + j, text)
-
-            result = experiment.run_iteration(report)
-            for i, trial in enumerate(trials):
-                if result.status[i] != RUNNING and not trial.ended:
-                    trial.status, trial.reason = result.status[i], result.end_reason[i]
-                if not result.counted[i]:
-                    continue
-                trial.j.append(float(result.j[i]))
-                trial.max_abs_tau.append(float(result.max_abs_tau[i]))
-                trial.clamped.append(int(result.clamped[i]))
-                for name, array in (("s_sq_integral", result.s_sq_integral), ("theta_norm", result.theta_norm),
-                                    ("eta_norm", result.eta_norm)):
-                    value = _values(array, i)
-                    if value is not None:
-                        if getattr(trial, name) is None:
-                            setattr(trial, name, [])
-                        getattr(trial, name).append(value)
+        def report(k: int, j: int, done: int = done, n: int = n, label: str = label) -> None:
             if progress is not None:
-                progress.update(base + n, f"{label}  iteration {k + 1}/{plan.iterations}", line=True)
-            if not experiment.running.any():  # every trial of the batch has ended
-                if progress is not None:
-                    progress.update(done + plan.iterations * n, f"{label}  every trial ended at iteration {k}",
-                                    line=True)
-                break
+                progress.update(done + k * n + j, f"{label}  iteration {k + 1}/{plan.iterations}")
+
+        def line(experiment: BatchExperiment, result: BatchIterationResult, trials: Sequence[Trial],
+                 done: int = done, n: int = n, label: str = label) -> None:
+            if progress is not None:
+                progress.update(done + (result.k + 1) * n, f"{label}  iteration {result.k + 1}/{plan.iterations}",
+                                line=True)
+
+        def ended(k: int, done: int = done, label: str = label) -> None:
+            if progress is not None:
+                progress.update(done + plan.iterations * n, f"{label}  every trial ended at iteration {k}", line=True)
+
+        run_batch(experiment, trials, plan.iterations, line, report, ended)
         done += plan.iterations * n
     if progress is not None:
         progress.close()

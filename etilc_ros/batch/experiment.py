@@ -35,6 +35,8 @@ BATCH_LAWS = ("etilc", "robust", "iteration_domain", "time_domain", "ptype", "pd
 PROGRESS_TICKS = 500  # samples between two progress calls
 #: a trial's status: still running, or how it ended (the names of `etilc offline --json`'s `status`)
 RUNNING, ABORTED, DIVERGED = "running", "aborted", "diverged"
+#: ... or ended from outside between two iterations (`BatchExperiment.stop`: a tuner's pruner)
+STOPPED = "stopped"
 
 
 @dataclass
@@ -146,6 +148,13 @@ class BatchExperiment:
     @property
     def running(self) -> np.ndarray:
         return np.array([s == RUNNING for s in self.status])
+
+    def stop(self, i: int, reason: str) -> None:
+        """End trial i from outside, between two iterations (e.g. a pruned tuning trial): from the
+        next iteration on it is held at zero effort and counts no more, as a trial that ended.
+        A trial that ended already keeps its status and reason."""
+        if self.status[i] == RUNNING:
+            self.status[i], self.end_reason[i] = STOPPED, reason
 
     def run_iteration(self, on_progress: Callable[[int, int], None] | None = None) -> BatchIterationResult:
         """One iteration of every trial; `on_progress(samples done, samples in all)` now and then.
