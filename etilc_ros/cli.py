@@ -1,4 +1,4 @@
-"""`etilc offline | launch | report | sweep`: the command line.
+"""`etilc offline | launch | report | sweep | tune`: the command line.
 
 Errors of the project's own kinds end in `ERROR: ...` and exit status 1; a diverged run exits 2;
 `launch` and `offline` exit 3 when the trial is aborted (a bound passed, an invalid iteration, or,
@@ -169,6 +169,34 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return sweep(args)
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from etilc_ros.tune import cmd_tune as tune
+
+    return tune(args)
+
+
+def positive_int(text: str) -> int:
+    """`--trials`, `--batch`: an integer, at least 1."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, at least 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """`--max-tau-nm`: a number above 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number above 0, got {text!r}") from None
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"must be above 0, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = UsageParser(prog="etilc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -215,6 +243,41 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--json", required=True, metavar="OUT", help="write every run's J_k, max|tau|, ... here")
     sweep.add_argument("--out", metavar="DIR", help="also write DIR/J.png and DIR/summary.md")
     sweep.set_defaults(func=cmd_sweep)
+    tune = sub.add_parser("tune", help="search gains with Optuna over the vectorized batch",
+                          description="A Bayesian search (Optuna's TPE) for gains: each trial runs its gains over the "
+                                      "seeds as one vectorized batch, reports J_k after every iteration to the pruner, "
+                                      "and ends as complete, pruned or failed (diverged, clipped, aborted: its reason "
+                                      "kept). The study lives in --storage (default: an SQLite file beside --out), so an "
+                                      "interrupted search resumes with the same --study, and processes sharing a "
+                                      "PostgreSQL study share the work. README, 'Tuning'.")
+    tune.add_argument("--config", action="append", required=True, metavar="YAML",
+                      help="ROS 2 parameter file; repeat to overlay (later files win)")
+    tune.add_argument("--param", action="append", required=True, metavar="KEY=RANGE",
+                      help="a key and its range: log:A:B (log-uniform), A:B (uniform) or V1,V2,... (categorical), "
+                           "e.g. gains.gamma3=log:1:200; repeat for more keys")
+    tune.add_argument("--seeds", required=True, metavar="A-B", help="seeds of the random initial states, A to B")
+    tune.add_argument("--iterations", type=iterations, required=True, metavar="N", help="iterations per trial, at least 1")
+    tune.add_argument("--trials", type=positive_int, required=True, metavar="T",
+                      help="trials this process adds to the study")
+    tune.add_argument("--law", choices=LAW_NAMES, help="override the config's law")
+    tune.add_argument("--objective", choices=("J_last", "J_mean"), default="J_last",
+                      help="J of the last iteration, or the mean of the last five; of the worst seed (default J_last)")
+    tune.add_argument("--max-tau-nm", type=positive_float, metavar="X",
+                      help="a trial whose |tau| passes X N m is infeasible (sets abort.max_tau_nm)")
+    tune.add_argument("--storage", metavar="URL",
+                      help="Optuna storage: sqlite:///FILE or postgresql://USER@HOST:PORT/DB (default: sqlite beside "
+                           "--out, OUT.db)")
+    tune.add_argument("--study", metavar="NAME", help="study name; the same name resumes or joins it (default: "
+                                                      "the stem of --out)")
+    tune.add_argument("--batch", type=positive_int, default=8, metavar="M",
+                      help="trials run side by side in one vectorized batch (default 8)")
+    tune.add_argument("--pruner", choices=("median", "halving", "none"), default="median",
+                      help="Optuna's pruner on the worst seed's J_k (default median)")
+    tune.add_argument("--sampler-seed", type=int, metavar="S", help="seed of the TPE sampler (default: random)")
+    tune.add_argument("--out", required=True, metavar="OVERLAY.yaml",
+                      help="write the best trial's values here, a parameter file for after --config")
+    tune.add_argument("--report", metavar="DIR", help="also write Optuna's figures and DIR/summary.md")
+    tune.set_defaults(func=cmd_tune)
     return parser
 
 
