@@ -273,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="trials run side by side in one vectorized batch (default 8)")
     tune.add_argument("--pruner", choices=("median", "halving", "none"), default="median",
                       help="Optuna's pruner on the worst seed's J_k (default median)")
+    tune.add_argument("--start-from-config", action="store_true",
+                      help="a new study's first trial is the config's own values (they must lie in the ranges)")
     tune.add_argument("--sampler-seed", type=int, metavar="S", help="seed of the TPE sampler (default: random)")
     tune.add_argument("--out", required=True, metavar="OVERLAY.yaml",
                       help="write the best trial's values here, a parameter file for after --config")

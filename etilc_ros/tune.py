@@ -34,7 +34,9 @@ figures and `summary.md` with the best trials and why trials failed.
 from __future__ import annotations
 
 import math
+import os
 import signal
+import socket
 import sys
 import time
 import warnings
@@ -59,7 +61,11 @@ OBJECTIVES = ("J_last", "J_mean")
 MEAN_OF_LAST = 5  # iterations averaged by J_mean
 PRUNERS = ("median", "halving", "none")
 HEARTBEAT_S = 10  # a running trial's heartbeat in the storage, at most this far apart ...
+OPEN_ATTEMPTS = 3  # tries to open a storage
 GRACE_S = 120  # ... and a trial without one for this long belongs to a process that died: failed at the next start
+
+
+WORKER = f"{socket.gethostname()}:{os.getpid()}"  # which process ran a trial (user attribute `worker`)
 
 
 class TuneError(ValueError):
@@ -357,11 +363,15 @@ def open_study(storage_url: str, study_name: str, plan: TunePlan, sampler_seed: 
     heartbeat = True  # every RDB storage keeps them (run_group beats)
     if storage_url.startswith("sqlite:///"):
         Path(storage_url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-    try:
-        storage = optuna.storages.RDBStorage(engine_url(storage_url), heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S,
-                                             engine_kwargs={"pool_pre_ping": True})
-    except Exception as err:  # noqa: BLE001 - SQLAlchemy's and the driver's errors, named in the message
-        raise TuneError(f"--storage {storage_url}: cannot open it ({type(err).__name__}: {err})") from err
+    for attempt in range(OPEN_ATTEMPTS):  # processes started together race to create the schema: the loser retries
+        try:
+            storage = optuna.storages.RDBStorage(engine_url(storage_url), heartbeat_interval=HEARTBEAT_S,
+                                                 grace_period=GRACE_S, engine_kwargs={"pool_pre_ping": True})
+            break
+        except Exception as err:  # noqa: BLE001 - SQLAlchemy's and the driver's errors, named in the message
+            if attempt == OPEN_ATTEMPTS - 1:
+                raise TuneError(f"--storage {storage_url}: cannot open it ({type(err).__name__}: {err})") from err
+            time.sleep(1.0 + attempt)
     sampler = optuna.samplers.TPESampler(seed=sampler_seed, constant_liar=True, multivariate=True)
     pruners: dict[str, Callable[[], optuna.pruners.BasePruner]] = {
         "median": lambda: optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=2),
@@ -384,6 +394,28 @@ def open_study(storage_url: str, study_name: str, plan: TunePlan, sampler_seed: 
                         f"give another --study")
     optuna.storages.fail_stale_trials(study)  # trials of a process killed mid-search
     return study, heartbeat
+
+
+def config_trial(plan: TunePlan) -> dict[str, Any] | None:
+    """The Optuna params of the config's own values (the first --config files' gains), or None
+    where one of them lies outside its --param range or choices."""
+    config = load_config(list(plan.config_paths), {CONTROLLER: {"law": plan.law}})
+    params: dict[str, Any] = {}
+    for param in plan.params:
+        value = config.raw[param.section][param.name]
+        if param.joints:
+            if len(set(value)) != 1:  # type: ignore[arg-type]
+                return None
+            value = value[0]  # type: ignore[index]
+        if param.kind == "categorical":
+            if value not in param.choices:
+                return None
+            params[param.name] = param.labels[param.choices.index(value)]
+        elif param.low <= float(value) <= param.high:  # type: ignore[arg-type]
+            params[param.name] = value
+        else:
+            return None
+    return params
 
 
 def counts(study: optuna.Study) -> dict[str, int]:
@@ -418,6 +450,7 @@ def run_search(study: optuna.Study, plan: TunePlan, n_trials: int, batch: int, h
                 warnings.filterwarnings("ignore", message="Heartbeat of storage")  # ask-and-tell: we beat ourselves
                 for _ in range(min(batch, n_trials - len(outcomes))):
                     asked.append(study.ask())
+                    asked[-1].set_user_attr("worker", WORKER)
             groups: dict[tuple[object, ...], tuple[list[_Running], list[ExperimentConfig]]] = {}
             waiting: list[_Running] = []
             for trial in asked:
@@ -611,6 +644,11 @@ def cmd_tune(args: Any, stdout: TextIO | None = None, clock: Callable[[], float]
         study, heartbeat = open_study(storage_url, study_name, plan, args.sampler_seed, args.pruner)
     except TuneError as err:
         raise ConfigError(str(err)) from err
+    if args.start_from_config and not study.get_trials(deepcopy=False):
+        params = config_trial(plan)
+        if params is None:
+            raise ConfigError("--start-from-config: the config's own values lie outside the --param ranges")
+        study.enqueue_trial(params)  # the first trial: the config's gains, as the search's reference
     before = counts(study)
     first = best_trial(study)
     print(f"etilc tune: study {study_name!r} in {storage_url}: {before['complete']} complete, {before['pruned']} pruned, "
