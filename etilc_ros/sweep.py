@@ -414,7 +414,7 @@ def run_sweep(plan: SweepPlan, progress: Progress | None = None) -> list[Trial]:
                 progress.update(done + (result.k + 1) * n, f"{label}  iteration {result.k + 1}/{plan.iterations}",
                                 line=True)
 
-        def ended(k: int, done: int = done, label: str = label) -> None:
+        def ended(k: int, done: int = done, n: int = n, label: str = label) -> None:
             if progress is not None:
                 progress.update(done + plan.iterations * n, f"{label}  every trial ended at iteration {k}", line=True)
 

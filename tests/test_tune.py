@@ -275,7 +275,7 @@ def test_two_processes_share_one_postgresql_study(tmp_path: Path, short: str, po
                                   "--storage", postgres, "--study", "shared"))
                  for i, n in enumerate((3, 2))]
     results = [p.communicate(timeout=600) for p in processes]
-    for p, (stdout, stderr) in zip(processes, results):
+    for p, (_, stderr) in zip(processes, results):
         assert p.returncode == 0, stderr
     study = optuna.load_study(study_name="shared", storage=postgres.replace("postgresql://", "postgresql+psycopg://"))
     numbers = [t.number for t in study.trials]
