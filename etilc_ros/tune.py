@@ -628,7 +628,7 @@ def outcome_line(outcome: Outcome, best: tuple[float, int] | None, iterations: i
         seeds = ", ".join(f"{j:.3g}" for j in outcome.j_last)
         what = f"value {outcome.value:.4g}  (J_{iterations - 1} per seed {seeds})"
     else:
-        what = f"{outcome.state}: {outcome.reason}"
+        what = outcome.reason if outcome.state == "pruned" else f"failed: {outcome.reason}"
     return f"trial {outcome.number:>4}  {what}  best {best_text}  [batch {outcome.wall_s:.1f} s]"
 
 
