@@ -601,8 +601,11 @@ def write_report(out_dir: Path, study: optuna.Study, plan: TunePlan, study_name:
             fig = axes.get_figure()
             fig.set_size_inches(max(fig.get_size_inches()[0], 7.0), max(fig.get_size_inches()[1], 4.5))
             if name in ("history.png", "intermediate.png"):
-                for ax in (result.flat if isinstance(result, np.ndarray) else [result]):
-                    ax.set_yscale("log")
+                ax = result
+                ax.set_yscale("log")
+                ax.set_xlabel("trial" if name == "history.png" else "iteration k")
+                ax.set_ylabel(f"{plan.objective} of the worst seed (rad)" if name == "history.png"
+                              else "worst seed's J_k (rad)")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # the importance figure's axes
                 fig.tight_layout()

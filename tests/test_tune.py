@@ -133,8 +133,8 @@ def test_an_infeasible_trial_fails_with_its_reason_never_a_crash(tmp_path: Path,
     assert not out.exists()
     study = optuna.load_study(study_name="tuned", storage="sqlite:///" + str(tmp_path / "tuned.db"))
     assert [t.state for t in study.trials] == [optuna.trial.TrialState.FAIL] * 2
-    assert all("exceeds abort.max_tau_nm 5" in t.user_attrs["reason"] or "5 N m" in t.user_attrs["reason"]
-               for t in study.trials), [t.user_attrs["reason"] for t in study.trials]
+    assert all(t.user_attrs["reason"].startswith("seed 0: aborted at iteration 0: etilc_controller: |tau| = ")
+               and t.user_attrs["reason"].endswith("exceeds abort.max_tau_nm = 5") for t in study.trials)
     summary = (tmp_path / "report" / "summary.md").read_text(encoding="utf-8")
     assert "## Failed trials" in summary and "- trial 0: seed 0: aborted at iteration 0:" in summary
 
@@ -182,7 +182,7 @@ def _trial_lines(process: subprocess.Popen[str], n: int, timeout_s: float) -> li
     return lines
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_a_killed_search_resumes_from_its_finished_trials(tmp_path: Path, short: str, sig: signal.Signals) -> None:
     out = tmp_path / "tuned.yaml"
     storage = "sqlite:///" + str(tmp_path / "tuned.db")
@@ -283,3 +283,7 @@ def test_two_processes_share_one_postgresql_study(tmp_path: Path, short: str, po
     workers = [t.user_attrs["worker"] for t in study.trials]
     assert sorted(workers.count(w) for w in set(workers)) == [2, 3]  # both contributed what each was asked
     assert all(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+    spans = {w: (min(t.datetime_start for t in study.trials if t.user_attrs["worker"] == w),
+                 max(t.datetime_complete for t in study.trials if t.user_attrs["worker"] == w)) for w in set(workers)}
+    (a0, a1), (b0, b1) = spans.values()
+    assert a0 < b1 and b0 < a1  # at once, not one after the other
