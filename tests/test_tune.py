@@ -287,3 +287,15 @@ def test_two_processes_share_one_postgresql_study(tmp_path: Path, short: str, po
                  max(t.datetime_complete for t in study.trials if t.user_attrs["worker"] == w)) for w in set(workers)}
     (a0, a1), (b0, b1) = spans.values()
     assert a0 < b1 and b0 < a1  # at once, not one after the other
+
+
+def test_the_shipped_overlay_reproduces_its_search() -> None:
+    """config/tuned_optuna.yaml (README "Tuning"): `etilc offline`'s J_19 for seed 0 is the figure
+    the search reported in its header, to 1e-9, and below 1e-3."""
+    overlay = REPO / "config" / "tuned_optuna.yaml"
+    reported = next(line for line in overlay.read_text(encoding="utf-8").splitlines() if line.startswith("# J_19 per seed:"))
+    j_19 = [float(v) for v in reported.split(":", 1)[1].split(",")]
+    rows = OfflineExperiment(load_config([PAPER, str(overlay)]), seed=0).run(20)
+    assert rows[-1].j == pytest.approx(j_19[0], rel=1e-5)  # the header's 6 digits
+    assert rows[-1].j == pytest.approx(0.00010498158322336942, rel=0, abs=1e-9)  # the study's value (README)
+    assert max(j_19) <= 1e-3
