@@ -182,7 +182,7 @@ def _trial_lines(process: subprocess.Popen[str], n: int, timeout_s: float) -> li
     return lines
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=["SIGINT", "SIGTERM", "SIGKILL"])
 def test_a_killed_search_resumes_from_its_finished_trials(tmp_path: Path, short: str, sig: signal.Signals) -> None:
     out = tmp_path / "tuned.yaml"
     storage = "sqlite:///" + str(tmp_path / "tuned.db")
@@ -198,7 +198,7 @@ def test_a_killed_search_resumes_from_its_finished_trials(tmp_path: Path, short:
     study = optuna.load_study(study_name="tuned", storage=storage)
     finished = {t.number: t.value for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE}
     assert len(finished) >= 2
-    if sig == signal.SIGINT:
+    if sig in (signal.SIGINT, signal.SIGTERM):
         assert process.returncode == 130 and "interrupted" in err
         interrupted = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
         assert [t.user_attrs["reason"] for t in interrupted] in ([], ["interrupted"])
