@@ -299,3 +299,16 @@ def test_the_shipped_overlay_reproduces_its_search() -> None:
     assert rows[-1].j == pytest.approx(j_19[0], rel=1e-5)  # the header's 6 digits
     assert rows[-1].j == pytest.approx(0.00010498158322336942, rel=0, abs=1e-9)  # the study's value (README)
     assert max(j_19) <= 1e-3
+
+
+def test_a_search_on_the_panda(tmp_path: Path, short: str) -> None:
+    """The 7-joint Panda through the same batch: 2 trials x 2 iterations, the best one's J_1 is
+    the single offline run's."""
+    panda = str(REPO / "config" / "panda.yaml")
+    out = tmp_path / "panda.yaml"
+    assert main(["tune", "--config", panda, "--config", short, "--param", "gains.gamma3=log:0.5:5", "--seeds", "0",
+                 "--iterations", "2", "--trials", "2", "--batch", "2", "--out", str(out)]) == 0
+    study = optuna.load_study(study_name="panda", storage="sqlite:///" + str(tmp_path / "panda.db"))
+    assert [t.state for t in study.trials] == [optuna.trial.TrialState.COMPLETE] * 2
+    rows = OfflineExperiment(load_config([panda, short, str(out)]), seed=0).run(2)
+    assert rows[-1].j == pytest.approx(study.best_value, rel=0, abs=1e-9)
