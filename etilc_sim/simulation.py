@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from etilc_sim.integrate import IntegratorConfig, step_zoh
+from etilc_sim.integrate import IntegratorConfig
 from etilc_sim.model import RobotModel, Vector
 
 
@@ -68,6 +68,7 @@ class ArmSimulation:
         self.tick = 0
         self._phases = np.zeros(n)
         self._disturbed = self.disturbance.active  # constant: the disturbance is frozen
+        self._held_step = model.held_step
 
     @property
     def t(self) -> float:
@@ -90,8 +91,9 @@ class ArmSimulation:
 
     def step(self, tau: Vector) -> None:
         """Hold `tau` (N m) over one sample and advance the state."""
+        t = self.tick * self.integrator.dt_s
         applied = tau
         if self._disturbed:
-            applied = np.asarray(tau, dtype=float) + self.disturbance.value(self.t, self._phases)
-        self.x = step_zoh(self.model, self.integrator, self.t, self.x, applied)
+            applied = np.asarray(tau, dtype=float) + self.disturbance.value(t, self._phases)
+        self.x = self._held_step(self.integrator, t, self.x, applied)  # step_zoh's call, bound once
         self.tick += 1

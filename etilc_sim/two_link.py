@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from functools import partial
-from typing import Any, Callable, Mapping
+from typing import Any, Callable
 
 import numpy as np
 
@@ -31,9 +31,6 @@ def _pair(v: Vector) -> tuple[float, float]:
         a, b = v.tolist()
         return a, b
     return float(v[0]), float(v[1])
-
-
-COEFFICIENT_MEMO = 1 << 16  # stage times whose coefficients of (48) an arm remembers (3 per sample and sub-step)
 
 
 def _complex_array(real: np.ndarray, imag: np.ndarray) -> np.ndarray:
@@ -141,55 +138,43 @@ class TwoLinkGeometry:
         return w_r
 
 
-class CoefficientMemo(dict):  # type: ignore[type-arg]
-    """`memo[t]`: `TwoLinkArm._dynamics_coefficients(t)`, computed on the first ask (a trial asks for
-    the same stage times in every iteration; the memo is bounded). A cache of a pure function, not
-    part of the model's constants: a hit is one dict lookup."""
-
-    def __init__(self, compute: Callable[[float], tuple[float, ...]]) -> None:
-        super().__init__()
-        self._compute = compute
-
-    def __missing__(self, t: float) -> tuple[float, ...]:
-        if len(self) >= COEFFICIENT_MEMO:
-            self.clear()
-        found = self[t] = self._compute(t)
-        return found
-
-
-def forward_dynamics_48(coefficients_at: Mapping[float, tuple[float, ...]], cos: Callable[[Any], Any],  # type: ignore[no-untyped-def]
-                        sin: Callable[[Any], Any], pair: Callable[[Any, Any], Any], tau1, tau2, t: float, q, dq):
+def forward_dynamics_48(k: tuple[float, ...], cos: Callable[[Any], Any], sin: Callable[[Any], Any],  # type: ignore[no-untyped-def]
+                        pair: Callable[[Any, Any], Any], tau1, tau2, t: float, q, dq):
     """Eq. (48) solved for `ddq = pair(ddq1, ddq2)` at time t, with the joint pairs as complex
     numbers `q = q1 + i q2`, `dq = dq1 + i dq2`: Python complex numbers with `math.cos, math.sin`
     (one arm), or complex arrays of one shape with numpy's (a batch); the same operations either way.
     The leading arguments are what a trial holds fixed (bound once, `functools.partial`), the last
     three what `etilc_sim.integrate.rk4` passes.
 
-    With the coefficients `coefficients_at[t]` (`TwoLinkArm._dynamics_coefficients`):
+    With the arm's constants `k` (`TwoLinkArm.dynamics_constants`) and the payload mass
+    `m = m_0 + k_1 t` (`etilc_sim.payload`; `I_p = m R^2 / 2`, `dm_p = k_1`, `dI_p = k_1 R^2 / 2`):
 
-        M(q2, t) = [[m11a + m11b c2, m12a + m12b c2], [m12a + m12b c2, m22]]
+        M(q2, t) = [[m11a + m11b c2, m12a + m12b c2], [m12a + m12b c2, m12a]],  each coefficient `a + b m`
         b = tau - C dq - F dq - G
           = [tau1 + h dq2 (2 dq1 + dq2) - f1 dq1 - f2 dq2 - G1 c1 - G2 c12,
-             tau2 - h dq1^2 - f2 dq1 - f3 dq2 - G2 c12],  h = H s2,  f_i = v_i dm_p + dI_p
-        M ddq = b by elimination: r = m12 / m22, schur = m11 - r m12,
-        ddq1 = (b1 - r b2) / schur,  ddq2 = b2 / m22 - r ddq1.
+             tau2 - h dq1^2 - f2 dq1 - f3 dq2 - G2 c12],  h = m12b s2,  f_i = v_i dm_p + dI_p
+        M ddq = b by Cramer's rule.
     """
-    f1a, f1b, f2a, f2b, f3, ra, rb, s0, s1a, s1b, inv_m22, hh, g1, g2 = coefficients_at[t]
+    m0, rate, m11a0, m11am, m11b0, m11bm, m22a0, m22am, m12b0, m12bm, f1a, f1b, f2a, f2b, f3, g1a, g1m, g2a, g2m = k
+    m = m0 + rate * t
     q2, dq1, dq2 = q.imag, dq.real, dq.imag
     c2 = cos(q2)
-    hs = hh * sin(q2)
+    m22 = m22a0 + m22am * m
+    m12b = m12b0 + m12bm * m
+    m12 = m22 + m12b * c2
+    m11 = m11a0 + m11am * m + (m11b0 + m11bm * m) * c2
+    hs = m12b * sin(q2)
     hv2 = hs * dq2
     f2 = f2a + f2b * c2
     b1 = tau1 + (dq1 * ((hv2 + hv2) - (f1a + f1b * c2)) + dq2 * (hv2 - f2))
     b2 = tau2 - (dq1 * (hs * dq1 + f2) + f3 * dq2)
-    if g1 != 0.0 or g2 != 0.0:
+    if g1m != 0.0:  # g l1: gravity on
         q1 = q.real
-        g12 = g2 * cos(q1 + q2)
-        b1 = b1 - (g1 * cos(q1) + g12)
+        g12 = (g2a + g2m * m) * cos(q1 + q2)
+        b1 = b1 - ((g1a + g1m * m) * cos(q1) + g12)
         b2 = b2 - g12
-    r = ra + rb * c2
-    ddq1 = (b1 - r * b2) / (s0 + c2 * (s1a + s1b * c2))
-    return pair(ddq1, b2 * inv_m22 - r * ddq1)
+    det = m11 * m22 - m12 * m12
+    return pair((m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det)
 
 
 @dataclass(frozen=True)
@@ -292,39 +277,16 @@ class TwoLinkArm:
         q, dq, tau = (np.asarray(v, dtype=float) for v in (q, dq, tau))
         if q.ndim == 1:
             return np.array(self.acceleration2(t, *q.tolist(), *dq.tolist(), *tau.tolist()))
-        ddq = forward_dynamics_48(self.coefficient_memo, np.cos, np.sin, _complex_array, tau[..., 0], tau[..., 1], t,
+        ddq = forward_dynamics_48(self.dynamics_constants, np.cos, np.sin, _complex_array, tau[..., 0], tau[..., 1], t,
                                   _complex_array(q[..., 0], q[..., 1]), _complex_array(dq[..., 0], dq[..., 1]))
         return np.stack((ddq.real, ddq.imag), axis=-1)
 
     def acceleration2(self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
                       ) -> tuple[float, float]:
         """Forward dynamics of eq. (48) on Python floats, `(ddq1, ddq2)`: `forward_dynamics_48`."""
-        ddq = forward_dynamics_48(self.coefficient_memo, math.cos, math.sin, complex, float(tau1), float(tau2), t,
+        ddq = forward_dynamics_48(self.dynamics_constants, math.cos, math.sin, complex, float(tau1), float(tau2), t,
                                   complex(q1, q2), complex(dq1, dq2))
         return ddq.real, ddq.imag
-
-    @cached_property
-    def coefficient_memo(self) -> CoefficientMemo:
-        """`_dynamics_coefficients(t)` remembered for the times asked (`CoefficientMemo`)."""
-        return CoefficientMemo(self._dynamics_coefficients)
-
-    def _dynamics_coefficients(self, t: float) -> tuple[float, ...]:
-        """What eq. (48) at time t needs besides the state, on floats: F's rows `f1 = f1a + f1b c2`,
-        `f2 = f2a + f2b c2`, `f3`; `r = m12 / m22 = ra + rb c2`; `schur = m11 - m12^2 / m22 = s0 +
-        c2 (s1a + s1b c2)`; `1 / m22`; `H` of `h = H s2`; gravity's `G1` (of cos q1), `G2` (of cos(q1 + q2))."""
-        l1, l2, g, ll, two_l1l2, l2l2, l1l2, half_r2, mass0, rate = self._constants
-        p1, p2, p3 = self.p1, self.p2, self.p3
-        m_p = mass0 + rate * t
-        i_p = m_p * half_r2
-        dm_p = rate
-        di_p = dm_p * half_r2
-        m11a, m11b = p1 + ll * m_p + i_p, 2.0 * p2 + two_l1l2 * m_p
-        m12a, m12b = p3 + l2l2 * m_p + i_p, p2 + l1l2 * m_p
-        m22 = m12a
-        f3 = l2l2 * dm_p + di_p
-        return (ll * dm_p + di_p, two_l1l2 * dm_p, f3, l1l2 * dm_p, f3, m12a / m22, m12b / m22,
-                m11a - m12a * m12a / m22, m11b - 2.0 * m12a * m12b / m22, -m12b * m12b / m22, 1.0 / m22, m12b,
-                g / l1 * (p1 - p3) + m_p * g * l1, g / l1 * p2 + m_p * g * l2)
 
     def held_step(self, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:
         """Advance `x = [q1, q2, dq1, dq2]` (shape `(..., 4)`) over one sample with `tau` (`(..., 2)`)
@@ -335,23 +297,30 @@ class TwoLinkArm:
         if type(x) is not np.ndarray or x.ndim == 1:
             q1, q2, v1, v2 = x.tolist() if type(x) is np.ndarray else (float(v) for v in x)
             u1, u2 = tau.tolist() if type(tau) is np.ndarray else (float(v) for v in tau)
-            acceleration = partial(forward_dynamics_48, self.coefficient_memo, math.cos, math.sin, complex, u1, u2)
+            acceleration = partial(forward_dynamics_48, self.dynamics_constants, math.cos, math.sin, complex, u1, u2)
             q, dq = rk4(acceleration, t, h, substeps, complex(q1, q2), complex(v1, v2))
             return np.array((q.real, q.imag, dq.real, dq.imag))
         x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        accelerations = partial(forward_dynamics_48, self.coefficient_memo, np.cos, np.sin, _complex_array,
+        accelerations = partial(forward_dynamics_48, self.dynamics_constants, np.cos, np.sin, _complex_array,
                                 tau[..., 0], tau[..., 1])
         q, dq = rk4(accelerations, t, h, substeps, _complex_array(x[..., 0], x[..., 1]),
                     _complex_array(x[..., 2], x[..., 3]))
         return np.stack((q.real, q.imag, dq.real, dq.imag), axis=-1)
 
     @cached_property
-    def _constants(self) -> tuple[float, ...]:
-        """The geometry and payload constants of `dynamics_coefficients`, computed once per arm."""
+    def dynamics_constants(self) -> tuple[float, ...]:
+        """What `forward_dynamics_48` takes of the arm, once per arm: the payload's `m_0, k_1`; the mass
+        matrix's `m11 = (m11a0 + m11am m) + (m11b0 + m11bm m) c2`, `m22 = m22a0 + m22am m`, `m12 = m22 +
+        (m12b0 + m12bm m) c2`; F's `f1 = f1a + f1b c2`, `f2 = f2a + f2b c2`, `f3`; gravity's `G1 = g1a + g1m m`
+        (of cos q1) and `G2 = g2a + g2m m` (of cos(q1 + q2))."""
         geo, pay = self.geometry, self.payload
-        l1, l2 = geo.l1_m, geo.l2_m
-        return (
-            l1, l2, geo.gravity_mps2, l1 * l1 + l2 * l2, 2.0 * l1 * l2, l2 * l2, l1 * l2,
-            0.5 * pay.radius_m * pay.radius_m, pay.mass0_kg, pay.rate_kgps,
-        )
+        l1, l2, g = geo.l1_m, geo.l2_m, geo.gravity_mps2
+        p1, p2, p3 = self.p1, self.p2, self.p3
+        half_r2 = 0.5 * pay.radius_m * pay.radius_m  # I_p = m_p R^2 / 2
+        dm_p = pay.rate_kgps
+        di_p = dm_p * half_r2
+        ll, two_l1l2, l2l2, l1l2 = l1 * l1 + l2 * l2, 2.0 * l1 * l2, l2 * l2, l1 * l2  # v1 = ll + two_l1l2 c2, ...
+        f3 = l2l2 * dm_p + di_p
+        return (pay.mass0_kg, dm_p, p1, ll + half_r2, 2.0 * p2, two_l1l2, p3, l2l2 + half_r2, p2, l1l2,
+                ll * dm_p + di_p, two_l1l2 * dm_p, f3, l1l2 * dm_p, f3, g / l1 * (p1 - p3), g * l1, g / l1 * p2, g * l2)

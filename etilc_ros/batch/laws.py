@@ -164,7 +164,7 @@ class BatchEtilc(BatchLaw):
                             desired_error_trajectory(e0.ravel(), de0.ravel(), self.t_eps).sample(self.times))
         # r = q_d + q~d of every trial (n_samples, B, n), and what (7), (9) take from it
         self._r = self.qd[:, None, :] + e_d
-        self._s_reference, self._z_reference = reference_terms(
+        self._s_reference, self._a_reference = reference_terms(
             self._r, self.dqd[:, None, :] + de_d, self.ddqd[:, None, :] + dde_d, self.lam)
         memory = self.memory
         eta_previous = np.minimum(np.maximum(memory[:, :, self.n_theta:], -self.eta_bar), self.eta_bar)
@@ -183,18 +183,18 @@ class BatchEtilc(BatchLaw):
         nj = self.n_joints
         xb = x.T
         q, dq = xb[:, :nj], xb[:, nj:]
-        s, z = tracking_terms_at(q, dq, self.lam, self._s_reference[j], self._z_reference[j])  # (7), [dq_z, ddq_z]
+        s, dq_z, ddq_z = tracking_terms_at(q, dq, self.lam, self._s_reference[j], self._a_reference[j])  # (7), (9)
         self.s_trace[j] = s.T
         self.error[j] = (q - self._r[j]).T
-        y = self.model.stacked_regressor(q, dq, z[:, :nj], z[:, nj:])
+        y = self.model.stacked_regressor(q, dq, dq_z, ddq_z)
         family, p = self.family, self.p
-        tau, s_bar, target, d_hat = family.torque(y, s, p, self.p_previous[j], self.d_previous[j] if self.robust else None)
+        tau, projected, target, d_hat = family.torque(y, s, p, self.p_previous[j], self.d_previous[j] if self.robust else None)
         if self.robust:
             self.current_d[j] = d_hat
         self.current[j] = p
         self.tau[j] = tau
         if j < self.n_ticks:  # theta_k(t_{j+1}); t = T is not held
-            family.advance(p, y, s_bar, target)
+            family.advance(p, projected, target)
         return tuple(tau.T)
 
     def end_iteration(self) -> None:

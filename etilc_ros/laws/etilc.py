@@ -53,20 +53,19 @@ class TrackingTerms:
 
 
 def reference_terms(r: np.ndarray, dr: np.ndarray, ddr: np.ndarray, lam: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """What (7) and (9) take from the reference `r = q_d + q~d` alone, on `(..., n)`: `dr + lambda r`
-    (s = dq + lambda q - (dr + lambda r)) and `[dr + lambda r, ddr + lambda dr]` ([dq_z, ddq_z] + lambda [q, dq])."""
-    s_reference = dr + lam * r
-    return s_reference, np.concatenate((s_reference, ddr + lam * dr), axis=-1)
+    """What (7) and (9) take from the reference `r = q_d + q~d` alone, on `(..., n)`: `dr + lambda r` and
+    `ddr + lambda dr` (`dq_z = dr + lambda r - lambda q`, `ddq_z = ddr + lambda dr - lambda dq`; `tracking_terms_at`)."""
+    return dr + lam * r, ddr + lam * dr
 
 
-def tracking_terms_at(q: Vector, dq: Vector, lam: float | np.ndarray, s_reference: Vector, z_reference: Vector
-                      ) -> tuple[Vector, Vector]:
-    """`s` of (7) and `[dq_z, ddq_z]` (after (9)) at one sample, on `(..., n)` (one arm or a batch)."""
-    if q.ndim == 1:
-        lam_x = lam * np.concatenate((q, dq))
-        return dq + lam_x[: q.shape[0]] - s_reference, z_reference - lam_x
-    lam_x = lam * np.concatenate((q, dq), axis=-1)
-    return dq + lam_x[..., : q.shape[-1]] - s_reference, z_reference - lam_x
+def tracking_terms_at(q: Vector, dq: Vector, lam: float | np.ndarray, s_reference: Vector, a_reference: Vector
+                      ) -> tuple[Vector, Vector, Vector]:
+    """`(s, dq_z, ddq_z)` at one sample, on `(..., n)` (one arm or a batch), from `reference_terms`'
+    `s_reference = dr + lambda r` and `a_reference = ddr + lambda dr`: with `z = q - r`,
+    `s = dz + lambda z = dq + lambda q - s_reference` (7) (exactly 0 where q = r, dq = dr), `dq_z = dr - lambda z`
+    and `ddq_z = ddr - lambda dz` (after (9))."""
+    lam_q = lam * q
+    return dq + lam_q - s_reference, s_reference - lam_q, a_reference - lam * dq
 
 
 def project(s: Vector, y: Matrix) -> Vector:
@@ -80,17 +79,19 @@ def regress(y: Matrix, p: Vector) -> Vector:
 
 
 def combined_law_step(y: Matrix, s_bar: Vector, p_previous: Vector, p_rate: Vector | float, p: Vector, n_theta: int,
-                      gamma1: float | np.ndarray) -> tuple[Vector, Vector]:
+                      gamma1: float | np.ndarray) -> tuple[Vector, Vector, Vector]:
     """(13) and (15) at one sample with `Y = [Phi | W]`, `p = [theta; eta]` (written in place from
     column n_theta on), on one arm or a batch: `target = p_{k-1} - rate Y^T s_bar` is (15) for eta and
-    (14)'s equilibrium (or (19)) for theta; returns `(tau, target)`, `tau = Y p - gamma1 s_bar`."""
+    (14)'s equilibrium (or (19)) for theta; returns `(tau, target, Y^T s_bar)`, `tau = Y p - gamma1 s_bar`."""
     if s_bar.ndim == 1:
-        target = p_previous - p_rate * (s_bar @ y)
+        projected = s_bar @ y
+        target = p_previous - p_rate * projected
         p[n_theta:] = target[n_theta:]
-        return y @ p - gamma1 * s_bar, target
-    target = p_previous - p_rate * project(s_bar, y)
+        return y @ p - gamma1 * s_bar, target, projected
+    projected = project(s_bar, y)
+    target = p_previous - p_rate * projected
     p[..., n_theta:] = target[..., n_theta:]
-    return regress(y, p) - gamma1 * s_bar, target
+    return regress(y, p) - gamma1 * s_bar, target, projected
 
 
 def advance_toward(theta: Vector, equilibrium: Vector, decay: float | np.ndarray) -> None:
@@ -135,7 +136,7 @@ class EtilcFamilyStep:
 
     def torque(self, y: Matrix, s: Vector, p: Vector, p_previous: Vector, d_previous: Vector | None
                ) -> tuple[Vector, Vector, Vector, Vector | None]:
-        """At one sample with `Y = [Phi | W]` and `s` (7): `(tau, s_bar, target, d_hat)`, `p = [theta; eta]`
+        """At one sample with `Y = [Phi | W]` and `s` (7): `(tau, Y^T s_bar, target, d_hat)`, `p = [theta; eta]`
         written in place where the law learns within the sample (eta; theta too for (19)).
 
         The sampled error takes the same-sample feedback `K = gamma1 I + gamma3 W W^T` (13),
@@ -152,20 +153,22 @@ class EtilcFamilyStep:
             diagonal = self.gamma1 if d_previous is None else self.gamma1 + d_previous / self.nu
             s_bar = implicit_error(self.c, ww, weight, diagonal, s)
         learned = 0 if name == "iteration_domain" else nt  # (19) learns theta within the sample, as (15) eta
-        tau, target = combined_law_step(y, s_bar, p_previous, self.p_rate, p, learned, self.gamma1)  # (13)-(15)
+        tau, target, projected = combined_law_step(y, s_bar, p_previous, self.p_rate, p, learned, self.gamma1)  # (13)-(15)
         d_hat = None
         if d_previous is not None:
             d_hat = d_previous + self.gamma4 * np.abs(s_bar)  # (60)
             tau = tau - d_hat * saturate(s_bar / self.nu, 1.0)  # (57)
-        return tau, s_bar, target, d_hat
+        return tau, projected, target, d_hat
 
-    def advance(self, p: Vector, y: Matrix, s_bar: Vector, target: Vector) -> None:
-        """theta over the held sample, in place: (14) exactly, or (20); (19) has learned it already."""
-        nt = self.n_theta
+    def advance(self, p: Vector, projected: Vector, target: Vector) -> None:
+        """theta over the held sample, in place: (14) exactly, or (20) with `projected = Y^T s_bar` (its
+        first n_theta columns are `Phi^T s_bar`); (19) has learned it already. (14) is applied to the
+        whole `p`: its eta part equals the target's (written by `torque`), so it stays as it is."""
         if self.name == "time_domain":
-            p[..., :nt] -= self.time_rate * project(s_bar, y[..., :nt])  # (20)
+            nt = self.n_theta
+            p[..., :nt] -= self.time_rate * projected[..., :nt]  # (20)
         elif self.name != "iteration_domain":
-            advance_toward(p[..., :nt], target[..., :nt], self.theta_decay)  # (14)
+            advance_toward(p, target, self.theta_decay)  # (14)
 
 
 BLEND_CHUNK = 64  # samples of the desired error trajectory put on the grid at a time (`_ensure_blend`)
@@ -225,7 +228,7 @@ class EtilcLaw(LearningLaw):
         self._current["eta"] = self._learned[:, self._n_theta :]
         # from t_eps on the desired error trajectory is zero, so r = q_d there whatever q0 is:
         # s and [dq_z, ddq_z] of every sample are known now; `_begin` overwrites those before t_eps
-        self._s_reference, self._z_reference = reference_terms(*self._reference_on_grid, self.gains.lam)
+        self._s_reference, self._a_reference = reference_terms(*self._reference_on_grid, self.gains.lam)
         self._times = self.grid.times()
         self._n_blend = int(np.count_nonzero(self._times < self.gains.t_eps_s))
         self._error_blend = tuple(np.zeros((self._n_blend, self.n_joints)) for _ in range(3))  # q~d, dq~d, ddq~d
@@ -251,7 +254,7 @@ class EtilcLaw(LearningLaw):
         for grid, part in zip(self._error_blend, (e_d, de_d, dde_d)):
             grid[start:stop] = part
         qd, dqd, ddqd = (x[start:stop] for x in self._reference_on_grid)
-        self._s_reference[start:stop], self._z_reference[start:stop] = reference_terms(
+        self._s_reference[start:stop], self._a_reference[start:stop] = reference_terms(
             qd + e_d, dqd + de_d, ddqd + dde_d, self.gains.lam)
         self._blend_filled = stop
 
@@ -287,19 +290,18 @@ class EtilcLaw(LearningLaw):
         """(7) and the law of `EtilcFamilyStep` at sample j, with the stacked regressor `Y = [Phi | W]`
         and the stacked parameters `p = [theta; eta]`, so each equation is one array operation
         whatever n: `Y^T s_bar` gives both `Phi^T s_bar` (14) and `W^T s_bar` (15); the torque is `Y p`."""
-        n = self.n_joints
         if j < self._n_blend:
             self._ensure_blend(j)
-        s, b = tracking_terms_at(q, dq, self.gains.lam, self._s_reference[j], self._z_reference[j])  # (7), [dq_z, ddq_z]
+        s, dq_z, ddq_z = tracking_terms_at(q, dq, self.gains.lam, self._s_reference[j], self._a_reference[j])  # (7), (9)
         self._accumulate_s(j, s, dt)  # what the proof tracks: the integral of s^T s
-        y = self._stacked_regressor(q, dq, b[:n], b[n:])
+        y = self._stacked_regressor(q, dq, dq_z, ddq_z)
         p = self._p
         family = self._family
-        tau, s_bar, target, d_hat = family.torque(y, s, p, self._p_previous[j], self._d_previous_at(j))
+        tau, projected, target, d_hat = family.torque(y, s, p, self._p_previous[j], self._d_previous_at(j))
         self._learned[j] = p
         if d_hat is not None:
             self._current["d_hat"][j] = d_hat
-        family.advance(p, y, s_bar, target)
+        family.advance(p, projected, target)
         return tau
 
     def _d_previous_at(self, j: int) -> Vector | None:
