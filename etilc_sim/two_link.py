@@ -76,7 +76,11 @@ class TwoLinkGeometry:
         """`[Phi | W]` (2x7) of eq. (49) in one array: on floats for one arm (the law's per-sample
         call), or `(B, 2, 7)` for `(B, 2)` inputs (a batch); the cells of `regressor_cells` either way."""
         if type(q) is not np.ndarray or q.ndim == 1:
-            return np.array(self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb), math.cos, math.sin))
+            try:  # one arm's arrays (n,): their floats in one call each
+                one = self.regressor_cells(*q.tolist(), *dq.tolist(), *db.tolist(), *ddb.tolist(), math.cos, math.sin)
+            except AttributeError:  # other sequences
+                one = self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb), math.cos, math.sin)
+            return np.array(one)
         cells = self.regressor_cells(*(v[..., i] for v in (q, dq, db, ddb) for i in (0, 1)), np.cos, np.sin)
         out = np.empty(np.shape(q)[:-1] + (2, 7))
         for i, row in enumerate(cells):

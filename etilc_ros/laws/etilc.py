@@ -70,12 +70,12 @@ def tracking_terms_at(q: Vector, dq: Vector, lam: float | np.ndarray, s_referenc
 
 def project(s: Vector, y: Matrix) -> Vector:
     """`Y^T s` on `(n,)`, `(n, m)` or with a leading batch axis."""
-    return s @ y if s.ndim == 1 else (s[..., None, :] @ y)[..., 0, :]
+    return s.dot(y) if s.ndim == 1 else (s[..., None, :] @ y)[..., 0, :]
 
 
 def regress(y: Matrix, p: Vector) -> Vector:
     """`Y p` on `(n, m)`, `(m,)` or with a leading batch axis."""
-    return y @ p if p.ndim == 1 else (y @ p[..., None])[..., 0]
+    return y.dot(p) if p.ndim == 1 else (y @ p[..., None])[..., 0]
 
 
 def combined_law_step(y: Matrix, s_bar: Vector, p_previous: Vector, p_rate: Vector | float, p: Vector, n_theta: int,
@@ -83,11 +83,11 @@ def combined_law_step(y: Matrix, s_bar: Vector, p_previous: Vector, p_rate: Vect
     """(13) and (15) at one sample with `Y = [Phi | W]`, `p = [theta; eta]` (written in place from
     column n_theta on), on one arm or a batch: `target = p_{k-1} - rate Y^T s_bar` is (15) for eta and
     (14)'s equilibrium (or (19)) for theta; returns `(tau, target, Y^T s_bar)`, `tau = Y p - gamma1 s_bar`."""
-    if s_bar.ndim == 1:
-        projected = s_bar @ y
+    if s_bar.ndim == 1:  # one arm: `dot`, half the cost of `@` on a vector and a small matrix
+        projected = s_bar.dot(y)
         target = p_previous - p_rate * projected
         p[n_theta:] = target[n_theta:]
-        return y @ p - gamma1 * s_bar, target, projected
+        return y.dot(p) - gamma1 * s_bar, target, projected
     projected = project(s_bar, y)
     target = p_previous - p_rate * projected
     p[..., n_theta:] = target[..., n_theta:]
