@@ -47,6 +47,10 @@ from etilc_ros.experiment import OfflineExperiment  # noqa: E402
 from etilc_ros.laws import LAW_NAMES  # noqa: E402
 
 TARGET_US = 50.0
+# `--clock cpu` times the process's CPU time instead of the wall clock: on a machine shared with
+# other work the wall clock also counts the time this process waited for a core; CPU time does not
+# (it still counts cache and memory contention). The subprocess timing a baseline inherits it.
+CLOCK = time.process_time if os.environ.get("ETILC_BENCH_CLOCK") == "cpu" else time.perf_counter
 
 
 def median_us_per_tick(samples: list[float], ticks: int) -> float:
@@ -66,9 +70,9 @@ def bench_law(config_paths: list[str], law: str, repeat: int) -> dict[str, float
     loop = []
     experiment = OfflineExperiment(config, law=law)
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = CLOCK()
         experiment.run_iteration()
-        loop.append(time.perf_counter() - start)
+        loop.append(CLOCK() - start)
 
     # one recorded trial to replay
     recorded = OfflineExperiment(config, law=law)
@@ -82,19 +86,19 @@ def bench_law(config_paths: list[str], law: str, repeat: int) -> dict[str, float
     sim = recorded.sim
     for _ in range(repeat):
         sim.reset(result.q0, result.dq0)
-        start = time.perf_counter()
+        start = CLOCK()
         for j in range(ticks - 1):
             sim.step(tau[j])
-        plant.append(time.perf_counter() - start)
+        plant.append(CLOCK() - start)
 
     law_only = []
     controller = recorded.law  # the memory of iteration 0; abort keeps it for every repetition
     for _ in range(repeat):
         controller.start_iteration(result.q0, result.dq0)
-        start = time.perf_counter()
+        start = CLOCK()
         for j in range(ticks):
             controller.update(times[j], dt, q[j], dq[j])
-        law_only.append(time.perf_counter() - start)
+        law_only.append(CLOCK() - start)
         controller.abort_iteration()
 
     return {
@@ -134,10 +138,10 @@ def bench_pinocchio(repeat: int) -> dict[str, float] | None:
     for name, f in (("plant_us", plant), ("regressor_us", regressor)):
         samples = []
         for _ in range(repeat):
-            start = time.perf_counter()
+            start = CLOCK()
             for _ in range(ticks):
                 f()
-            samples.append(time.perf_counter() - start)
+            samples.append(CLOCK() - start)
         figures[name] = median_us_per_tick(samples, ticks)
     return figures
 
@@ -214,7 +218,7 @@ def compare(args: argparse.Namespace, paths: list[str], laws: list[str]) -> int:
 
     print(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} CPUs, load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; baseline {args.baseline} beside this tree, "
-          f"{args.rounds} alternate rounds of {args.repeat} trials, medians, us per 1 ms tick")
+          f"{args.rounds} alternate rounds of {args.repeat} trials, medians, us per 1 ms tick ({args.clock} clock)")
     print(f"{'law':<10} {'loop old':>9} {'loop now':>9} {'now/old':>8} {'plant old':>10} {'plant now':>10} "
           f"{'law old':>8} {'law now':>8} {'now/old':>8}")
     for law in laws:
@@ -249,9 +253,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baseline", metavar="REV", help="also time git revision REV, beside this tree")
     parser.add_argument("--rounds", type=int, default=3, help="with --baseline: alternate rounds (default 3)")
     parser.add_argument("--laws-only", action="store_true", help="with --baseline: without the 2-/7-joint table")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="what is timed: the wall clock (default) or the process's CPU time (shared machines)")
     parser.add_argument("--measure", metavar="PATH", help=argparse.SUPPRESS)
     parser.add_argument("--with-joints", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    global CLOCK
+    if args.clock == "cpu":
+        os.environ["ETILC_BENCH_CLOCK"] = "cpu"
+        CLOCK = time.process_time
     if args.measure:
         figures = measure(args.config or [str(REPO / "config" / "paper.yaml")], args.law or list(LAW_NAMES), args.repeat,
                           args.with_joints)
