@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, QuinticBlend, desired_error_trajectory, quintic_blend
+from etilc_ros.laws.error_trajectory import (DesiredErrorTrajectory, QuinticBlend, desired_error_trajectory, quintic_basis,
+                                           quintic_blend)
 from etilc_ros.laws.errors import LawError
 
 T_EPS = 0.6
@@ -136,3 +137,17 @@ def test_coefficients_are_read_only(trajectory: DesiredErrorTrajectory) -> None:
     zero, _, _ = trajectory.evaluate(1.0)
     with pytest.raises(ValueError, match=r"read-only"):
         zero[0] = 1.0
+
+
+def test_blend_on_a_grid_basis_is_its_sample() -> None:
+    """The products with the grid's basis (what the etilc law uses at sample 0) equal the polynomial."""
+    blend = quintic_blend(np.array([0.3, -0.2, 1.1]), np.array([-1.0, 0.5, 0.0]), 0.6,
+                          np.array([0.1, 0.0, -0.4]), np.array([0.2, 0.0, 1.0]), np.array([-3.0, 0.0, 2.0]))
+    times = np.arange(600) * 1e-3
+    for by_basis, by_polynomial in zip(blend.on_basis(quintic_basis(times)), blend.sample(times)):
+        assert by_basis.shape == (600, 3)
+        np.testing.assert_allclose(by_basis, by_polynomial, rtol=1e-12, atol=1e-12)
+    x, dx, ddx = quintic_basis(np.array([2.0]))
+    np.testing.assert_array_equal(x, [[1, 2, 4, 8, 16, 32]])
+    np.testing.assert_array_equal(dx, [[0, 1, 4, 12, 32, 80]])
+    np.testing.assert_array_equal(ddx, [[0, 0, 2, 12, 48, 160]])

@@ -111,7 +111,8 @@ def test_error_trajectory_before_any_iteration() -> None:
 
 
 def test_tabulated_terms_equal_the_evaluated_ones() -> None:
-    """The loop looks q_d and q~d up on the grid; the result is the same as evaluating them at t."""
+    """The loop looks q_d and q~d up on the grid (q~d by the grid's quintic basis); the result is
+    evaluating them at t, to rounding."""
     law = make_law("implicit")
     law.start_iteration(Q0, DQ0)
     rng = np.random.default_rng(5)
@@ -120,4 +121,4 @@ def test_tabulated_terms_equal_the_evaluated_ones() -> None:
         looked_up = law._tracking_terms_at(j, q, dq)
         evaluated = law.tracking_terms(j * DT, q, dq)
         for name in ("s", "phi", "w"):
-            np.testing.assert_array_equal(getattr(looked_up, name), getattr(evaluated, name))
+            np.testing.assert_allclose(getattr(looked_up, name), getattr(evaluated, name), rtol=1e-12, atol=1e-12)

@@ -21,7 +21,7 @@ import numpy as np
 
 from etilc_ros.config import ExperimentConfig
 from etilc_ros.metrics import sup_norm
-from etilc_ros.laws import desired_error_trajectory, quintic_blend
+from etilc_ros.laws import desired_error_trajectory, quintic_basis, quintic_blend
 from etilc_ros.laws.etilc import EtilcFamilyStep, reference_terms, tracking_terms_at
 from etilc_ros.laws.qfiltered import apply_q_filter, q_filter_sections
 
@@ -130,6 +130,7 @@ class BatchEtilc(BatchLaw):
         m = model.n_theta + model.n_eta
         gains = [c.controller.gains for c in configs]
         self.t_eps = configs[0].shared.t_eps_s
+        self.blend_basis = quintic_basis(self.times[self.times < self.t_eps])
         self.lam = column(per_trial([g.lam for g in gains]))
         mu = np.array([g.mu for g in gains])
         gamma2 = np.array([g.gamma2 for g in gains])[:, None]
@@ -158,10 +159,15 @@ class BatchEtilc(BatchLaw):
     def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:
         nj, b = self.n_joints, self.n_trials
         shape = (self.grid.n_samples, nj, b)
-        # (4)-(6) for every joint of every trial at once: the quintic is elementwise (joint-major order)
+        # (4)-(6) of every trial on the samples before t_eps, as the single law puts them on its grid
+        # (`EtilcLaw._put_blend_on_grid`: the grid's quintic basis), zero from t_eps on
         e0, de0 = q0 - self.qd[0][:, None], dq0 - self.dqd[0][:, None]
-        e_d, de_d, dde_d = (part.reshape(shape).transpose(0, 2, 1) for part in
-                            desired_error_trajectory(e0.ravel(), de0.ravel(), self.t_eps).sample(self.times))
+        e_d, de_d, dde_d = (np.zeros((shape[0], b, nj)) for _ in range(3))
+        n_blend = self.blend_basis[0].shape[0]
+        for i in range(b):
+            parts = desired_error_trajectory(e0[:, i], de0[:, i], self.t_eps).blend.on_basis(self.blend_basis)
+            for grid, part in zip((e_d, de_d, dde_d), parts):
+                grid[:n_blend, i] = part
         # r = q_d + q~d of every trial (n_samples, B, n), and what (7), (9) take from it
         self._r = self.qd[:, None, :] + e_d
         self._s_reference, self._a_reference = reference_terms(

@@ -1,7 +1,7 @@
 """The learning laws, pure numpy: no ROS, no I/O besides the memory files."""
 
 from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
-from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory, quintic_blend
+from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory, quintic_basis, quintic_blend
 from etilc_ros.laws.errors import LawError, MemoryFormatError
 from etilc_ros.laws.etilc import EtilcGains, EtilcLaw
 from etilc_ros.laws.feedback import PDGains
@@ -43,6 +43,7 @@ __all__ = [
     "TimeDomainLaw",
     "TrialGrid",
     "desired_error_trajectory",
+    "quintic_basis",
     "quintic_blend",
     "saturate",
 ]

@@ -53,6 +53,26 @@ class QuinticBlend:
         """`evaluate` on a grid: arrays of shape `(len(times), n_joints)`, the same numbers."""
         return self.evaluate(np.asarray(times, dtype=float)[:, None])  # type: ignore[arg-type]
 
+    def on_basis(self, basis: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`sample` on the grid of `quintic_basis(times)`: three `(len(times), 6) @ (6, n_joints)`
+        products (the same numbers to rounding; a grid's basis is computed once, the products cost
+        microseconds, so a whole blend fits in one sample's time)."""
+        a = self.coefficients.T
+        return basis[0] @ a, basis[1] @ a, basis[2] @ a
+
+
+def quintic_basis(times: Vector) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rows `[1, t, t^2, t^3, t^4, t^5]` of a grid and their first and second derivatives,
+    `(len(times), 6)` each: `x(t) = basis[0] @ a` for the coefficients `a` of a `QuinticBlend`."""
+    t = np.asarray(times, dtype=float)[:, None]
+    powers = t ** np.arange(6)  # t^0 .. t^5
+    zero = np.zeros_like(t)
+    i = np.arange(6)
+    x = powers
+    dx = np.hstack((zero, i[1:] * powers[:, :5]))  # i t^(i-1)
+    ddx = np.hstack((zero, zero, (i[2:] * (i[2:] - 1)) * powers[:, :4]))  # i (i-1) t^(i-2)
+    return x, dx, ddx
+
 
 def quintic_blend(
     x0: Vector, v0: Vector, t_eps_s: float, x_end: Vector, v_end: Vector, a_end: Vector

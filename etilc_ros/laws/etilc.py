@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
-from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory
+from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory, quintic_basis
 from etilc_ros.laws.reference import CosineReference
 from etilc_ros.laws.sampling import SamplingConfig, implicit_error
 from etilc_ros.params import table_default
@@ -171,9 +171,6 @@ class EtilcFamilyStep:
             advance_toward(p, target, self.theta_decay)  # (14)
 
 
-BLEND_CHUNK = 64  # samples of the desired error trajectory put on the grid at a time (`_ensure_blend`)
-
-
 class EtilcLaw(LearningLaw):
     """The paper's scheme, eqs. (13)-(16); memory `theta` (n_theta) and `eta` (n_eta)."""
 
@@ -231,32 +228,24 @@ class EtilcLaw(LearningLaw):
         self._s_reference, self._a_reference = reference_terms(*self._reference_on_grid, self.gains.lam)
         self._times = self.grid.times()
         self._n_blend = int(np.count_nonzero(self._times < self.gains.t_eps_s))
-        self._error_blend = tuple(np.zeros((self._n_blend, self.n_joints)) for _ in range(3))  # q~d, dq~d, ddq~d
+        self._blend_basis = quintic_basis(self._times[: self._n_blend])  # q~d of any q0 by three products
 
     def _begin(self, q0: Vector, dq0: Vector) -> None:
         qd, dqd, _ = self.reference.evaluate(0.0)
         self._error_trajectory = desired_error_trajectory(q0 - qd, dq0 - dqd, self.gains.t_eps_s)
         self._p[:] = 0.0
         self._theta[:] = self.memory.signals["theta"][-1]  # theta_k(0) = theta_{k-1}(T)
-        self._blend_filled = 0  # samples before t_eps whose q~d is on the grid yet (`_ensure_blend`)
+        self._put_blend_on_grid()
 
-    def _ensure_blend(self, j: int) -> None:
-        """q~d, dq~d, ddq~d of this iteration on the samples before t_eps, `BLEND_CHUNK` samples at
-        a time as the iteration reaches them (all of them at sample 0 cost several samples' time,
-        late samples at the same phase of every iteration); per sample, with r = q_d + q~d:
-        s = dq + lambda q - (dr + lambda r) and [dq_z, ddq_z] = [dr + lambda r, ddr + lambda dr]
-        - lambda [q, dq] (eq. 7 and after (9)). The same numbers as all at once."""
-        start, n = self._blend_filled, self._n_blend
-        if j < start or start >= n:
-            return
-        stop = min(n, max(j + 1, start + BLEND_CHUNK))
-        e_d, de_d, dde_d = self._error_trajectory.sample(self._times[start:stop])
-        for grid, part in zip(self._error_blend, (e_d, de_d, dde_d)):
-            grid[start:stop] = part
-        qd, dqd, ddqd = (x[start:stop] for x in self._reference_on_grid)
-        self._s_reference[start:stop], self._a_reference[start:stop] = reference_terms(
-            qd + e_d, dqd + de_d, ddqd + dde_d, self.gains.lam)
-        self._blend_filled = stop
+    def _put_blend_on_grid(self) -> None:
+        """q~d, dq~d, ddq~d of this iteration on the samples before t_eps (eqs. 4-6), by the grid's
+        quintic basis (three small products, a few microseconds: sample 0 costs about what any
+        sample costs), and with r = q_d + q~d there the reference's terms of (7) and (9):
+        s = dq + lambda q - (dr + lambda r), dq_z = dr + lambda r - lambda q, ddq_z = ddr + lambda dr - lambda dq."""
+        n = self._n_blend
+        self._error_blend = e_d, de_d, dde_d = self.error_trajectory.blend.on_basis(self._blend_basis)
+        qd, dqd, ddqd = (x[:n] for x in self._reference_on_grid)
+        self._s_reference[:n], self._a_reference[:n] = reference_terms(qd + e_d, dqd + de_d, ddqd + dde_d, self.gains.lam)
 
     def tracking_terms(self, t: float, q: Vector, dq: Vector) -> TrackingTerms:
         """s_k (7) and Phi_k, W_k (49) at the sample (t, q, dq)."""
@@ -267,7 +256,6 @@ class EtilcLaw(LearningLaw):
     def _tracking_terms_at(self, j: int, q: Vector, dq: Vector) -> TrackingTerms:
         """`tracking_terms` at sample j of the grid, with q_d and q~d looked up (the same numbers)."""
         qd, dqd, ddqd = self._reference_on_grid
-        self._ensure_blend(j)
         if j < self._n_blend:
             e_d, de_d, dde_d = (x[j] for x in self._error_blend)
         else:
@@ -290,8 +278,6 @@ class EtilcLaw(LearningLaw):
         """(7) and the law of `EtilcFamilyStep` at sample j, with the stacked regressor `Y = [Phi | W]`
         and the stacked parameters `p = [theta; eta]`, so each equation is one array operation
         whatever n: `Y^T s_bar` gives both `Phi^T s_bar` (14) and `W^T s_bar` (15); the torque is `Y p`."""
-        if j < self._n_blend:
-            self._ensure_blend(j)
         s, dq_z, ddq_z = tracking_terms_at(q, dq, self.gains.lam, self._s_reference[j], self._a_reference[j])  # (7), (9)
         self._accumulate_s(j, s, dt)  # what the proof tracks: the integral of s^T s
         y = self._stacked_regressor(q, dq, dq_z, ddq_z)
