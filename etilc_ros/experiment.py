@@ -84,10 +84,13 @@ class IterationResult:
                 **self.proof.as_dict()}
 
 
-def check_finite(k: int, t: float, x: Vector, tau: Vector) -> None:
-    """Raise `DivergenceError` when the state or torque is non-finite or beyond any sense."""
+def check_finite(k: int, t: float, x: Vector | list[float], tau: Vector | list[float] | None) -> None:
+    """Raise `DivergenceError` when the state or torque is non-finite or beyond any sense (`tau`
+    None: the state alone, where the controller's core has checked the torque)."""
     for name, v in (("state", x), ("torque", tau)):
-        values = np.asarray(v, dtype=float).tolist()
+        if v is None:
+            continue
+        values = v.tolist() if isinstance(v, np.ndarray) else v
         total = sum(values)
         # fast path on floats: no NaN (it would make the sum NaN, and NaN != NaN), all within the limit
         if total == total and max(values) <= DIVERGENCE_LIMIT and min(values) >= -DIVERGENCE_LIMIT:
@@ -133,6 +136,9 @@ class OfflineExperiment:
         core.prepare()
         core.start(0, self.sim.q.copy(), self.sim.dq.copy())
         n = grid.n_ticks
+        # the core raises on a non-finite torque and on one past abort.max_tau_nm: below the
+        # divergence limit that is the torque's check here as well
+        torque_checked = core.max_tau <= DIVERGENCE_LIMIT
         trace = None
         if keep_trace:
             joints = self.sim.model.n_joints
@@ -147,12 +153,12 @@ class OfflineExperiment:
                 if err.kind == NON_FINITE:
                     check_finite(k, t, self.sim.x, np.array([math.nan]))  # names the state when it is the culprit
                 raise TrialAborted.by_controller(err.reason) from err
-            check_finite(k, t, self.sim.x, core.tau)
-            core.record()
+            check_finite(k, t, self.sim.x, None if torque_checked else core.tau)
+            core.record_sample()
             if trace is not None:
                 trace.q[j], trace.dq[j], trace.tau[j] = q, dq, core.tau
             if j < n:
-                self.sim.step(np.array(command))
+                self.sim.step(core.tau_array if command is core.tau else np.array(command))  # the law's own array when unclipped
         out = core.end_iteration()
         return IterationResult(k, out.j, out.max_abs_tau, q0, dq0, trace, out.proof, out.reason, out.rerun,
                                core.loop.clamped)

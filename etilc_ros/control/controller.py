@@ -10,7 +10,8 @@ Per state, `on_state(stamp_ns, q, dq, now_ns)` returns the command to publish (a
 floats), or None (nothing to answer), or raises `RejectedMessage` (the state is counted and not
 answered) or `IterationFailed` (zero effort, the iteration ends). After the command left,
 `record(...)` does the bookkeeping of a law sample. `etilc offline` calls `start`, `sample`,
-`record` and `end_iteration` in the same order, with its own sample index.
+`record_sample` (the metrics of `record`; it has no loop timing) and `end_iteration` in the same
+order, with its own sample index.
 """
 
 from __future__ import annotations
@@ -90,6 +91,9 @@ class ControllerCore:
         self.limit_values = self.effort_limit.tolist()  # for the per-sample check on floats
         self.rate_step = shared.limits.rate_nm_per_s * self.dt
         self.max_tau = shared.max_tau_nm
+        # a torque `within_limits` passes is then finite and no larger than abort.max_tau_nm: the
+        # per-sample path can skip those two checks (limits of inf, or above the bound, cannot)
+        self.limits_imply_checks = all(math.isfinite(x) and x <= self.max_tau for x in self.limit_values)
         self.wall_stamps = wall_stamps
         self.max_skew_ns = self.arm_config.max_stamp_skew_s * 1e9
         self.max_age_ns = self.arm_config.max_age_samples * self.dt * 1e9
@@ -105,6 +109,7 @@ class ControllerCore:
         self.prev_stamp_ns = 0
         self.q: np.ndarray = self.q0
         self.tau: list[float] = self.zero  # the law's torque at sample `j` (before the limits)
+        self.tau_array = np.zeros(len(self.zero))  # the same, as the law returned it
         self.sampled = False  # the last `on_state` answered a law sample (then `record` it)
         self.finished = False  # ... and it was sample N: `end_iteration`
 
@@ -188,6 +193,12 @@ class ControllerCore:
         tau = self.law.update(j * self.dt, self.dt, q, dq)
         self.law_s = time.perf_counter() - started
         values = tau.tolist()
+        if self.limits_imply_checks and j < self.n_ticks and within_limits(
+                values, self.last_effort, self.limit_values, self.rate_step):
+            # the common case in one test: inside the effort and rate limits, so finite and within the bound
+            self.j, self.q, self.tau, self.tau_array = j, q, values, tau
+            self.last_effort = values
+            return values
         total = sum(values)
         if total - total != 0.0 and not all(map(math.isfinite, values)):  # NaN or inf in any joint
             raise IterationFailed(f"law gave a non-finite torque at sample {j}", NON_FINITE)
@@ -195,7 +206,7 @@ class ControllerCore:
         if peak > self.max_tau:
             self.last_stamp_ns = stamp_ns  # the zero command answers this state
             raise IterationFailed(torque_past_bound(j, peak, self.max_tau))
-        self.j, self.q, self.tau = j, q, values
+        self.j, self.q, self.tau, self.tau_array = j, q, values, tau
         if j == self.n_ticks:  # the iteration is over: zero effort
             self.finished = True
             command = list(self.zero)
@@ -218,9 +229,15 @@ class ControllerCore:
         j = self.j
         if self.prev_j >= 0:
             self.loop.observe_gap(self.prev_j + 1, j - self.prev_j - 1, self.last_stamp_ns - self.prev_stamp_ns)
-        self.metrics.observe(j * self.dt, self.q, self.tau)
+        self.record_sample()
         self.loop.observe_sample(j, compute_s, age_ns, age_ns is not None and age_ns > self.dt * 1e9,
                                  law_s=self.law_s, publish_s=publish_s, callback_s=callback_s)
+
+    def record_sample(self) -> None:
+        """The metrics of the law sample just taken (J_k from q, max |tau| of the law's torque):
+        `record` without the loop's timing, all `etilc offline` has to record (its samples are
+        consecutive and never late, so the loop statistics would stay as they start)."""
+        self.metrics.observe(self.j * self.dt, self.q, self.tau)
 
     def expired(self, stamp_ns: int, now_ns: int) -> bool:
         """Realtime: a state older than `state.max_age_samples` samples is not answered (counted as
