@@ -211,6 +211,12 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     _fa("reference.amplitude_rad", [0.8, 0.5], "q_d,i = offset_i + amplitude_i cos(rate_i t): amplitudes (rad)"),
     _fa("reference.angular_rate_radps", [1.0, 1.5707963267948966], "q_d,i angular rates (rad/s)"),
     _fa("reference.offset_rad", [0.0, 0.0], "q_d,i offsets (rad)"),
+    ParamSpec("reference.file", "str", "", "A motion of your own instead of the cosines (the reference.amplitude_rad, "
+              "angular_rate_radps and offset_rad are then not used): the `ros2 topic echo --once` YAML of a "
+              "trajectory_msgs/msg/JointTrajectory, or a CSV with the header t,<joint names> (s, rad); a relative path "
+              "is taken from the config file that sets it, package://etilc_sim/... names a file shipped with etilc. "
+              "trial.period_s must equal the motion's last time (README, \"Your own motion\")",
+              unset="'': the cosine reference of reference.amplitude_rad, angular_rate_radps, offset_rad"),
     ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
               "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),
@@ -246,6 +252,11 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
         f"iteration invalid, and the simulator refuses efforts beyond it; [] (unset): the URDF's limits, or {_PAPER} "
         "for the paper's arm (about 2.6x and 3x the joint peaks of its run)", 0.0, None, low_open=True,
         unset=f"[]: the URDF's effort limits, or {_PAPER} N m for the paper's arm"),
+    _f("limits.effort_margin", 0.8, "Before a trial starts, the torque the model needs along the motion (inverse "
+       "dynamics with the nominal payload) must stay within this fraction of limits.effort_nm", 0.0, 1.0, low_open=True),
+    _fa("limits.position_rad", [], "Position limits checked before a trial starts, [lower_1, upper_1, ..., lower_n, "
+        "upper_n] (rad); [] (unset): the URDF's limits, or none for the paper's arm",
+        unset="[]: the URDF's position limits, or none for the paper's arm"),
     _f("limits.effort_rate_nm_per_s", 1.0e5, "Largest change of a joint's effort between two commands, per second "
        "of sample period (N m/s); a command beyond it is clipped too", 0.0, None, low_open=True),
     ParamSpec("trial.max_bad_samples", "int", 20, "An iteration with a run of more than this many consecutive "

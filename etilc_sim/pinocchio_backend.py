@@ -112,12 +112,27 @@ class PinocchioForwardDynamics:
         self._mass_t = 0.0
         self.physical_links = all(is_physical(pi) for pi in links) and bool(np.all(self.model.armature >= 0.0))
 
+    def _payload_at(self, t: float) -> None:
+        """The last body's inertia with the payload at t (RK4's two middle stages share it)."""
+        if t != self._t:
+            self._mass_t = self._mass(t)
+            self.model.inertias[self.n] = pin.Inertia.FromDynamicParameters(self._last + self._mass_t * self._unit)
+            self._t = t
+
+    def torque(self, t: float, q: Vector, dq: Vector, ddq: Vector) -> Vector:
+        """Eq. (1)'s left-hand side by RNEA: `M ddq + C dq + F dq + G` (armature and payload at t
+        included; `F dq` as the wrench `-I(dpi_p) v_n` on the last body, as in `acceleration`)."""
+        model, data, n = self.model, self.data, self.n
+        self._payload_at(t)
+        if self._rate_inertia is None:
+            return np.array(pin.rnea(model, data, q, dq, ddq))
+        pin.forwardKinematics(model, data, q, dq)
+        self._fext[n] = -(self._rate_inertia * data.v[n])
+        return np.array(pin.rnea(model, data, q, dq, ddq, self._fext))
+
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector | None:
         model, data, n = self.model, self.data, self.n
-        if t != self._t:  # the payload at t (RK4's two middle stages share it)
-            self._mass_t = self._mass(t)
-            model.inertias[n] = pin.Inertia.FromDynamicParameters(self._last + self._mass_t * self._unit)
-            self._t = t
+        self._payload_at(t)
         if self._mass_t < 0.0 or not self.physical_links:
             return None
         if self._rate_inertia is None:

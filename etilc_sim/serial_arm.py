@@ -24,7 +24,7 @@ from etilc_sim.chain import N_PARAMETERS, ChainData, ChainKinematics, SerialChai
 from etilc_sim.chain_regressor import payload_rate_regressor, slotine_li_regressor
 from etilc_sim.errors import ModelError
 from etilc_sim.integrate import IntegratorConfig, held_step_arrays
-from etilc_sim.model import Matrix, Vector
+from etilc_sim.model import Matrix, Vector, inverse_dynamics
 from etilc_sim.payload import PayloadProfile
 from etilc_sim.pinocchio_backend import PinocchioForwardDynamics, PinocchioRegressor
 
@@ -219,6 +219,13 @@ class SerialChainArm:
         return dyn.forward_dynamics(self.chain.kinematics, self._data, q, dq, self.applied_torque(tau),
                                     self.parameters(t), self.payload_rate(), self.gravity_vector_mps2,
                                     self.armature_kgm2)
+
+    def inverse_dynamics(self, t: float, q: Vector, dq: Vector, ddq: Vector) -> Vector:
+        """The torque eq. (1) needs for `ddq` at `(t, q, dq)`, effort limits aside: Pinocchio's RNEA
+        (backend `pinocchio`), else `etilc_sim.model.inverse_dynamics` (M ddq + (C + F) dq + G)."""
+        if self._aba is not None:
+            return self._aba.torque(t, np.asarray(q, dtype=float), np.asarray(dq, dtype=float), np.asarray(ddq, dtype=float))
+        return inverse_dynamics(self, t, q, dq, ddq)
 
     def held_step(self, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:
         """One held sample of `x = [q, dq]`, `(2 n,)` or `(B, 2 n)`: `rk4` on the array."""

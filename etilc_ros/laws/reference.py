@@ -74,3 +74,92 @@ class CosineReference:
         wt = w * np.asarray(times, dtype=float)[:, None]
         q = a * np.cos(wt) if self._offset is None else self._offset + a * np.cos(wt)
         return q, -a * w * np.sin(wt), -a * w * w * np.cos(wt)
+
+    @property
+    def knots(self) -> None:
+        """A cosine has no points of its own (a file motion's are `SplineReference.knots`)."""
+        return None
+
+    def describe(self) -> str:
+        """The motion in use, for the startup line."""
+        return "cosine (reference.offset_rad + reference.amplitude_rad cos(reference.angular_rate_radps t))"
+
+
+class SplineReference:
+    """q_d(t) through given points: a spline twice continuously differentiable, with its derivatives.
+
+    `times_s` (K,), `positions_rad` (K, n); `velocities_radps` and `accelerations_radps2` (K, n)
+    with NaN where a point gives none (a row all NaN, or the whole array None: none given).
+
+    - No velocity anywhere: scipy's `CubicSpline` through the positions, at rest at both ends
+      (`bc_type="clamped"`): C2, cubic between points.
+    - Otherwise: scipy's `BPoly.from_derivatives`, quintic between points, with q, dq, ddq at each
+      point: the given ones, and where a point gives none, the velocity of that clamped cubic spline
+      and the acceleration of a not-a-knot cubic spline through the velocities. Position, velocity and
+      acceleration are continuous at every point (each point's values are shared by both pieces),
+      so the curve is C2 and passes through every given position, velocity and acceleration.
+
+    Immutable; `source` names where the points came from (the startup line says it).
+    """
+
+    def __init__(
+        self, times_s: np.ndarray, positions_rad: np.ndarray, velocities_radps: np.ndarray | None = None,
+        accelerations_radps2: np.ndarray | None = None, *, source: str = "points",
+    ) -> None:
+        from scipy.interpolate import BPoly, CubicSpline, PPoly  # scipy only where a file motion is used
+
+        t = np.array(times_s, dtype=float)
+        q = np.array(positions_rad, dtype=float)
+        if t.ndim != 1 or q.ndim != 2 or q.shape[0] != t.shape[0] or t.shape[0] < 2:
+            raise LawError(f"a motion needs at least 2 points of (time, positions), got times {t.shape}, positions {q.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0.0)):
+            raise LawError("the motion's times must be finite and strictly increasing")
+        if not np.all(np.isfinite(q)):
+            raise LawError("the motion's positions must be finite")
+        nan = np.full_like(q, np.nan)
+        dq = nan.copy() if velocities_radps is None else np.array(velocities_radps, dtype=float)
+        ddq = nan.copy() if accelerations_radps2 is None else np.array(accelerations_radps2, dtype=float)
+        if dq.shape != q.shape or ddq.shape != q.shape:
+            raise LawError(f"velocities and accelerations must be {q.shape} like the positions, got {dq.shape}, {ddq.shape}")
+        cubic = CubicSpline(t, q, axis=0, bc_type="clamped")
+        if np.all(np.isnan(dq)) and np.all(np.isnan(ddq)):
+            spline: PPoly = cubic
+        else:
+            dq = np.where(np.isnan(dq), cubic(t, 1), dq)
+            ddq = np.where(np.isnan(ddq), CubicSpline(t, dq, axis=0)(t, 1), ddq)
+            spline = PPoly.from_bernstein_basis(BPoly.from_derivatives(t, np.stack((q, dq, ddq), axis=1)))
+        self.source = source
+        self._t, self._q = t, q
+        self._t.setflags(write=False)
+        self._q.setflags(write=False)
+        self._spline, self._d1, self._d2 = spline, spline.derivative(1), spline.derivative(2)
+        self.n_joints = int(q.shape[1])
+
+    @property
+    def knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """The motion's points: times (K,) and positions (K, n), in the order of joint_names."""
+        return self._t, self._q
+
+    @property
+    def duration_s(self) -> float:
+        """The time of the last point."""
+        return float(self._t[-1])
+
+    def describe(self) -> str:
+        return f"{self.source} ({len(self._t)} points, {self.duration_s:g} s)"
+
+    def evaluate(self, t: float) -> tuple[Vector, Vector, Vector]:
+        """Return `(q_d, dq_d, ddq_d)` at time t."""
+        return self._spline(t), self._d1(t), self._d2(t)
+
+    def position(self, t: float) -> Vector:
+        return self._spline(t)
+
+    def position_values(self, t: float) -> list[float]:
+        """q_d(t) as floats: the same numbers as `position(t)`."""
+        return self._spline(t).tolist()  # type: ignore[no-any-return]
+
+    def sample(self, times: Vector) -> tuple[Vector, Vector, Vector]:
+        """Evaluate on a grid: arrays of shape `(len(times), n_joints)`."""
+        times = np.asarray(times, dtype=float)
+        return self._spline(times), self._d1(times), self._d2(times)
