@@ -106,7 +106,8 @@ def cmd_offline(args: argparse.Namespace) -> int:
     experiment = OfflineExperiment(config)
     n = config.trial.iterations
     law = config.controller.law
-    print(f"etilc offline: law {law}, {n} iterations, seed {config.trial.seed}, dt {config.shared.grid.dt_s:g} s")
+    print(f"etilc offline: law {law}, {n} iterations, seed {config.trial.seed}, dt {config.shared.grid.dt_s:g} s, "
+          f"motion {config.shared.reference.describe()}")
     print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'int s^T s dt':>12}  {'wall (s)':>8}")
     rows: list[dict[str, object]] = []
     start = time.monotonic()

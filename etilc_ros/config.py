@@ -38,10 +38,12 @@ from etilc_ros.laws import (
     RobustGains,
     RobustLaw,
     SamplingConfig,
+    SplineReference,
     TimeDomainLaw,
     TrialGrid,
 )
 from etilc_ros.laws.rectified import PRINTED_GRAVITY_MPS2
+from etilc_ros.motion import check_motion, check_period, read_motion, resolve_motion_path
 from etilc_ros.params import (
     CONTROLLER,
     LAUNCHER,
@@ -120,10 +122,12 @@ class ArmConfig:
 
 @dataclass(frozen=True)
 class EffortLimits:
-    """`limits.*`: |tau_i| <= effort_nm[i], and |tau_i - tau_i,prev| <= rate_nm_per_s dt."""
+    """`limits.*`: |tau_i| <= effort_nm[i], and |tau_i - tau_i,prev| <= rate_nm_per_s dt; before a
+    trial of a file motion, its inverse-dynamics torque within `margin` x effort_nm (etilc_ros.motion)."""
 
     effort_nm: tuple[float, ...]
     rate_nm_per_s: float = table_default("limits.effort_rate_nm_per_s")
+    margin: float = table_default("limits.effort_margin")
 
 
 @dataclass(frozen=True)
@@ -132,7 +136,7 @@ class SharedConfig:
     grid: TrialGrid
     t_eps_s: float
     geometry: TwoLinkGeometry
-    reference: CosineReference
+    reference: CosineReference | SplineReference  # SplineReference: reference.file (etilc_ros.motion)
     max_tau_nm: float = table_default("abort.max_tau_nm")
     arm: ArmConfig = field(default_factory=ArmConfig)
     limits: EffortLimits = field(default_factory=lambda: EffortLimits(PAPER_EFFORT_LIMITS_NM))
@@ -141,6 +145,7 @@ class SharedConfig:
     robot_model: str = table_default("robot.model")
     urdf: UrdfSource | None = None  # robot_model urdf: the plant's source; the controller uses `geometry` only
     joint_limits: tuple[JointLimits, ...] = ()  # robot_model urdf: from the URDF
+    position_limits_rad: tuple[tuple[float, float], ...] = ()  # limits.position_rad as (lower, upper) per joint
 
 
 @dataclass(frozen=True)
@@ -247,22 +252,45 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
         chain = urdf.load(names)
         geometry = ChainRegressorModel(chain.kinematics, gravity_vector(gravity))  # kinematics only
         limits = chain.limits
-    offset = _n(values, "reference.offset_rad", n, SHARED)
-    reference = CosineReference(
-        amplitude_rad=_n(values, "reference.amplitude_rad", n, SHARED),
-        angular_rate_radps=_n(values, "reference.angular_rate_radps", n, SHARED),
-        offset_rad=offset if any(offset) else (),
-    )
-    _check_reference_within_limits(reference, names, limits)
+    reference: CosineReference | SplineReference
+    motion_file = str(values["reference.file"])
+    if motion_file:  # the cosine keys are not used
+        reference = read_motion(motion_file, names)
+        check_period(reference, period)
+    else:
+        offset = _n(values, "reference.offset_rad", n, SHARED)
+        reference = CosineReference(
+            amplitude_rad=_n(values, "reference.amplitude_rad", n, SHARED),
+            angular_rate_radps=_n(values, "reference.angular_rate_radps", n, SHARED),
+            offset_rad=offset if any(offset) else (),
+        )
+        _check_reference_within_limits(reference, names, limits)
     return SharedConfig(
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
         max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
         arm=build_arm(values, n),
-        limits=EffortLimits(_effort_limits(values, n, limits), float(values["limits.effort_rate_nm_per_s"])),  # type: ignore[arg-type]
+        limits=EffortLimits(_effort_limits(values, n, limits), float(values["limits.effort_rate_nm_per_s"]),  # type: ignore[arg-type]
+                            float(values["limits.effort_margin"])),  # type: ignore[arg-type]
         max_bad_samples=int(values["trial.max_bad_samples"]),  # type: ignore[arg-type]
         max_retries=int(values["trial.max_retries"]),  # type: ignore[arg-type]
-        robot_model=robot_model, urdf=urdf, joint_limits=limits,
+        robot_model=robot_model, urdf=urdf, joint_limits=limits, position_limits_rad=_position_limits(values, names),
     )
+
+
+def _position_limits(values: dict[str, ParamValue], names: Sequence[str]) -> tuple[tuple[float, float], ...]:
+    """`limits.position_rad` as (lower, upper) per joint; () when it is not set."""
+    flat = values["limits.position_rad"]
+    assert isinstance(flat, list)
+    if not flat:
+        return ()
+    if len(flat) != 2 * len(names):
+        raise ConfigError(f"{SHARED}: limits.position_rad must have {2 * len(names)} elements (lower, upper for each "
+                          f"joint), got {len(flat)}")
+    pairs = tuple((float(flat[2 * i]), float(flat[2 * i + 1])) for i in range(len(names)))
+    for name, (low, high) in zip(names, pairs):
+        if not low < high:
+            raise ConfigError(f"{SHARED}: limits.position_rad of joint {name} must be lower < upper, got [{low:g}, {high:g}]")
+    return pairs
 
 
 def _effort_limits(values: dict[str, ParamValue], n: int, joint_limits: Sequence[JointLimits]) -> tuple[float, ...]:
@@ -651,7 +679,11 @@ def read_parameter_file(path: str | os.PathLike[str]) -> dict[str, dict[str, obj
         params = body["ros__parameters"] or {}
         if not isinstance(params, dict):
             raise ConfigError(f"{path}: {section}.ros__parameters must be a mapping")
-        sections[section] = flatten(params)
+        flat = flatten(params)
+        motion = flat.get("reference.file")
+        if isinstance(motion, str) and motion:  # relative to this file; the nodes get it resolved
+            flat["reference.file"] = resolve_motion_path(motion, Path(path).parent)
+        sections[section] = flat
     return sections
 
 
@@ -664,6 +696,7 @@ def config_from_sections(
     raw = {name: validate_section(name, merged[name]) for name in TABLES}
     shared = build_shared(raw[SHARED])
     sim = build_sim(raw[SIM], shared)
+    check_motion(shared, sim.arm)  # a file motion is refused here, before any process starts
     if shared.arm.driver == "external" and sim.mode == "lockstep":
         raise ConfigError(f"{SIM}: mode lockstep steps the simulator; with arm.driver: external the arm runs on its "
                           f"own clock (use mode realtime)")

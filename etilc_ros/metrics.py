@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from etilc_ros.laws.base import LearningLaw
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_sim.model import Vector
 
 
@@ -21,7 +21,7 @@ from etilc_sim.model import Vector
 class IterationMetrics:
     """Accumulates J_k and max |tau| sample by sample; `reset()` at each iteration start."""
 
-    reference: CosineReference
+    reference: Reference
     t_eps_s: float
     j_k: float = 0.0
     max_abs_tau: float = 0.0

@@ -527,8 +527,10 @@ def cmd_sweep(args: Any, clock: Callable[[], float] = time.monotonic) -> int:
     except SweepError as err:
         raise ConfigError(str(err)) from err
     groups = batches(plan)
+    motions = "; ".join(dict.fromkeys(config.shared.reference.describe() for config in plan.configs.values()))
     print(f"etilc sweep: {len(plan.settings)} settings x {len(plan.seeds)} seeds = {plan.n_trials} trials, "
-          f"{plan.iterations} iterations, {len(groups)} vectorized batch{'es' if len(groups) != 1 else ''}",
+          f"{plan.iterations} iterations, {len(groups)} vectorized batch{'es' if len(groups) != 1 else ''}, "
+          f"motion {motions}",
           file=stdout, flush=True)
     total = sum(plan.iterations * plan.configs[g[0].setting].shared.grid.n_samples for g in groups)
     start = clock()

@@ -419,7 +419,7 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
     say(
         f"etilc launch: law {config.controller.law}, {config.trial.iterations} iterations, seed {config.trial.seed}, "
         f"{mode}, {'in-process' if options.in_process else 'multi-process'}, "
-        f"ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']}, logs in {run_dir}"
+        f"motion {config.shared.reference.describe()}, ROS_DOMAIN_ID={env_extra['ROS_DOMAIN_ID']}, logs in {run_dir}"
     )
     if options.nodes is not None:
         say(f"nodes here: {', '.join(selected) or 'none'} (discovery {config.launcher.discovery}); "

@@ -11,7 +11,7 @@ from etilc_ros.laws.pdtype import PDTypeGains, PDTypeLaw
 from etilc_ros.laws.ptype import PTypeGains, PTypeLaw
 from etilc_ros.laws.qfiltered import QFilteredGains, QFilteredLaw
 from etilc_ros.laws.rectified import RectifiedGains, RectifiedLaw
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import CosineReference, Reference, SplineReference
 from etilc_ros.laws.robust import RobustGains, RobustLaw
 from etilc_ros.laws.sampling import SamplingConfig
 from etilc_ros.laws.time_domain import TimeDomainLaw
@@ -37,9 +37,11 @@ __all__ = [
     "QFilteredLaw",
     "RectifiedGains",
     "RectifiedLaw",
+    "Reference",
     "RobustGains",
     "RobustLaw",
     "SamplingConfig",
+    "SplineReference",
     "TimeDomainLaw",
     "TrialGrid",
     "desired_error_trajectory",

@@ -18,7 +18,7 @@ import numpy as np
 
 from etilc_ros.laws.errors import LawError
 from etilc_ros.laws.memory import IterationMemory
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_ros.params import table_default
 from etilc_sim.model import Vector
 
@@ -78,7 +78,7 @@ class LearningLaw(ABC):
     #: True when the law has the error `s` of (7) (or its analogue), whose integral (41) it reports.
     tracks_s: ClassVar[bool] = False
 
-    def __init__(self, *, reference: CosineReference, grid: TrialGrid, n_joints: int) -> None:
+    def __init__(self, *, reference: Reference, grid: TrialGrid, n_joints: int) -> None:
         if reference.n_joints != n_joints:
             raise LawError(f"reference has {reference.n_joints} joints, the model {n_joints}")
         self.reference = reference

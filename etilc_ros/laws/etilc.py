@@ -22,7 +22,7 @@ import numpy as np
 
 from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
 from etilc_ros.laws.error_trajectory import DesiredErrorTrajectory, desired_error_trajectory
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_ros.laws.sampling import SamplingConfig, implicit_error
 from etilc_ros.params import table_default
 from etilc_sim.model import Matrix, RegressorModel, Vector
@@ -178,7 +178,7 @@ class EtilcLaw(LearningLaw):
     tracks_s = True
 
     def __init__(
-        self, *, model: RegressorModel, reference: CosineReference, grid: TrialGrid, gains: EtilcGains
+        self, *, model: RegressorModel, reference: Reference, grid: TrialGrid, gains: EtilcGains
     ) -> None:
         self.model = model
         self.gains = gains

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from etilc_ros.laws.base import LearningLaw, TrialGrid
 from etilc_ros.laws.feedback import PDGains
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_sim.model import Vector
 
 
@@ -33,7 +33,7 @@ class PDTypeLaw(LearningLaw):
 
     name = "pdtype"
 
-    def __init__(self, *, n_joints: int, reference: CosineReference, grid: TrialGrid, gains: PDTypeGains) -> None:
+    def __init__(self, *, n_joints: int, reference: Reference, grid: TrialGrid, gains: PDTypeGains) -> None:
         self.gains = gains
         self._kp, self._kd = gains.feedback.arrays(n_joints, "feedback")
         self._lp, self._ld = gains.learning.arrays(n_joints, f"{self.name}.learning")

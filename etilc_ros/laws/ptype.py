@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from etilc_ros.laws.base import LearningLaw, TrialGrid
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_ros.params import table_default
 from etilc_sim.model import Vector
 
@@ -27,7 +27,7 @@ class PTypeLaw(LearningLaw):
 
     name = "ptype"
 
-    def __init__(self, *, n_joints: int, reference: CosineReference, grid: TrialGrid, gains: PTypeGains) -> None:
+    def __init__(self, *, n_joints: int, reference: Reference, grid: TrialGrid, gains: PTypeGains) -> None:
         self.gains = gains
         self._gamma = np.asarray(gains.learning_gain, dtype=float)
         super().__init__(reference=reference, grid=grid, n_joints=n_joints)

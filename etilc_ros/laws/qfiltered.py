@@ -23,7 +23,7 @@ import numpy as np
 from etilc_ros.laws.base import TrialGrid
 from etilc_ros.laws.errors import LawError
 from etilc_ros.laws.pdtype import PDTypeGains, PDTypeLaw
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_ros.params import table_default
 from etilc_sim.model import Vector
 
@@ -61,7 +61,7 @@ class QFilteredLaw(PDTypeLaw):
 
     name = "qfiltered"
 
-    def __init__(self, *, n_joints: int, reference: CosineReference, grid: TrialGrid, gains: QFilteredGains) -> None:
+    def __init__(self, *, n_joints: int, reference: Reference, grid: TrialGrid, gains: QFilteredGains) -> None:
         self._sections = q_filter_sections(gains.cutoff_hz, gains.order, grid.dt_s)
         super().__init__(n_joints=n_joints, reference=reference, grid=grid, gains=gains)
         self._reached = np.zeros(grid.n_samples, dtype=bool)

@@ -26,7 +26,7 @@ import numpy as np
 from etilc_ros.laws.base import LearningLaw, TrialGrid, saturate
 from etilc_ros.laws.error_trajectory import QuinticBlend, quintic_blend
 from etilc_ros.laws.errors import LawError
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_ros.laws.sampling import SamplingConfig
 from etilc_ros.params import table_default
 from etilc_sim.model import Matrix, Vector
@@ -70,7 +70,7 @@ class RectifiedLaw(LearningLaw):
     tracks_s = True  # s_r, the error of Comparison B
 
     def __init__(
-        self, *, model: LumpedRegressorModel, reference: CosineReference, grid: TrialGrid, gains: RectifiedGains
+        self, *, model: LumpedRegressorModel, reference: Reference, grid: TrialGrid, gains: RectifiedGains
     ) -> None:
         self.model = model
         self.gains = gains

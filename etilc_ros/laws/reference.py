@@ -2,12 +2,17 @@
 
 For an arm whose joints cannot swing about zero (the Panda's joint 4 lives in [-3.07, -0.07] rad)
 each joint may carry an offset: q_d,i = offset_i + amplitude_i cos(rate_i t).
+
+Or a motion of the user's own (`reference.file`, read by `etilc_ros.motion`): `SplineReference`,
+a C2 spline through its points. Both give q_d, dq_d and ddq_d (the laws need all three) and
+`knots`: the points a motion was given by (None for the cosines).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Union
 
 import numpy as np
 
@@ -82,7 +87,7 @@ class CosineReference:
 
     def describe(self) -> str:
         """The motion in use, for the startup line."""
-        return "cosine (reference.offset_rad + reference.amplitude_rad cos(reference.angular_rate_radps t))"
+        return "cosine (reference.amplitude_rad, angular_rate_radps, offset_rad)"
 
 
 class SplineReference:
@@ -146,6 +151,7 @@ class SplineReference:
         return float(self._t[-1])
 
     def describe(self) -> str:
+        """The motion in use, for the startup line: its file, points and length."""
         return f"{self.source} ({len(self._t)} points, {self.duration_s:g} s)"
 
     def evaluate(self, t: float) -> tuple[Vector, Vector, Vector]:
@@ -153,6 +159,7 @@ class SplineReference:
         return self._spline(t), self._d1(t), self._d2(t)
 
     def position(self, t: float) -> Vector:
+        """q_d(t) alone (the first element of `evaluate`)."""
         return self._spline(t)
 
     def position_values(self, t: float) -> list[float]:
@@ -163,3 +170,6 @@ class SplineReference:
         """Evaluate on a grid: arrays of shape `(len(times), n_joints)`."""
         times = np.asarray(times, dtype=float)
         return self._spline(times), self._d1(times), self._d2(times)
+
+
+Reference = Union[CosineReference, SplineReference]  # what the laws and metrics take as q_d

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from etilc_ros.laws.base import TrialGrid, saturate
 from etilc_ros.laws.etilc import EtilcFamilyStep, EtilcGains, EtilcLaw
-from etilc_ros.laws.reference import CosineReference
+from etilc_ros.laws.reference import Reference
 from etilc_ros.params import table_default
 from etilc_sim.model import RegressorModel, Vector
 
@@ -39,7 +39,7 @@ class RobustLaw(EtilcLaw):
         self,
         *,
         model: RegressorModel,
-        reference: CosineReference,
+        reference: Reference,
         grid: TrialGrid,
         gains: EtilcGains,
         robust: RobustGains,
