@@ -65,6 +65,9 @@ def motion_file(value: str) -> Path:
         return Path(get_package_share_directory(package)) / rest
     except PackageNotFoundError:
         raise ConfigError(f"{SHARED}: {KEY} {value}: no package {package!r} on the ament index") from None
+    except OSError:  # AMENT_PREFIX_PATH unset: no ament workspace sourced
+        raise ConfigError(f"{SHARED}: {KEY} {value}: cannot resolve package://{package} (AMENT_PREFIX_PATH is not set: "
+                          f"source the workspace that installs it, or give a file path)") from None
 
 
 # -- reading ---------------------------------------------------------------------------------
@@ -181,12 +184,12 @@ def read_motion(value: str, joint_names: Sequence[str]) -> SplineReference:
     for i, row in enumerate(q):
         for name, x in zip(joint_names, row):
             if not math.isfinite(x):
-                raise ConfigError(f"{where}: joint {name} at t = {points.times[i]:g} s has position {x!r}, not finite")
+                raise ConfigError(f"{where}: joint {name} at t = {points.times[i]:g} s has position {x:g}, not finite")
     for label, rows in (("velocity", points.dq), ("acceleration", points.ddq)):
         for i, row in enumerate(rows):
             for name, x in zip(points.names, row or ()):
                 if not math.isfinite(x):
-                    raise ConfigError(f"{where}: joint {name} at t = {points.times[i]:g} s has {label} {x!r}, not finite")
+                    raise ConfigError(f"{where}: joint {name} at t = {points.times[i]:g} s has {label} {x:g}, not finite")
     try:
         return SplineReference(np.array(points.times), q, arranged(points.dq), arranged(points.ddq), source=value)
     except LawError as err:  # pragma: no cover - every input is checked above
@@ -199,7 +202,7 @@ def check_times(times: Sequence[float], where: str) -> None:
         raise ConfigError(f"{where}: a motion needs at least 2 points, got {len(times)}")
     for i, t in enumerate(times):
         if not math.isfinite(t):
-            raise ConfigError(f"{where}: point {i} has time {t!r}, not finite")
+            raise ConfigError(f"{where}: point {i} has time {t:g}, not finite")
         if i and t <= times[i - 1]:
             raise ConfigError(f"{where}: times must increase strictly: point {i} at t = {t:g} s is not after "
                               f"point {i - 1} at {times[i - 1]:g} s")
