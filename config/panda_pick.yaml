@@ -17,3 +17,10 @@ etilc_sim:
       q_spread_rad: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
     reset:
       q_rad: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+
+etilc_controller:
+  ros__parameters:
+    # gamma3 of the difference law (15): with config/panda.yaml's 2.0 the torque of joints 3 and 5 over the
+    # first samples of each iteration grows from about k = 12 on this motion (12.6 N m at k = 19, past joint 5's
+    # 12 N m: the iteration clips and the trial ends); 0.5 holds it near 1.8 N m and J_19 below J_0 / 5.
+    gains: {gamma3: 0.5}
