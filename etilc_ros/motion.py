@@ -32,6 +32,7 @@ import yaml
 from etilc_ros.laws.errors import LawError
 from etilc_ros.laws.reference import SplineReference
 from etilc_ros.params import SHARED, ConfigError
+from etilc_ros.ros_yaml import load_ros_yaml  # rcl's typing of plain scalars (`1e-3` is a number)
 from etilc_sim.model import inverse_dynamics
 
 PACKAGE_PREFIX = "package://"
@@ -86,8 +87,6 @@ def _numbers(value: object, what: str, where: str) -> list[float]:
 
 
 def _read_echo_yaml(text: str, where: str) -> _Points:
-    from etilc_ros.config import load_ros_yaml  # rcl's typing of plain scalars (`1e-3` is a number)
-
     lines = text.rstrip().splitlines()
     while lines and lines[-1].strip() in ("---", "..."):  # ros2 topic echo ends each message with ---
         lines.pop()

@@ -214,9 +214,9 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("reference.file", "str", "", "A motion of your own instead of the cosines (the reference.amplitude_rad, "
               "angular_rate_radps and offset_rad are then not used): the `ros2 topic echo --once` YAML of a "
               "trajectory_msgs/msg/JointTrajectory, or a CSV with the header t,<joint names> (s, rad); a relative path "
-              "is taken from the config file that sets it, package://etilc_sim/... names a file shipped with etilc. "
-              "trial.period_s must equal the motion's last time (README, \"Your own motion\")",
-              unset="'': the cosine reference of reference.amplitude_rad, angular_rate_radps, offset_rad"),
+              "is taken from the config file that sets it, package://etilc_sim/... names a file shipped with etilc, "
+              "package://<package>/... one in an ament package's share. "
+              "trial.period_s must equal the motion's last time (README, \"Your own motion\"); '' (empty): the cosines"),
     ParamSpec("command.stamped", "bool", True, "true: sensor_msgs/JointState efforts stamped with the state "
               "they answer; false: std_msgs/Float64MultiArray, as a ros2_control effort controller takes"),
     ParamSpec("command.topic", "str", "/etilc/effort_command", "Topic of the effort command"),

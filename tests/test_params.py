@@ -224,7 +224,8 @@ def test_every_default_is_a_value_and_each_left_open_says_what_decides() -> None
                 open_ended[spec.name] = spec.default
             else:
                 assert not spec.unset, spec.name
-    assert open_ended == {"command.reliable": "auto", "arm.home_q_rad": [], "limits.effort_nm": [], "static_peers": []}
+    assert open_ended == {"command.reliable": "auto", "arm.home_q_rad": [], "limits.effort_nm": [], "limits.position_rad": [],
+                          "static_peers": []}
 
 
 def test_a_word_switch_takes_yaml_booleans_as_its_words() -> None:
