@@ -23,6 +23,7 @@ import csv
 import io
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -34,6 +35,7 @@ from etilc_ros.laws.reference import SplineReference
 from etilc_ros.params import SHARED, ConfigError
 from etilc_ros.ros_yaml import load_ros_yaml  # rcl's typing of plain scalars (`1e-3` is a number)
 from etilc_sim.model import inverse_dynamics
+from etilc_sim.urdf import PACKAGE_PREFIX as SHIPPED_PREFIX, resolve_urdf_path
 
 PACKAGE_PREFIX = "package://"
 KEY = "reference.file"
@@ -53,11 +55,9 @@ def motion_file(value: str) -> Path:
     """The file `reference.file` names (package:// resolved)."""
     if not value.startswith(PACKAGE_PREFIX):
         return Path(value)
+    if value.startswith(SHIPPED_PREFIX):
+        return resolve_urdf_path(value)  # the same place as the shipped URDFs: etilc_sim's directory
     package, _, rest = value[len(PACKAGE_PREFIX):].partition("/")
-    if package == "etilc_sim":
-        import etilc_sim
-
-        return Path(etilc_sim.__file__).resolve().parent / rest
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     except ImportError:  # pragma: no cover - installed with rclpy
@@ -72,12 +72,16 @@ def motion_file(value: str) -> Path:
 
 
 # -- reading ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
 class _Points:
-    """What a file holds, in its own joint order: names, times (K,), positions/velocities/accelerations (K, m)."""
+    """What a file holds, in its own joint order: names, times (K,), positions (K, m), and per point
+    velocities and accelerations (m values, or None where the point gives none)."""
 
-    def __init__(self, names: list[str], times: list[float], q: list[list[float]], dq: list[list[float] | None],
-                 ddq: list[list[float] | None]) -> None:
-        self.names, self.times, self.q, self.dq, self.ddq = names, times, q, dq, ddq
+    names: list[str]
+    times: list[float]
+    q: list[list[float]]
+    dq: list[list[float] | None]
+    ddq: list[list[float] | None]
 
 
 def _numbers(value: object, what: str, where: str) -> list[float]:

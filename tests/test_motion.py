@@ -15,7 +15,7 @@ import yaml
 from etilc_ros.cli import EXIT_ERROR, main
 from etilc_ros.config import load_config
 from etilc_ros.laws import CosineReference, SplineReference
-from etilc_ros.motion import motion_torques, read_motion
+from etilc_ros.motion import motion_file, motion_torques, read_motion, resolve_motion_path
 from etilc_ros.params import ConfigError
 from etilc_sim.model import inverse_dynamics
 
@@ -332,3 +332,10 @@ def test_read_motion_orders_joints_by_name(tmp_path: Path) -> None:
     np.testing.assert_array_equal(t, [0.0, 1.0])
     np.testing.assert_array_equal(q, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
     assert not q.flags.writeable
+
+
+def test_package_etilc_sim_names_etilc_sims_directory(tmp_path: Path) -> None:
+    assert motion_file("package://etilc_sim/data/panda.urdf") == REPO / "etilc_sim" / "data" / "panda.urdf"
+    assert resolve_motion_path("package://etilc_sim/m.csv", tmp_path) == "package://etilc_sim/m.csv"  # kept as given
+    message = refusal([PAPER, overlay(tmp_path, "package://etilc_sim/data/no_motion.csv", 1.0)])
+    assert message == "/**: reference.file package://etilc_sim/data/no_motion.csv: cannot read it (No such file or directory)"

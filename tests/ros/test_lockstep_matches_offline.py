@@ -85,3 +85,20 @@ def test_the_panda_in_lockstep_reproduces_offline(tmp_path: Path, ros_env: dict[
     data = json.loads(summary.read_text())
     assert [it["J"] for it in data["iterations"]] == pytest.approx(want, rel=0, abs=1e-9)
     assert all(len(it["q0"]) == 7 for it in data["iterations"])
+
+
+def test_a_motion_from_a_file_in_lockstep_reproduces_offline(tmp_path: Path, ros_env: dict[str, str],
+                                                              domain_id: int) -> None:
+    """reference.file (the two-link pick CSV, relative to its overlay): the nodes read the same motion, the
+    same J_k as offline to 1e-9, and the launch line names it."""
+    configs = [str(REPO / "config" / "paper.yaml"), str(REPO / "config" / "two_link_pick.yaml")]
+    experiment = OfflineExperiment(load_config(configs), seed=5)
+    want = [experiment.run_iteration().j for _ in range(2)]
+    summary = tmp_path / "summary.json"
+    argv = etilc("launch", "--config", configs[0], "--config", configs[1], "--mode", "lockstep", "--iterations", "2",
+                 "--seed", "5", "--in-process", "--domain-id", str(domain_id), "--json", str(summary))
+    done = subprocess.run(argv, env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert f"motion {REPO / 'config' / 'motions' / 'two_link_pick.csv'} (5 points, 4 s)" in done.stdout
+    data = json.loads(summary.read_text())
+    assert [it["J"] for it in data["iterations"]] == pytest.approx(want, rel=0, abs=1e-9)
