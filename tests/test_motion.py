@@ -14,6 +14,7 @@ import yaml
 
 from etilc_ros.cli import EXIT_ERROR, main
 from etilc_ros.config import load_config
+from etilc_ros.experiment import OfflineExperiment
 from etilc_ros.laws import CosineReference, SplineReference
 from etilc_ros.motion import motion_file, motion_torques, read_motion, resolve_motion_path
 from etilc_ros.params import ConfigError
@@ -339,3 +340,14 @@ def test_package_etilc_sim_names_etilc_sims_directory(tmp_path: Path) -> None:
     assert resolve_motion_path("package://etilc_sim/m.csv", tmp_path) == "package://etilc_sim/m.csv"  # kept as given
     message = refusal([PAPER, overlay(tmp_path, "package://etilc_sim/data/no_motion.csv", 1.0)])
     assert message == "/**: reference.file package://etilc_sim/data/no_motion.csv: cannot read it (No such file or directory)"
+
+
+def test_the_sweep_line_names_the_motion(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sweep", "--config", str(PAPER), "--config", str(TWO_LINK_PICK), "--seeds", "0-1", "--iterations", "1",
+                 "--json", str(tmp_path / "sweep.json")]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.endswith(f", motion {REPO / 'config' / 'motions' / 'two_link_pick.csv'} (5 points, 4 s)")
+    single = load_config([PAPER, TWO_LINK_PICK])
+    runs = json.loads((tmp_path / "sweep.json").read_text(encoding="utf-8"))["runs"]
+    for run in runs:  # each trial of the sweep is the single run on the same motion
+        assert run["J"][0] == pytest.approx(OfflineExperiment(single, seed=run["seed"]).run_iteration().j, rel=0, abs=1e-9)
