@@ -91,8 +91,18 @@ def _config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="PATH", help="write the JSON summary here")
 
 
+def _memory_args(parser: argparse.ArgumentParser, checkpoint_help: str) -> None:
+    """`--checkpoint-dir` (learn, keep the memory, resume) or `--replay` (run a learned memory, learning off)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--checkpoint-dir", metavar="DIR", help=checkpoint_help)
+    group.add_argument("--replay", metavar="CHECKPOINT_DIR",
+                       help="run the motion with the memory learned in CHECKPOINT_DIR (a --checkpoint-dir) and learning "
+                            "off: the law's feedback and that memory, nothing updated or written, J_k of every iteration")
+
+
 def cmd_offline(args: argparse.Namespace) -> int:
     from etilc_ros.config import command_line_overrides, load_config
+    from etilc_ros.control.checkpoint import CheckpointError
     from etilc_ros.experiment import DivergenceError, IterationResult, OfflineExperiment, TrialAborted
     from etilc_ros.summary import SummaryError, check_writable, summary, write_summary
 
@@ -103,10 +113,20 @@ def cmd_offline(args: argparse.Namespace) -> int:
     except SummaryError as err:
         print(f"ERROR: {err}", file=sys.stderr)
         return EXIT_ERROR
-    experiment = OfflineExperiment(config)
+    try:
+        experiment = OfflineExperiment(config, checkpoint_dir=args.checkpoint_dir, replay=args.replay)
+    except CheckpointError as err:
+        print(f"ERROR: {err}", file=sys.stderr)
+        return EXIT_ERROR
     n = config.trial.iterations
     law = config.controller.law
     print(f"etilc offline: law {law}, {n} iterations, seed {config.trial.seed}, dt {config.shared.grid.dt_s:g} s")
+    first = experiment.first_iteration
+    if args.replay:
+        print(f"replay: the memory of {args.replay} (learned in iterations 0..{first - 1}), learning off: iterations "
+              f"{first}..{first + n - 1} run it as it is, nothing is written")
+    elif first:
+        print(f"resuming at iteration {first} from {args.checkpoint_dir}")
     print(f"{'k':>4}  {'J_k (rad)':>12}  {'max|tau| (N m)':>14}  {'int s^T s dt':>12}  {'wall (s)':>8}")
     rows: list[dict[str, object]] = []
     start = time.monotonic()
@@ -133,11 +153,14 @@ def cmd_offline(args: argparse.Namespace) -> int:
         status, reason = EXIT_INTERRUPTED, "interrupted by SIGINT"
     if args.json:
         names = {0: "done", EXIT_ABORTED: "aborted", EXIT_DIVERGED: "diverged", EXIT_INTERRUPTED: "interrupted"}
-        out = summary(law, config.as_dict(), rows, status=names[status], reason=reason, diverged=status == EXIT_DIVERGED)
+        out = summary(law, config.as_dict(), rows, status=names[status], reason=reason, diverged=status == EXIT_DIVERGED,
+                      replay=experiment.replay, first_iteration=first,
+                      checkpoint_dir=args.replay or args.checkpoint_dir)
         print(f"summary: {write_summary(args.json, out)}")
     if rows and status == 0:
-        first, last = rows[0]["J"], rows[-1]["J"]
-        print(f"J_0 = {first:.6f}, J_{len(rows) - 1} = {last:.6f}, ratio {float(last) / float(first):.3f}")  # type: ignore[arg-type]
+        j_first, j_last = rows[0]["J"], rows[-1]["J"]
+        print(f"J_{rows[0]['k']} = {j_first:.6f}, J_{rows[-1]['k']} = {j_last:.6f}, "
+              f"ratio {float(j_last) / float(j_first):.3f}")  # type: ignore[arg-type]
     return status
 
 
@@ -148,7 +171,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         config_paths=args.config, mode=args.mode, iterations=args.iterations, seed=args.seed, law=args.law,
         in_process=args.in_process, json_path=args.json, record_dir=args.record, domain_id=args.domain_id,
         nodes=args.nodes,
-        rt_priority=args.rt_priority, checkpoint_dir=args.checkpoint_dir,
+        rt_priority=args.rt_priority, checkpoint_dir=args.checkpoint_dir, replay=args.replay,
     )
     try:
         return run(options)
@@ -174,6 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     offline = sub.add_parser("offline", help="run the experiment without ROS (section VI)")
     _config_args(offline)
+    _memory_args(offline, "keep the learned memory here after each valid iteration; a memory found there is resumed")
     offline.set_defaults(func=cmd_offline)
     launch = sub.add_parser("launch", help="run the experiment through the ROS 2 stack")
     _config_args(launch)
@@ -188,9 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--record", metavar="DIR", help="record a rosbag2 bag of the run into DIR")
     launch.add_argument("--domain-id", type=domain_id, metavar="ID",
                         help="ROS_DOMAIN_ID, 0..232 (default: etilc_launcher.domain_id)")
-    launch.add_argument("--checkpoint-dir", metavar="DIR",
-                        help="where the controller saves its memory after each iteration (default: the run's log dir); "
-                             "a memory found there is resumed")
+    _memory_args(launch, "where the controller saves its memory after each iteration (default: the run's log dir); "
+                         "a memory found there is resumed")
     launch.add_argument("--rt-priority", type=rt_priority, default=40, metavar="P",
                         help="SCHED_FIFO priority 1-99 of the simulator and controller processes and of the machine's "
                              "measurement (0: normal scheduling; default 40; refused by the system: normal)")

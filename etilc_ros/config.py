@@ -163,6 +163,7 @@ class ControllerConfig:
     pdtype: PDTypeGains
     qfiltered: QFilteredGains
     checkpoint_dir: str
+    replay: bool = False  # run the memory of checkpoint_dir with learning off
 
 
 @dataclass(frozen=True)
@@ -407,6 +408,7 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
         qfiltered=QFilteredGains(feedback=feedback, learning=pd("qfiltered.learning"), cutoff_hz=f("qfiltered.cutoff_hz"),
                                  order=int(values["qfiltered.order"])),  # type: ignore[arg-type]
         checkpoint_dir=str(values["checkpoint_dir"]),
+        replay=bool(values["replay"]),
     )
 
 

@@ -6,6 +6,10 @@ and rate limits) -> `record` (metrics) -> `sim.step` with the limited command; a
 commits the iteration or drops it as invalid), and after each iteration the trial manager's
 rule (`etilc_ros.control.trial.after_iteration`), so a lockstep ROS run can be compared with
 this one number for number, its status and reason too.
+
+`checkpoint_dir` keeps the memory after each valid iteration and resumes from it, as the
+controller node does; `replay` runs the memory learned in a checkpoint directory with learning
+off (`ControllerCore(learning=False)`: nothing committed, nothing written).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import NON_FINITE
 from etilc_ros.config import ExperimentConfig, make_law
+from etilc_ros.control.checkpoint import load_checkpoint, memory_path, replay_memory, save_checkpoint
 from etilc_ros.control.controller import ControllerCore, IterationFailed
 from etilc_ros.control.trial import ABORT, AGAIN, after_iteration
 from etilc_ros.laws import LearningLaw
@@ -103,12 +108,29 @@ class OfflineExperiment:
     """Runs iterations of one law against the simulated arm of the config, through the
     controller's core (`etilc_ros.control.controller`)."""
 
-    def __init__(self, config: ExperimentConfig, *, law: str | None = None, seed: int | None = None) -> None:
+    def __init__(self, config: ExperimentConfig, *, law: str | None = None, seed: int | None = None,
+                 checkpoint_dir: str | None = None, replay: str | None = None) -> None:
+        """`checkpoint_dir`: save the memory there after each valid iteration, resuming from the one
+        found there; `replay`: run the memory learned in that checkpoint directory, learning off
+        (`CheckpointError` for a directory that does not hold one of this law, arm and grid)."""
         self.config = config
         self.seed = config.trial.seed if seed is None else seed
         self.sim = ArmSimulation(config.sim.arm, config.sim.integrator, config.sim.disturbance)
-        self.core = ControllerCore(config.shared, make_law(config.controller, config.shared, law))
+        learning_law = make_law(config.controller, config.shared, law)
+        self.checkpoint_dir = None if replay is not None else checkpoint_dir
+        if replay is not None:
+            learning_law.load_memory(replay_memory(replay, learning_law, config.shared))
+        elif checkpoint_dir is not None and memory_path(checkpoint_dir, learning_law.name).exists():
+            learning_law.load_memory(load_checkpoint(memory_path(checkpoint_dir, learning_law.name), learning_law,
+                                                     config.shared))
+        self.core = ControllerCore(config.shared, learning_law, learning=replay is None)
         self.metrics = self.core.metrics
+        self.first_iteration = self.core.iteration  # 0, or where the checkpoint (resumed or replayed) left off
+
+    @property
+    def replay(self) -> bool:
+        """Learning off: the memory of `--replay` is run as it is."""
+        return not self.core.learning
 
     @property
     def law(self) -> LearningLaw:
@@ -125,7 +147,7 @@ class OfflineExperiment:
         `TrialAborted` when the controller would stop the trial (|tau| past `abort.max_tau_nm`)."""
         cfg = self.config
         core = self.core
-        k = self.law.iteration
+        k = core.iteration
         grid = cfg.shared.grid
         dt = grid.dt_s
         q0, dq0 = cfg.sim.initial_state.draw(self.seed, k)
@@ -154,6 +176,8 @@ class OfflineExperiment:
             if j < n:
                 self.sim.step(np.array(command))
         out = core.end_iteration()
+        if self.checkpoint_dir is not None and out.valid:
+            save_checkpoint(self.law, self.checkpoint_dir, cfg.shared)
         return IterationResult(k, out.j, out.max_abs_tau, q0, dq0, trace, out.proof, out.reason, out.rerun,
                                core.loop.clamped)
 
@@ -161,11 +185,13 @@ class OfflineExperiment:
         self, iterations: int, on_iteration: Callable[[IterationResult], None] | None = None
     ) -> list[IterationResult]:
         """`iterations` iterations as the trial manager runs them: an invalid one again while the
-        rule says so (etilc_ros/control/trial.py); `TrialAborted` when it ends the trial."""
+        rule says so (etilc_ros/control/trial.py); `TrialAborted` when it ends the trial. A run
+        resumed or replayed from a checkpoint of k iterations runs k .. k + iterations - 1."""
         results: list[IterationResult] = []
         runs = 0  # invalid runs of the current k
         cfg = self.config
-        while self.law.iteration < iterations:
+        last = self.first_iteration + iterations
+        while self.core.iteration < last:
             result = self.run_iteration()
             results.append(result)
             if on_iteration is not None:

@@ -162,7 +162,7 @@ SHARED = "/**"
 LOOP_RELIABLE = "loop.reliable"  # the one shared key the node shells read directly (publisher QoS)
 # The learning laws and the controller keys each reads, listed here once: `LAW_NAMES` (the
 # `law` parameter's choices, `--law`, etilc_ros.laws.LAW_NAMES) is this table's keys, in order.
-# Every other controller key is common (law, checkpoint_dir), every other section is read by every run.
+# Every other controller key is common (law, checkpoint_dir, replay), every other section is read by every run.
 _SAMPLING = ("sampling.mode", "sampling.inertia_bound_kgm2")
 _ETILC = ("gains.lambda", "gains.gamma1", "gains.gamma2", "gains.gamma3", "gains.eta_bar", *_SAMPLING)
 LAW_KEYS: dict[str, tuple[str, ...]] = {
@@ -329,6 +329,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        low_open=True),
     ParamSpec("checkpoint_dir", "str", "", "Directory for the memory checkpoint after each iteration "
               "('' = none)"),
+    ParamSpec("replay", "bool", False, "Run the memory of checkpoint_dir with learning off: nothing committed, no "
+              "checkpoint written (etilc launch --replay)"),
 )
 
 TRIAL_PARAMS: tuple[ParamSpec, ...] = (

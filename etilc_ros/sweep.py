@@ -49,7 +49,7 @@ from etilc_ros.summary import write_summary
 
 MAX_BATCH = 128  # trials per vectorized pass (memory grows with it: ~1 MB per trial)
 # keys an offline run never reads (the nodes, the launcher and the ROS transport do)
-ONLINE_ONLY = {"command.stamped", "command.topic", "joint_names", "mode", "watchdog_timeout_s", "checkpoint_dir",
+ONLINE_ONLY = {"command.stamped", "command.topic", "joint_names", "mode", "watchdog_timeout_s", "checkpoint_dir", "replay",
                "timeout_s", "domain_id", "localhost_only"}
 ONLINE_PREFIXES = ("reset.",)
 

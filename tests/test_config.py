@@ -460,4 +460,4 @@ def test_the_law_choices_and_the_keys_of_each_law_agree_with_the_tables() -> Non
     names = {spec.name for spec in CONTROLLER_PARAMS}
     assert all(set(keys) <= names for keys in LAW_KEYS.values())
     used = set().union(*LAW_KEYS.values())
-    assert names - used == {"law", "checkpoint_dir"}  # every other controller key belongs to some law
+    assert names - used == {"law", "checkpoint_dir", "replay"}  # every other controller key belongs to some law

@@ -11,6 +11,10 @@ floats), or None (nothing to answer), or raises `RejectedMessage` (the state is 
 answered) or `IterationFailed` (zero effort, the iteration ends). After the command left,
 `record(...)` does the bookkeeping of a law sample. `etilc offline` calls `start`, `sample`,
 `record` and `end_iteration` in the same order, with its own sample index.
+
+With `learning=False` (a replay, `--replay`) the same law runs sample by sample on the memory it
+was given, and `end_iteration` never commits: every iteration starts from that memory, and
+`iteration` (the index k reported, which draws the initial state) counts on from the memory's.
 """
 
 from __future__ import annotations
@@ -73,9 +77,11 @@ class ControllerCore:
     state older than `state.max_age_samples` is not answered, and a command's age is measured)."""
 
     def __init__(self, shared: SharedConfig, law: LearningLaw, *, wall_stamps: bool = False,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, learning: bool = True) -> None:
         self.shared = shared
         self.law = law
+        self.learning = learning  # False: a replay, nothing committed
+        self.replayed = 0  # valid iterations replayed so far
         self.arm_config = shared.arm
         self.joint_names = list(shared.joint_names)
         self.grid = shared.grid
@@ -108,6 +114,12 @@ class ControllerCore:
         self.sampled = False  # the last `on_state` answered a law sample (then `record` it)
         self.finished = False  # ... and it was sample N: `end_iteration`
 
+    @property
+    def iteration(self) -> int:
+        """Index k of the iteration running (or next to run): the law's, and in a replay the
+        iterations replayed since."""
+        return self.law.iteration + self.replayed
+
     # -- lifecycle -------------------------------------------------------------------------
     def arm(self) -> str:
         """Prepare iteration k (the law's grid-wide work, the statistics freed: work that would
@@ -117,10 +129,10 @@ class ControllerCore:
         if homing is not None:
             self.phase = HOMING
             self.homing_deadline = self.clock() + homing.timeout_s
-            return (f"homing to {list(homing.home_q_rad)}; iteration {self.law.iteration} starts at the first state "
+            return (f"homing to {list(homing.home_q_rad)}; iteration {self.iteration} starts at the first state "
                     f"within tolerance")
         self.phase = ARMED
-        return f"iteration {self.law.iteration} starts at the next joint state"
+        return f"iteration {self.iteration} starts at the next joint state"
 
     def prepare(self) -> None:
         """Before iteration k: the law's grid-wide work; the last iteration's statistics freed."""
@@ -252,16 +264,21 @@ class ControllerCore:
 
     def end_iteration(self) -> IterationOutcome:
         """Commit what iteration k learned, unless the iteration is invalid (a clipped command, or
-        a run of bad samples: a stall teaches nothing); then it is dropped. Back to IDLE."""
-        k = self.law.iteration
+        a run of bad samples: a stall teaches nothing); then it is dropped. In a replay nothing is
+        committed: a valid iteration only counts (`iteration`). Back to IDLE."""
+        k = self.iteration
         limit = self.shared.max_bad_samples
         reason = self.loop.invalid_reason(limit)
         proof = ProofFigures()
         if reason:
             self.law.abort_iteration()
-        else:
+        elif self.learning:
             self.law.end_iteration()
             proof = proof_figures(self.law)  # what the proof of Theorem 1 tracks
+        else:
+            self.law.abort_iteration()  # the memory stays the one replayed
+            self.replayed += 1
+            proof = proof_figures(self.law)  # this iteration's integral of s^T s, the memory replayed
         self.phase = IDLE
         self.finished = False
         return IterationOutcome(k, self.metrics.j_k, self.metrics.max_abs_tau, self.metrics.samples, reason,

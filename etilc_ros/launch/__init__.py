@@ -66,6 +66,7 @@ class LaunchOptions:
     domain_id: int | None = None
     quiet: bool = False
     checkpoint_dir: str | None = None
+    replay: str | None = None  # a checkpoint directory whose memory runs with learning off
     rt_priority: int = DEFAULT_RT_PRIORITY
     nodes: tuple[str, ...] | None = None  # a subset of sim, controller, trial_manager, recorder; () = none
 
@@ -117,8 +118,7 @@ def check_checkpoint_dir(directory: Path, config: ExperimentConfig) -> int:
     of this law on this arm's grid is refused with one line naming the file and why.
     """
     from etilc_ros.config import make_law
-    from etilc_ros.laws import IterationMemory
-    from etilc_ros.laws.errors import MemoryFormatError
+    from etilc_ros.control.checkpoint import CheckpointError, load_checkpoint, memory_path
 
     try:
         directory.mkdir(parents=True, exist_ok=True)
@@ -127,15 +127,26 @@ def check_checkpoint_dir(directory: Path, config: ExperimentConfig) -> int:
     except OSError as err:
         raise LaunchError(f"checkpoint_dir {directory} is not writable: {err.strerror or err}") from err
     law = make_law(config.controller, config.shared)
-    path = directory / f"{law.name}_memory.npz"
+    path = memory_path(directory, law.name)
     if not path.exists():
         return 0
     try:
-        memory = IterationMemory.load(path)
-        memory.check_fits(law.name, law.memory_shapes())
-    except MemoryFormatError as err:
-        raise LaunchError(f"{path} is not a checkpoint of law {law.name} for this arm: {err}") from err
-    return memory.iteration
+        return load_checkpoint(path, law, config.shared).iteration
+    except CheckpointError as err:
+        raise LaunchError(str(err)) from err
+
+
+def check_replay_dir(directory: str, config: ExperimentConfig) -> int:
+    """`--replay DIR`: the iteration the memory learned there continues at; refused (one line)
+    when DIR does not exist, holds no memory of the law, or was learned on another arm or grid.
+    Nothing is created or written there."""
+    from etilc_ros.config import make_law
+    from etilc_ros.control.checkpoint import CheckpointError, replay_memory
+
+    try:
+        return replay_memory(directory, make_law(config.controller, config.shared), config.shared).iteration
+    except CheckpointError as err:
+        raise LaunchError(str(err)) from err
 
 
 def select_nodes(options: LaunchOptions, with_sim: bool) -> tuple[str, ...]:
@@ -223,6 +234,7 @@ class RunRecord:
         return summary(law, shown, iterations, status=status, reason=reason, aborted=status == "aborted",
                        first_iteration=self.first_iteration,
                        checkpoint_dir=None if self.checkpoint_dir is None else str(self.checkpoint_dir),
+                       replay=self.options.replay is not None,
                        mode=self.mode, mode_requested=self.mode_requested, floor=self.floor)
 
     def write(self, status: str, reason: str, iterations: list[dict[str, object]], say: Callable[[str], None]) -> None:
@@ -367,9 +379,16 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
     selected = select_nodes(options, with_sim)
     if "recorder" in selected:
         check_record_dir(str(options.record_dir))
-    checkpoints = Path(options.checkpoint_dir or config.controller.checkpoint_dir or run_dir / "checkpoints").resolve()
-    record.checkpoint_dir = checkpoints
-    first = check_checkpoint_dir(checkpoints, config)
+    if options.replay is not None:
+        if options.checkpoint_dir is not None:
+            raise LaunchError("--replay runs the memory of its directory and writes none: it takes no --checkpoint-dir")
+        checkpoints = Path(options.replay).resolve()
+        record.checkpoint_dir = checkpoints
+        first = check_replay_dir(options.replay, config)
+    else:
+        checkpoints = Path(options.checkpoint_dir or config.controller.checkpoint_dir or run_dir / "checkpoints").resolve()
+        record.checkpoint_dir = checkpoints
+        first = check_checkpoint_dir(checkpoints, config)
     record.first_iteration = first
     env_extra = ros_environment(config, options.domain_id)
     os.environ.update(env_extra)
@@ -399,6 +418,7 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
             say(message)
     over["etilc_sim"]["mode"] = record.mode
     over["etilc_controller"]["checkpoint_dir"] = str(checkpoints)
+    over["etilc_controller"]["replay"] = options.replay is not None
     over["etilc_trial_manager"]["first_iteration"] = first
     if options.record_dir is not None and record.mode == "lockstep":  # the loop can wait: record it all
         over.setdefault("/**", {})[LOOP_RELIABLE] = True  # reliable loop publishers (docs/recording.md)
@@ -424,7 +444,10 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
     if options.nodes is not None:
         say(f"nodes here: {', '.join(selected) or 'none'} (discovery {config.launcher.discovery}); "
             f"{'this side starts the trial' if watching else 'the trial is started on the other side'}")
-    if first:
+    if options.replay is not None:
+        say(f"replay: the memory of {checkpoints} (learned in iterations 0..{first - 1}), learning off: iterations "
+            f"{first}..{first + config.trial.iterations - 1} run it as it is, nothing is written")
+    elif first:
         say(f"resuming at iteration {first} from {checkpoints}")
     if not with_sim:
         reset = f"trigger {arm.reset_service}" if arm.reset == "trigger" else f"homing to {list(arm.homing.home_q_rad)}" \

@@ -1,11 +1,15 @@
 """The per-iteration memory of a learning law: arrays on the sample grid, saved and loaded.
 
 The memory holds what iteration k needs from iteration k-1 (for `etilc`: theta_{k-1}(t) and
-eta_{k-1}(t)), plus the index k of the next iteration. Files are `.npz`, written atomically.
+eta_{k-1}(t)), plus the index k of the next iteration. Files are `.npz`, written atomically;
+`meta` (text keys and values, `__meta__` in the file) says what the memory was learned on (the
+arm, its joints, the grid: `etilc_ros.control.checkpoint.identity`); a file without it loads with
+an empty `meta`.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 import zipfile
@@ -29,6 +33,7 @@ class IterationMemory:
     n_samples: int
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     iteration: int = 0
+    meta: dict[str, str] = field(default_factory=dict)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the memory to `path` (`.npz`) atomically: a reader never sees half a file."""
@@ -42,6 +47,7 @@ class IterationMemory:
                     __law__=np.array(self.law),
                     __iteration__=np.array(self.iteration),
                     __n_samples__=np.array(self.n_samples),
+                    **({"__meta__": np.array(json.dumps(self.meta, sort_keys=True))} if self.meta else {}),
                     **self.signals,
                 )
             os.replace(tmp, target)
@@ -65,6 +71,7 @@ class IterationMemory:
                 law = str(data["__law__"])
                 iteration = int(data["__iteration__"])
                 n_samples = int(data["__n_samples__"])
+                meta = _meta(path, str(data["__meta__"])) if "__meta__" in data.files else {}
                 signals = {k: np.array(data[k]) for k in data.files if not k.startswith("__")}
         except MemoryFormatError:
             raise
@@ -80,7 +87,7 @@ class IterationMemory:
             raise MemoryFormatError(
                 f"{path}: not an iteration memory (truncated or not written by etilc: {_one_line(err)})"
             ) from None
-        return cls(law=law, n_samples=n_samples, signals=signals, iteration=iteration)
+        return cls(law=law, n_samples=n_samples, signals=signals, iteration=iteration, meta=meta)
 
     def check_fits(self, law: str, shapes: dict[str, tuple[int, ...]]) -> None:
         """Raise `MemoryFormatError` unless the memory belongs to `law` and has `shapes`."""
@@ -93,6 +100,17 @@ class IterationMemory:
                 raise MemoryFormatError(
                     f"memory signal {name!r} has shape {self.signals[name].shape}, expected {shape}"
                 )
+
+
+def _meta(path: str | os.PathLike[str], text: str) -> dict[str, str]:
+    """`__meta__`: a JSON object of strings, else `MemoryFormatError`."""
+    try:
+        meta = json.loads(text)
+    except ValueError:
+        meta = None
+    if not isinstance(meta, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in meta.items()):
+        raise MemoryFormatError(f"{path}: not an iteration memory (its __meta__ is not a JSON object of strings)")
+    return meta
 
 
 def _one_line(err: BaseException) -> str:

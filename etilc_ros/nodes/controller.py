@@ -8,7 +8,9 @@ Sample j is the state whose time since sample 0 is nearest j dt (a later state n
 earlier sample); the first state at or after T ends the iteration: the memory is committed,
 checkpointed (`checkpoint_dir`), zero effort commanded, and the iteration's result published
 with the controller's own loop statistics. Zero effort is also commanded on abort and when
-the node shuts down.
+the node shuts down. With `replay` (`etilc launch --replay DIR`) the memory of `checkpoint_dir`
+is run with learning off: nothing is committed and no checkpoint is written
+(`ControllerCore(learning=False)`).
 """
 
 from __future__ import annotations
@@ -40,9 +42,10 @@ from etilc_msgs_py.convert import (
 from etilc_msgs_py.wire import Float64ArrayWriter, JointStateReader, JointStateWriter, clock_ns
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
+from etilc_ros.control.checkpoint import CheckpointError, load_checkpoint, memory_path, replay_memory, save_checkpoint
 from etilc_ros.control.controller import ARMED, HOMING, IDLE, RUNNING, ControllerCore, IterationFailed
 from etilc_ros.control.loop_stats import ControllerLoopStats
-from etilc_ros.laws import IterationMemory, LawError
+from etilc_ros.laws import LawError
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.nodes.intra import IntraProcessLink
 from etilc_ros.nodes.loop_guard import LoopGuard
@@ -63,15 +66,21 @@ class ControllerNode(Node):
         self.law = make_law(self.config, self.shared)
         # With wall-clock stamps, the age of a state when its command is published is measured.
         self.wall_stamps = not bool(self.get_parameter("use_sim_time").value)
-        self.core = ControllerCore(self.shared, self.law, wall_stamps=self.wall_stamps)
+        self.checkpoint_dir = Path(self.config.checkpoint_dir) if self.config.checkpoint_dir else None
+        if self.config.replay:
+            if self.checkpoint_dir is None:
+                raise CheckpointError("replay needs checkpoint_dir, the directory of the memory to replay")
+            self.law.load_memory(replay_memory(self.checkpoint_dir, self.law, self.shared))
+            self.get_logger().info(f"replaying the memory of {self.checkpoint_dir} at iteration {self.law.iteration}, "
+                                   f"learning off")
+        elif self.checkpoint_dir is not None:
+            self.resume_from_checkpoint()
+        self.core = ControllerCore(self.shared, self.law, wall_stamps=self.wall_stamps, learning=not self.config.replay)
         self.loop = self.core.loop
         self.joint_names = list(self.shared.joint_names)
         self.selector = JointSelector(self.joint_names)
         self.rejections = RejectionCounter(log=self.get_logger().warning)
         self.states_total = 0  # every valid state received, in any phase: the arm's liveness marker
-        self.checkpoint_dir = Path(self.config.checkpoint_dir) if self.config.checkpoint_dir else None
-        if self.checkpoint_dir is not None:
-            self.resume_from_checkpoint()
 
         # The loop's messages as CDR bytes (etilc_msgs_py/wire.py): rclpy's own conversion of a
         # JointState costs several times what the loop reads and writes of it.
@@ -109,19 +118,19 @@ class ControllerNode(Node):
     # -- memory ----------------------------------------------------------------------------
     def checkpoint_path(self) -> Path:
         assert self.checkpoint_dir is not None
-        return self.checkpoint_dir / f"{self.law.name}_memory.npz"
+        return memory_path(self.checkpoint_dir, self.law.name)
 
     def resume_from_checkpoint(self) -> None:
         path = self.checkpoint_path()
         if path.exists():
-            self.law.load_memory(IterationMemory.load(path))
+            self.law.load_memory(load_checkpoint(path, self.law, self.shared))
             self.get_logger().info(f"resumed from {path} at iteration {self.law.iteration}")
 
     # -- services --------------------------------------------------------------------------
     def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.core.phase != IDLE:
             response.success = False
-            response.message = f"a trial is running: iteration {self.law.iteration} is {self.core.phase}"
+            response.message = f"a trial is running: iteration {self.core.iteration} is {self.core.phase}"
             return response
         response.success = True
         response.message = self.core.arm()
@@ -140,7 +149,7 @@ class ControllerNode(Node):
     def fail(self, reason: str) -> None:
         """Stop the iteration (or the homing) on what makes going on unsafe: zero effort, and a
         result saying why."""
-        k = self.law.iteration
+        k = self.core.iteration
         self.abort(reason)
         values = {"k": k, "law": self.law.name, "status": "aborted", "reason": reason}
         self.result_pub.publish(status(names.CONTROLLER_NODE, f"iteration {k} aborted: {reason}", values, 2))
@@ -148,7 +157,7 @@ class ControllerNode(Node):
     def abort(self, reason: str) -> None:
         self.publish_command(self.core.last_stamp_ns, self.core.abort())
         if self.core.left != IDLE:
-            self.get_logger().warning(f"iteration {self.law.iteration} aborted: {reason}")
+            self.get_logger().warning(f"iteration {self.core.iteration} aborted: {reason}")
 
     def on_shutdown(self) -> None:
         """Leave the arm with zero effort (a forward_command_controller holds the last command)."""
@@ -263,7 +272,9 @@ class ControllerNode(Node):
         out = self.core.end_iteration()
         if out.reason:
             self.get_logger().warning(f"iteration {out.k} invalid, not committed: {out.reason}")
-        saved = str(self.law.memory.save(self.checkpoint_path())) if self.checkpoint_dir is not None and out.valid else ""
+        saved = ""
+        if self.checkpoint_dir is not None and out.valid and self.core.learning:
+            saved = str(save_checkpoint(self.law, self.checkpoint_dir, self.shared))
         values = {
             "k": out.k, "law": self.law.name, "status": "done", "valid": out.valid, "reason": out.reason,
             "rerun": out.rerun, "J": out.j, "max_abs_tau": out.max_abs_tau, "samples": out.samples,
@@ -278,9 +289,9 @@ class ControllerNode(Node):
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))
 
     def publish_diagnostics(self) -> None:
-        values = {"phase": self.core.phase, "iteration": self.law.iteration, "sample": self.core.last_j,
+        values = {"phase": self.core.phase, "iteration": self.core.iteration, "sample": self.core.last_j,
                   "states": self.states_total, "expired": self.loop.expired}
-        text = f"{self.core.phase}, iteration {self.law.iteration}"
+        text = f"{self.core.phase}, iteration {self.core.iteration}"
         self.diag_pub.publish(node_diagnostics(names.CONTROLLER_NODE, self.core.last_stamp_ns, text, values,
                                                self.rejections))
 
