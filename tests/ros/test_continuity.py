@@ -120,3 +120,56 @@ def test_checkpoint_dir_from_the_config_file_is_honoured(tmp_path: Path, ros_env
 
     memory = IterationMemory.load(checkpoints / "etilc_memory.npz")
     assert memory.iteration == 1 and np.all(np.isfinite(memory.signals["theta"]))
+
+
+def test_a_replay_runs_the_learned_memory_and_leaves_it_byte_identical(
+    tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    import hashlib
+
+    checkpoints = tmp_path / "ck"
+    learn, replay = tmp_path / "learn.json", tmp_path / "replay.json"
+    done = subprocess.run(launch_args(domain_id, 4, "--checkpoint-dir", str(checkpoints), "--json", str(learn)),
+                          env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    memory = checkpoints / "etilc_memory.npz"
+    before = hashlib.sha256(memory.read_bytes()).hexdigest()
+    done = subprocess.run(launch_args(domain_id, 2, "--replay", str(checkpoints), "--json", str(replay)),
+                          env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert hashlib.sha256(memory.read_bytes()).hexdigest() == before
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["etilc_memory.npz"]
+    assert (f"replay: the memory of {checkpoints} (learned in iterations 0..3), learning off: iterations 4..5"
+            in done.stdout)
+    assert "   5/6  J_4 = " in done.stdout and "   6/6  J_5 = " in done.stdout  # as a resumed run numbers them
+    learned, replayed = json.loads(learn.read_text()), json.loads(replay.read_text())
+    assert learned["replay"] is False and replayed["replay"] is True and replayed["status"] == "done"
+    assert [it["k"] for it in replayed["iterations"]] == [4, 5]
+    last = learned["iterations"][-1]["J"]
+    for it in replayed["iterations"]:
+        assert it["J"] == pytest.approx(last, rel=0.10)
+    # the same numbers as `etilc offline --replay` on the same seed
+    offline = OfflineExperiment(load_config([REPO / "config" / "paper.yaml"]), seed=7, replay=str(checkpoints))
+    assert [it["J"] for it in replayed["iterations"]] == pytest.approx([r.j for r in offline.run(2)], rel=0, abs=1e-9)
+    assert hashlib.sha256(memory.read_bytes()).hexdigest() == before
+
+
+def test_a_replay_of_what_is_not_a_checkpoint_is_refused_before_anything_starts(
+    tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "ptype_memory.npz").write_bytes(b"PK\x03\x04")
+    cases = [
+        (["--replay", str(tmp_path / "none")], f"--replay {tmp_path / 'none'} does not exist"),
+        (["--replay", str(other)], f"--replay {other} has no memory of law etilc: no etilc_memory.npz (it has "
+                                   f"ptype_memory.npz)"),
+        (["--replay", str(other), "--checkpoint-dir", str(other)], "not allowed with argument"),
+    ]
+    for more, expected in cases:
+        done = subprocess.run(launch_args(domain_id, 1, *more), env=ros_env, cwd=REPO, capture_output=True, text=True,
+                              timeout=60)
+        assert done.returncode != 0, done.stdout + done.stderr
+        assert expected in done.stderr, done.stderr
+        assert "etilc launch:" not in done.stdout  # nothing started
+    assert not (tmp_path / "none").exists()
