@@ -17,6 +17,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 WRONG_NAMES = "wrong_joint_names"
 WRONG_LENGTH = "wrong_length"
@@ -225,6 +226,57 @@ def forward_command(effort: np.ndarray | Sequence[float]) -> Float64MultiArray:
 
 def command_from_forward(msg: Float64MultiArray, n_joints: int) -> EffortCommand:
     return EffortCommand(None, _vector(msg.data, n_joints, "data", None))
+
+
+# -- the reference ------------------------------------------------------------------------
+def joint_trajectory(joint_names: Sequence[str], t_s: np.ndarray, q: np.ndarray, dq: np.ndarray | None = None,
+                     ddq: np.ndarray | None = None) -> JointTrajectory:
+    """The motion in use (`/etilc/reference`): one point per time `t_s` (s since the trial's sample 0,
+    `time_from_start`, to the nanosecond) with positions (K, n) and, when given, velocities and
+    accelerations; the header's stamp is zero ("start when received", as a trajectory controller
+    reads it): sample 0 of each iteration is the start."""
+    msg = JointTrajectory(joint_names=list(joint_names))
+    points = []
+    for i, t in enumerate(np.asarray(t_s, dtype=float).tolist()):
+        sec, nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
+        point = JointTrajectoryPoint(positions=_doubles(q[i]))
+        if dq is not None:
+            point.velocities = _doubles(dq[i])
+        if ddq is not None:
+            point.accelerations = _doubles(ddq[i])
+        point.time_from_start.sec, point.time_from_start.nanosec = sec, nanosec
+        points.append(point)
+    msg.points = points
+    return msg
+
+
+class TrajectoryArrays(NamedTuple):
+    """A JointTrajectory's points in `joint_names` order: times (K,) s, positions (K, n), and
+    velocities, accelerations (K, n) when every point has them (else None)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray | None
+    ddq: np.ndarray | None
+
+
+def trajectory_arrays(msg: object, joint_names: Sequence[str]) -> TrajectoryArrays:
+    """The points of a `trajectory_msgs/msg/JointTrajectory` (rclpy's, or rosbags' from a bag) by
+    joint name; `RejectedMessage` when a joint is missing or a point is short or not finite."""
+    names = list(msg.joint_names)  # type: ignore[attr-defined]
+    order = _order(names, joint_names)
+    n, width = len(joint_names), len(names)
+    points = list(msg.points)  # type: ignore[attr-defined]
+    t = np.array([int(p.time_from_start.sec) + int(p.time_from_start.nanosec) * 1e-9 for p in points])
+    q = np.array([_values(p.positions, n, f"point {i} positions", order, width) for i, p in enumerate(points)])
+
+    def optional(field: str) -> np.ndarray | None:
+        if not points or any(len(getattr(p, field)) == 0 for p in points):
+            return None
+        return np.array([_values(getattr(p, field), n, f"point {i} {field}", order, width)
+                         for i, p in enumerate(points)])
+
+    return TrajectoryArrays(t, q.reshape(len(points), n), optional("velocities"), optional("accelerations"))
 
 
 # -- reports ----------------------------------------------------------------------------

@@ -25,6 +25,7 @@ SIM_RESET_STATE = "/etilc_sim/reset_state"  # sensor_msgs/msg/JointState: the st
 ITERATION_REPORT = "/etilc/iteration_report"  # diagnostic_msgs/msg/DiagnosticStatus
 TRIAL_STATUS = "/etilc/trial_status"  # diagnostic_msgs/msg/DiagnosticStatus
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/msg/DiagnosticArray: rejection counters per node
+REFERENCE = "/etilc/reference"  # trajectory_msgs/msg/JointTrajectory: the motion in use (transient local)
 
 # Services (std_srvs/srv/Trigger)
 SIM_RESET = "/etilc_sim/reset"
@@ -40,6 +41,7 @@ CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 STATUS_TYPE = "diagnostic_msgs/msg/DiagnosticStatus"
 DIAGNOSTIC_ARRAY_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 TRIGGER_TYPE = "std_srvs/srv/Trigger"
+JOINT_TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,7 @@ TOPICS: tuple[Endpoint, ...] = (
     Endpoint(ITERATION_REPORT, STATUS_TYPE),
     Endpoint(TRIAL_STATUS, STATUS_TYPE),
     Endpoint(DIAGNOSTICS, DIAGNOSTIC_ARRAY_TYPE),
+    Endpoint(REFERENCE, JOINT_TRAJECTORY_TYPE),
 )
 LOCKSTEP_TOPICS: tuple[Endpoint, ...] = (Endpoint(CLOCK, CLOCK_TYPE),)
 SERVICES: tuple[Endpoint, ...] = tuple(

@@ -4,7 +4,9 @@ Reads each bag with rosbags (AnyReader, message definitions from the bag) and wr
 (matplotlib, Agg) in the style of section VI, plus `summary.md` with the J_k table:
 
 * per bag, at the last completed iteration: joint positions and velocities against the
-  reference q_d, dq_d; errors q~ = q - q_d against the desired error trajectory q~d of eqs.
+  reference q_d, dq_d (drawn from the bag's `/etilc/reference`, the motion the trial manager
+  published, with the points of a motion from a file marked on q_d; from the config for a bag
+  without it); errors q~ = q - q_d against the desired error trajectory q~d of eqs.
   (4)-(6) built from that iteration's first state; z = q~ - q~d; the commanded torques;
 * per bag, J_k against k (log y); with several bags (e.g. the laws etilc, ptype, rectified)
   their J_k curves overlaid, like figs. 15, 18 and 21.
@@ -36,7 +38,10 @@ from typing import Callable, Sequence
 import numpy as np
 
 from etilc_msgs_py import names
+from etilc_msgs_py.convert import RejectedMessage, trajectory_arrays
 from etilc_ros.exit_status import EXIT_ERROR
+from etilc_ros.laws.errors import LawError
+from etilc_ros.laws.reference_points import ReferencePoints
 from etilc_ros.recording.core import PART_STATS_TOPIC
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"
@@ -117,6 +122,7 @@ class BagData:
     reports: list[dict[str, str]] = field(default_factory=list)
     label: str = ""
     parts: list[dict[str, str]] = field(default_factory=list)  # the recorder's part stats messages
+    reference: ReferencePoints | None = None  # the last /etilc/reference of the bag, with `knots` as published
 
     def recorder_lost(self, k: int, topic: str) -> int | None:
         """Publications on `topic` the recorder never received in the part of iteration k's report
@@ -192,11 +198,13 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
     reports: list[tuple[int, dict[str, str], str]] = []
     statuses: list[str] = []
     parts: list[dict[str, str]] = []
+    trajectory = None  # the last /etilc/reference in our joints
+    knots = False  # the trial status says its points are a file's (`reference_points: knots`)
     try:
         with AnyReader([path]) as reader:
             wanted = [c for c in reader.connections
                       if c.topic in (state_topic, command_topic, names.ITERATION_REPORT, names.TRIAL_STATUS,
-                                     PART_STATS_TOPIC)]
+                                     PART_STATS_TOPIC, names.REFERENCE)]
             for conn, log_ns, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == state_topic:
@@ -218,8 +226,14 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
                     reports.append((log_ns, {kv.key: kv.value for kv in msg.values}, msg.message))
                 elif conn.topic == PART_STATS_TOPIC:
                     parts.append({kv.key: kv.value for kv in msg.values})
+                elif conn.topic == names.REFERENCE:
+                    try:
+                        trajectory = trajectory_arrays(msg, joint_names)
+                    except RejectedMessage:
+                        pass  # another arm's motion: q_d from the config
                 else:
                     statuses.append(msg.message)
+                    knots = knots or any(kv.key == "reference_points" and kv.value == "knots" for kv in msg.values)
     except (AnyReaderError, ReaderError, OSError, KeyError, ValueError) as err:
         raise ReportError(f"{path} is not a readable rosbag2 bag: {err}") from err
     if not states:
@@ -231,7 +245,8 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
     reports.sort(key=lambda r: r[0])
     report_values = [r[1] for r in reports]
     law = _law_from(report_values, [r[2] for r in reports] + statuses) or path.name
-    data = BagData(path=path, law=law, reports=report_values, parts=parts)
+    data = BagData(path=path, law=law, reports=report_values, parts=parts,
+                   reference=_reference(trajectory, knots) if trajectory is not None else None)
     for k, (cmd_group, report, complete) in enumerate(_cut(commands, reports)):
         it = _iteration(k, cmd_group, states, report, complete, n)
         if it is not None:
@@ -246,6 +261,14 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
                 report_values[k] if k < len(report_values) else None, k < len(report_values) or not report_values,
             ))
     return data
+
+
+def _reference(trajectory: object, knots: bool) -> ReferencePoints | None:
+    """The recorded motion as points q_d is drawn from (None when it has too few points to)."""
+    try:
+        return ReferencePoints(trajectory.t, trajectory.q, trajectory.dq, trajectory.ddq, knots=knots)  # type: ignore[attr-defined]
+    except LawError:
+        return None
 
 
 def _cut_stamps(stamps: Sequence[int]) -> list[list[int]]:
@@ -351,14 +374,18 @@ def _save(fig, path: Path) -> Path:
 
 
 def _joint_plot(path: Path, title: str, t: np.ndarray, series: list[tuple[np.ndarray, str, str]],
-                ylabel: str, joint_names: Sequence[str], t_eps_s: float | None = None) -> Path:
+                ylabel: str, joint_names: Sequence[str], t_eps_s: float | None = None,
+                marks: tuple[np.ndarray, np.ndarray, str] | None = None) -> Path:
     """One panel per joint, tiled in two columns past three joints; each series is
-    (values (n, joints), label, style)."""
+    (values (n, joints), label, style); `marks`: points (times (K,), values (K, joints), label)
+    drawn as markers (a motion's knots)."""
     fig, axes = _tiles(len(joint_names))
     for j, ax in enumerate(axes):
         for values, label, style in series:
             tt = t if values.shape[0] == t.shape[0] else np.arange(values.shape[0])
             ax.plot(tt, values[:, j], style, label=label, linewidth=1.2)
+        if marks is not None:
+            ax.plot(marks[0], marks[1][:, j], "o", label=marks[2], markersize=5, markerfacecolor="none")
         if t_eps_s is not None:
             ax.axvline(t_eps_s, color="0.6", linewidth=0.8, linestyle=":")
         ax.set_ylabel(f"{ylabel} {joint_names[j]}")
@@ -433,7 +460,7 @@ def plot_bag(data: BagData, out_dir: Path, config: object) -> list[Path]:
 
     shared = config.shared  # type: ignore[attr-defined]
     joints = list(shared.joint_names)
-    ref = shared.reference
+    ref = data.reference if data.reference is not None else shared.reference
     t_eps = shared.t_eps_s
     prefix = _slug(data.label)
     files: list[Path] = []
@@ -446,8 +473,10 @@ def plot_bag(data: BagData, out_dir: Path, config: object) -> list[Path]:
         desired = desired_error_trajectory(e[0], de[0], t_eps)
         ed = np.array([desired.evaluate(float(t))[0] for t in it.t])
         tag = f"{data.label}, iteration {it.k}"
+        knots = data.reference if data.reference is not None and data.reference.knots else None
+        marks = None if knots is None else (knots.t, knots.q, "the motion's points")
         files.append(_joint_plot(out_dir / f"{prefix}_positions.png", f"joint positions ({tag})", it.t,
-                                 [(it.q, "q", "-"), (qd, "q_d", "--")], "q (rad)", joints))
+                                 [(it.q, "q", "-"), (qd, "q_d", "--")], "q (rad)", joints, marks=marks))
         files.append(_joint_plot(out_dir / f"{prefix}_velocities.png", f"joint velocities ({tag})", it.t,
                                  [(it.dq, "dq", "-"), (dqd, "dq_d", "--")], "dq (rad/s)", joints))
         files.append(_joint_plot(out_dir / f"{prefix}_errors.png", f"tracking errors ({tag})", it.t,
@@ -491,6 +520,19 @@ def _cell(values: dict[str, str] | None, key: str) -> str:
     return values[key]
 
 
+def _bag_reference(data: BagData, shared: object) -> object:
+    """The reference of a bag: its `/etilc/reference`, else the config's."""
+    return data.reference if data.reference is not None else shared.reference  # type: ignore[attr-defined]
+
+
+def _reference_line(reference: ReferencePoints | None) -> str:
+    if reference is None:
+        return f"q_d: from the config (the bag has no {names.REFERENCE} in these joints)."
+    what = "points of the motion's file (marked on q_d)" if reference.knots else "samples of the reference"
+    return (f"q_d: from the bag's {names.REFERENCE}, {reference.t.size} {what} over "
+            f"[{reference.t[0]:g}, {reference.t[-1]:g}] s.")
+
+
 def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path | None, config: object,
              out_dir: Path) -> str:
     shared = config.shared  # type: ignore[attr-defined]
@@ -501,10 +543,11 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
     for data in datas:
         done = data.complete
         partial = len(data.iterations) - len(done)
+        reference = _bag_reference(data, shared)
         lines += [f"## {data.label}", "",
                   f"Bag: `{data.path}`; law: {data.law}; completed iterations: {len(done)}"
                   + (f" (+{partial} in progress, not plotted)" if partial else "")
-                  + f"; iteration reports: {len(data.reports)}.", ""]
+                  + f"; iteration reports: {len(data.reports)}.", "", _reference_line(data.reference), ""]
         lines.append("| k | J_k (rad) | J_k from bag (rad) | max abs tau (N m) | ticks | late | "
                      "latency p50 (ms) | latency p99 (ms) | latency max (ms) | states / commands in bag |")
         lines.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -512,7 +555,7 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
         notes: list[str] = []
         for it in done:
             r = it.report
-            j_bag = it.j_from_states(shared.reference, shared.t_eps_s, shared.grid)
+            j_bag = it.j_from_states(reference, shared.t_eps_s, shared.grid)
             lines.append(f"| {it.k} | {_cell(r, 'J')} | {j_bag:.6g} | {_cell(r, 'max_abs_tau')} | {_cell(r, 'ticks')} "
                          f"| {_cell(r, 'late')} | {_ms(r, 'latency_p50_s')} | {_ms(r, 'latency_p99_s')} "
                          f"| {_ms(r, 'latency_max_s')} | {it.t.size} / {it.t_cmd.size} |")
@@ -537,7 +580,7 @@ def _summary(datas: list[BagData], figures: dict[str, list[Path]], compare: Path
             lines.append("")
     if compare is not None:
         lines += ["## Comparison", "", f"![J_k of every bag]({compare.name})", ""]
-        series = {d.label: dict(zip(*_j_series(d, shared.reference, shared.t_eps_s))) for d in datas}
+        series = {d.label: dict(zip(*_j_series(d, _bag_reference(d, shared), shared.t_eps_s))) for d in datas}
         ks = sorted({k for s in series.values() for k in s})
         lines.append("| k | " + " | ".join(series) + " |")
         lines.append("|---:|" + "---:|" * len(series))
@@ -576,8 +619,8 @@ def write_report(bags: Sequence[Path], out_dir: Path, config: object | None = No
     figures = {d.label: plot_bag(d, out_dir, config) for d in datas}
     compare = None
     if len(datas) > 1:
-        ref, t_eps = config.shared.reference, config.shared.t_eps_s  # type: ignore[attr-defined]
-        curves = [(*_j_series(d, ref, t_eps), d.label) for d in datas]
+        t_eps = config.shared.t_eps_s  # type: ignore[attr-defined]
+        curves = [(*_j_series(d, _bag_reference(d, config.shared), t_eps), d.label) for d in datas]
         compare = _j_plot(out_dir / "J_compare.png", "J_k of " + ", ".join(d.label for d in datas), curves)
     summary = out_dir / "summary.md"
     summary.write_text(_summary(datas, figures, compare, config, out_dir), encoding="utf-8")

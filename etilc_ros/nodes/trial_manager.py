@@ -12,6 +12,12 @@ waits for a state carrying `joint_names` on `state.topic`. Per iteration k it re
 Then it calls `/etilc_controller/start_iteration`, waits for the controller's result (and, with
 the simulator, its loop statistics), publishes `/etilc/iteration_report`, and goes on.
 
+At start it publishes the motion in use, once, on `/etilc/reference` (a
+trajectory_msgs/msg/JointTrajectory, transient local: a late `ros2 topic echo` or recorder gets
+it): the reference's knots when it is a file's, else its samples every 10 ms and at T, with q_d,
+dq_d, ddq_d (`etilc_ros.laws.reference_points`); `/etilc/trial_status` says which
+(`reference_points`: knots or samples).
+
 It aborts (controller abort: zero effort) when J_k passes `abort.max_j_rad`, when the controller
 stopped an iteration (|tau| past `abort.max_tau_nm`, a failed homing, an abort by hand), when
 the arm's reset fails, or when a node or the arm shows no progress on `/diagnostics` or does
@@ -33,6 +39,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import (
@@ -40,15 +47,17 @@ from etilc_msgs_py.convert import (
     RejectedMessage,
     RejectionCounter,
     StateSample,
+    joint_trajectory,
     node_diagnostics,
     parse_number,
     state_from_joint_state,
     status,
     status_values,
 )
-from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, RESET_STATE_QOS
+from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REFERENCE_QOS, REPORT_QOS, RESET_STATE_QOS
 from etilc_ros.config import build_shared, build_trial
 from etilc_ros.control.trial import ABORT, AGAIN, after_iteration
+from etilc_ros.laws.reference_points import reference_points
 from etilc_ros.metrics import PHASE_BIN_S, decode_counts, decode_micros
 from etilc_ros.nodes.common import DIAGNOSTICS_PERIOD_S, declare_table, run_nodes, steady_clock
 from etilc_ros.params import SHARED, SHARED_PARAMS, TRIAL, TRIAL_PARAMS
@@ -168,6 +177,10 @@ class TrialManagerNode(Node):
             self.reset_client = self.create_client(Trigger, self.arm.reset_service)
         self.report_pub = self.create_publisher(DiagnosticStatus, names.ITERATION_REPORT, REPORT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TRIAL_STATUS, REPORT_QOS)
+        self.reference = reference_points(self.shared.reference, self.shared.grid)
+        self.reference_pub = self.create_publisher(JointTrajectory, names.REFERENCE, REFERENCE_QOS)
+        self.reference_pub.publish(joint_trajectory(self.shared.joint_names, self.reference.t, self.reference.q,
+                                                    self.reference.dq, self.reference.ddq))
         # state.topic, only while waiting for the arm or a reset state; made now so that it is matched
         # with the arm's publisher before the trial starts
         self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state,
@@ -198,7 +211,8 @@ class TrialManagerNode(Node):
         k = self.iteration.k if self.iteration else -1
         self.status_pub.publish(
             status(names.TRIAL_MANAGER_NODE, message,
-                   {"state": self.state, "k": k, "iterations": self.config.iterations, **values}, level)
+                   {"state": self.state, "k": k, "iterations": self.config.iterations,
+                    "reference_points": "knots" if self.reference.knots else "samples", **values}, level)
         )
 
     # -- services --------------------------------------------------------------------------

@@ -45,6 +45,7 @@ DEFAULT_TOPICS: tuple[str, ...] = (
     names.TRIAL_STATUS,
     names.CONTROLLER_RESULT,
     names.SIM_LOOP_STATS,
+    names.REFERENCE,
 )
 #: Topics whose next message after an iteration report closes the iteration's part.
 LOOP_TOPICS: frozenset[str] = frozenset({names.JOINT_STATES, names.EFFORT_COMMAND, names.CLOCK})

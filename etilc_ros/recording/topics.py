@@ -2,7 +2,8 @@
 
 The contract's topics (etilc_msgs_py.names) are known by name; any other standard topic can be
 given as `NAME:pkg/msg/Type`. The subscription QoS follows the contract (so it always matches
-the publishers: reliable, transient-local only for the report topic) with a deep queue, so a
+the publishers: reliable, transient-local for the report topic and the reference, which the
+trial manager publishes once) with a deep queue, so a
 momentary stall of the recorder never loses a sample: the DDS reader keeps up to `depth`
 samples while Python is busy, and a KEEP_LAST reader never blocks a publisher.
 """
@@ -17,7 +18,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from etilc_msgs_py import names
-from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, RECORDED_LOOP_QOS, REPORT_QOS
+from etilc_msgs_py.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LOOP_QOS, RECORDED_LOOP_QOS, REFERENCE_QOS, REPORT_QOS
 from etilc_ros.recording.bag import RecorderError
 from etilc_ros.recording.core import DEFAULT_TOPICS, LOOP_TOPICS  # noqa: F401 - re-exported
 
@@ -35,6 +36,7 @@ _CONTRACT_QOS: dict[str, QoSProfile] = {
     names.CLOCK: CLOCK_QOS,
     names.ITERATION_REPORT: REPORT_QOS,
     names.DIAGNOSTICS: DIAGNOSTICS_QOS,
+    names.REFERENCE: REFERENCE_QOS,
 }
 
 
