@@ -13,6 +13,7 @@ import pytest
 from matplotlib.image import imread
 
 from etilc_msgs_py import names
+from etilc_ros.laws.reference_points import ReferencePoints, reference_points
 from etilc_ros.recording import SplitBagWriter, jazzy_typestore
 from etilc_ros.recording.synthetic import Sample, iteration_samples, report_values
 from etilc_ros.report import ReportError, read_bag, write_report
@@ -39,6 +40,20 @@ def _js(stamp: int, position: np.ndarray, velocity: np.ndarray, effort: np.ndarr
     return bytes(TS.serialize_cdr(msg, JS))
 
 
+def _trajectory(points: ReferencePoints) -> bytes:
+    """/etilc/reference as the trial manager publishes it (`etilc_msgs_py.convert.joint_trajectory`),
+    serialized as DDS delivers it (rclpy's `serialize_message` pads this type past its end)."""
+    T = TS.types
+    point = T["trajectory_msgs/msg/JointTrajectoryPoint"]
+    duration = T["builtin_interfaces/msg/Duration"]
+    msg = T[names.JOINT_TRAJECTORY_TYPE](
+        header=T["std_msgs/msg/Header"](stamp=_time(0), frame_id=""), joint_names=list(JOINTS),
+        points=[point(positions=points.q[i], velocities=points.dq[i], accelerations=points.ddq[i],
+                      effort=np.zeros(0), time_from_start=duration(*divmod(int(round(t * 1e9)), 1_000_000_000)))
+                for i, t in enumerate(points.t.tolist())])
+    return bytes(TS.serialize_cdr(msg, names.JOINT_TRAJECTORY_TYPE))
+
+
 def _format(value: object) -> str:
     """As the trial manager writes values (etilc_msgs_py.convert.status): floats with repr."""
     return repr(value) if isinstance(value, float) else str(value)
@@ -52,15 +67,25 @@ def _status(message: str, values: dict[str, object]) -> bytes:
 
 
 def make_bag(path: Path, law: str, iterations: int = 3, *, scale: float = 1.0, reports: bool = True,
-             partial: bool = False, held_states: bool = True, swap_joints: bool = False) -> list[dict[str, object]]:
+             partial: bool = False, held_states: bool = True, swap_joints: bool = False,
+             reference: ReferencePoints | None = None) -> list[dict[str, object]]:
     """A bag as the recorder writes it from the stack: states (plus held ones between
-    iterations), stamped commands, one report per iteration; returns the report values."""
+    iterations), stamped commands, one report per iteration; returns the report values.
+    `reference`: first the trial manager's /etilc/reference of these points and a trial status
+    saying what they are."""
     writer = SplitBagWriter(path, fsync=False)
     writer.open()
     writer.add_topic(names.JOINT_STATES, JS)
     writer.add_topic(names.EFFORT_COMMAND, JS)
     writer.add_topic(names.ITERATION_REPORT, DS)
     log = 10**18
+    if reference is not None:
+        writer.add_topic(names.REFERENCE, names.JOINT_TRAJECTORY_TYPE)
+        writer.add_topic(names.TRIAL_STATUS, DS)
+        writer.write(names.REFERENCE, log, _trajectory(reference))
+        log += 1000
+        writer.write(names.TRIAL_STATUS, log, _status("idle: call /etilc/start_trial", {
+            "state": "idle", "k": -1, "reference_points": "knots" if reference.knots else "samples"}))
     values_out = []
     order = [1, 0] if swap_joints else [0, 1]
     joints = [JOINTS[i] for i in order]
@@ -162,6 +187,51 @@ def test_report_of_one_bag_writes_the_figures_and_the_j_table(tmp_path: Path) ->
         assert math.isclose(float(r[2]), float(v["J"]), rel_tol=1e-5)  # recomputed from the states
         assert float(r[3]) == float(v["max_abs_tau"]) and r[4] == "500" and r[9] == "500 / 500"
     assert "+1 in progress" in text
+
+
+def test_q_d_is_drawn_from_the_bags_reference_and_its_knots_marked(tmp_path: Path) -> None:
+    """The motion the trial manager published (/etilc/reference) is the q_d of the figures and of
+    "J from bag", whatever the config says; a file's points are marked on q_d."""
+    from etilc_ros.config import load_config
+
+    from tests.test_reference_points import SplineMotion
+
+    config = load_config([REPO / "config" / "paper.yaml"])
+    shared = config.shared
+    cosine = reference_points(shared.reference, shared.grid)
+    shifted = ReferencePoints(cosine.t, cosine.q + [0.05, 0.0], cosine.dq, cosine.ddq)  # not the config's q_d
+    t = np.array([0.0, 1.2, 2.5, 5.0])
+    knots = reference_points(SplineMotion(t, shared.reference.sample(t)[0] + [[0.0, 0.1]] * 4), shared.grid)
+    reports = {}
+    for name, points in (("plain", None), ("shifted", shifted), ("knots", knots)):
+        reports[name] = make_bag(tmp_path / name, "etilc", 2, reference=points)
+        summary = write_report([tmp_path / name], tmp_path / f"out_{name}", config=config).read_text()
+        for what in PER_BAG:
+            assert_png(tmp_path / f"out_{name}" / f"etilc_{what}.png")
+        data = read_bag(tmp_path / name, JOINTS)
+        if points is None:
+            assert data.reference is None and "q_d: from the config (the bag has no /etilc/reference" in summary
+            continue
+        assert data.reference is not None and data.reference.knots == points.knots
+        np.testing.assert_array_equal(data.reference.q, points.q)
+        np.testing.assert_allclose(data.reference.t, points.t, rtol=0, atol=1e-9)
+        it = data.complete[-1]
+        rows = table_rows(summary, "etilc")
+        j_bag = it.j_from_states(data.reference, shared.t_eps_s, shared.grid)
+        assert float(rows[-1][2]) == pytest.approx(j_bag, rel=1e-5)  # "J from bag" against the bag's q_d
+        assert j_bag != pytest.approx(it.j_from_states(shared.reference, shared.t_eps_s, shared.grid), rel=1e-3)
+        if points.knots:
+            assert "q_d: from the bag's /etilc/reference, 4 points of the motion's file (marked on q_d) over [0, 5] s." \
+                in summary
+        else:
+            assert "q_d: from the bag's /etilc/reference, 501 samples of the reference over [0, 5] s." in summary
+    # the marks are drawn: the knots' figure of positions differs from one of the same q_d without them
+    unmarked = ReferencePoints(knots.t, knots.q, knots.dq, knots.ddq, knots=False)
+    make_bag(tmp_path / "unmarked", "etilc", 2, reference=unmarked)
+    write_report([tmp_path / "unmarked"], tmp_path / "out_unmarked", config=config)
+    marked_png = imread(tmp_path / "out_knots" / "etilc_positions.png")
+    unmarked_png = imread(tmp_path / "out_unmarked" / "etilc_positions.png")
+    assert marked_png.shape == unmarked_png.shape and float(np.abs(marked_png - unmarked_png).max()) > 0.1
 
 
 def test_report_of_three_laws_overlays_their_j_curves(tmp_path: Path) -> None:
