@@ -73,6 +73,12 @@ def test_recorded_lockstep_run(tmp_path: Path, ros_env: dict[str, str], domain_i
     assert [int(r["k"]) for r in reports] == [r["k"] for r in runs]
     assert [float(r["J"]) for r in reports] == [r["J"] for r in runs]
 
+    # the motion in use, published once by the trial manager before the recorder was ready (transient local)
+    (reference,) = topics[names.REFERENCE]
+    assert list(reference.joint_names) == ["joint1", "joint2"] and len(reference.points) == 501  # type: ignore[attr-defined]
+    assert list(reference.points[100].positions) == pytest.approx([0.8 * math.cos(1.0), 0.5 * math.cos(math.pi / 2)],  # type: ignore[attr-defined]
+                                                                   abs=1e-12)
+
     if in_process:
         return  # the report reads the bag the same way
     out = tmp_path / "report"
@@ -85,6 +91,7 @@ def test_recorded_lockstep_run(tmp_path: Path, ros_env: dict[str, str], domain_i
         data = png.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     table = (out / "summary.md").read_text()
+    assert "q_d: from the bag's /etilc/reference, 501 samples of the reference over [0, 5] s." in table
     for run in runs:
         row = re.search(rf"^\| {run['k']} \| ([^ |]+) \|", table, flags=re.MULTILINE)
         assert row is not None and float(row.group(1)) == run["J"]
