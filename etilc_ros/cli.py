@@ -106,7 +106,10 @@ def cmd_offline(args: argparse.Namespace) -> int:
     from etilc_ros.experiment import DivergenceError, IterationResult, OfflineExperiment, TrialAborted
     from etilc_ros.summary import SummaryError, check_writable, summary, write_summary
 
-    config = load_config(args.config, command_line_overrides(law=args.law, iterations=args.iterations, seed=args.seed))
+    over = command_line_overrides(law=args.law, iterations=args.iterations, seed=args.seed)
+    if args.replay is not None:  # the summary's config says what ran, as the launcher's does
+        over["etilc_controller"].update(checkpoint_dir=args.replay, replay=True)
+    config = load_config(args.config, over)
     try:
         if args.json:
             check_writable(args.json)

@@ -52,6 +52,8 @@ def test_a_replay_leaves_the_memory_byte_identical_and_reports_every_iteration(
     assert f"replay: the memory of {directory} (learned in iterations 0..7), learning off: iterations 8..10" in stdout
     data = json.loads(out.read_text())
     assert data["replay"] is True and data["first_iteration"] == 8 and data["checkpoint_dir"] == str(directory)
+    assert data["config"]["etilc_controller"]["replay"] is True
+    assert data["config"]["etilc_controller"]["checkpoint_dir"] == str(directory)
     rows = data["iterations"]
     assert [row["k"] for row in rows] == [8, 9, 10]
     for row in rows:
