@@ -200,6 +200,7 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
     parts: list[dict[str, str]] = []
     trajectory = None  # the last /etilc/reference in our joints
     knots = False  # the trial status says its points are a file's (`reference_points: knots`)
+    state_names: list[str] = []  # the joints of the first state in the bag (to name a config mismatch)
     try:
         with AnyReader([path]) as reader:
             wanted = [c for c in reader.connections
@@ -208,6 +209,7 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
             for conn, log_ns, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == state_topic:
+                    state_names = state_names or list(msg.name)
                     q = _ordered(msg.name, msg.position, joint_names)
                     dq = _ordered(msg.name, msg.velocity, joint_names)
                     if q is not None and dq is not None:
@@ -236,6 +238,10 @@ def read_bag(path: Path, joint_names: Sequence[str], state_topic: str = names.JO
                     knots = knots or any(kv.key == "reference_points" and kv.value == "knots" for kv in msg.values)
     except (AnyReaderError, ReaderError, OSError, KeyError, ValueError) as err:
         raise ReportError(f"{path} is not a readable rosbag2 bag: {err}") from err
+    if not states and state_names:
+        raise ReportError(f"{path} holds {state_topic} messages of the joints {', '.join(state_names)}, none with "
+                          f"all of the config's joint_names ({', '.join(joint_names)}): pass the run's parameter "
+                          f"files with --config")
     if not states:
         raise ReportError(f"{path} holds no {state_topic} messages")
     if unstamped:

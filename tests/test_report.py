@@ -444,3 +444,18 @@ def test_a_command_received_after_its_report_stays_in_its_iteration(tmp_path: Pa
     writer.close()
     data = read_bag(tmp_path / "bag", JOINTS)
     assert [(it.k, it.t_cmd.size, it.commands_missing) for it in data.complete] == [(0, 200, 0), (1, 200, 0)]
+
+
+def test_a_bag_of_other_joints_names_them_and_asks_for_the_runs_config(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """A Panda bag reported with the default (two-link) config: the error names both sets of joints."""
+    bag = tmp_path / "bag"
+    writer = SplitBagWriter(bag, fsync=False)
+    writer.open()
+    writer.add_topic(names.JOINT_STATES, JS)
+    writer.write(names.JOINT_STATES, 1, _js(1, [0.1, 0.2], [0.0, 0.0], [0.0, 0.0], joints=("shoulder", "elbow")))
+    writer.close()
+    assert main([str(bag), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "of the joints shoulder, elbow, none with all of the config's joint_names (joint1, joint2)" in err
+    assert "--config" in err
