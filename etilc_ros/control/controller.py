@@ -10,7 +10,12 @@ Per state, `on_state(stamp_ns, q, dq, now_ns)` returns the command to publish (a
 floats), or None (nothing to answer), or raises `RejectedMessage` (the state is counted and not
 answered) or `IterationFailed` (zero effort, the iteration ends). After the command left,
 `record(...)` does the bookkeeping of a law sample. `etilc offline` calls `start`, `sample`,
-`record` and `end_iteration` in the same order, with its own sample index.
+`record_sample` (the metrics of `record`; it has no loop timing) and `end_iteration` in the same
+order, with its own sample index.
+
+With `learning=False` (a replay, `--replay`) the same law runs sample by sample on the memory it
+was given, and `end_iteration` never commits: every iteration starts from that memory, and
+`iteration` (the index k reported, which draws the initial state) counts on from the memory's.
 """
 
 from __future__ import annotations
@@ -73,9 +78,11 @@ class ControllerCore:
     state older than `state.max_age_samples` is not answered, and a command's age is measured)."""
 
     def __init__(self, shared: SharedConfig, law: LearningLaw, *, wall_stamps: bool = False,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, learning: bool = True) -> None:
         self.shared = shared
         self.law = law
+        self.learning = learning  # False: a replay, nothing committed
+        self.replayed = 0  # valid iterations replayed so far
         self.arm_config = shared.arm
         self.joint_names = list(shared.joint_names)
         self.grid = shared.grid
@@ -90,6 +97,9 @@ class ControllerCore:
         self.limit_values = self.effort_limit.tolist()  # for the per-sample check on floats
         self.rate_step = shared.limits.rate_nm_per_s * self.dt
         self.max_tau = shared.max_tau_nm
+        # a torque `within_limits` passes is then finite and no larger than abort.max_tau_nm: the
+        # per-sample path can skip those two checks (limits of inf, or above the bound, cannot)
+        self.limits_imply_checks = all(math.isfinite(x) and x <= self.max_tau for x in self.limit_values)
         self.wall_stamps = wall_stamps
         self.max_skew_ns = self.arm_config.max_stamp_skew_s * 1e9
         self.max_age_ns = self.arm_config.max_age_samples * self.dt * 1e9
@@ -105,8 +115,15 @@ class ControllerCore:
         self.prev_stamp_ns = 0
         self.q: np.ndarray = self.q0
         self.tau: list[float] = self.zero  # the law's torque at sample `j` (before the limits)
+        self.tau_array = np.zeros(len(self.zero))  # the same, as the law returned it
         self.sampled = False  # the last `on_state` answered a law sample (then `record` it)
         self.finished = False  # ... and it was sample N: `end_iteration`
+
+    @property
+    def iteration(self) -> int:
+        """Index k of the iteration running (or next to run): the law's, and in a replay the
+        iterations replayed since."""
+        return self.law.iteration + self.replayed
 
     # -- lifecycle -------------------------------------------------------------------------
     def arm(self) -> str:
@@ -117,10 +134,10 @@ class ControllerCore:
         if homing is not None:
             self.phase = HOMING
             self.homing_deadline = self.clock() + homing.timeout_s
-            return (f"homing to {list(homing.home_q_rad)}; iteration {self.law.iteration} starts at the first state "
+            return (f"homing to {list(homing.home_q_rad)}; iteration {self.iteration} starts at the first state "
                     f"within tolerance")
         self.phase = ARMED
-        return f"iteration {self.law.iteration} starts at the next joint state"
+        return f"iteration {self.iteration} starts at the next joint state"
 
     def prepare(self) -> None:
         """Before iteration k: the law's grid-wide work; the last iteration's statistics freed."""
@@ -188,6 +205,12 @@ class ControllerCore:
         tau = self.law.update(j * self.dt, self.dt, q, dq)
         self.law_s = time.perf_counter() - started
         values = tau.tolist()
+        if self.limits_imply_checks and j < self.n_ticks and within_limits(
+                values, self.last_effort, self.limit_values, self.rate_step):
+            # the common case in one test: inside the effort and rate limits, so finite and within the bound
+            self.j, self.q, self.tau, self.tau_array = j, q, values, tau
+            self.last_effort = values
+            return values
         total = sum(values)
         if total - total != 0.0 and not all(map(math.isfinite, values)):  # NaN or inf in any joint
             raise IterationFailed(f"law gave a non-finite torque at sample {j}", NON_FINITE)
@@ -195,7 +218,7 @@ class ControllerCore:
         if peak > self.max_tau:
             self.last_stamp_ns = stamp_ns  # the zero command answers this state
             raise IterationFailed(torque_past_bound(j, peak, self.max_tau))
-        self.j, self.q, self.tau = j, q, values
+        self.j, self.q, self.tau, self.tau_array = j, q, values, tau
         if j == self.n_ticks:  # the iteration is over: zero effort
             self.finished = True
             command = list(self.zero)
@@ -218,9 +241,15 @@ class ControllerCore:
         j = self.j
         if self.prev_j >= 0:
             self.loop.observe_gap(self.prev_j + 1, j - self.prev_j - 1, self.last_stamp_ns - self.prev_stamp_ns)
-        self.metrics.observe(j * self.dt, self.q, self.tau)
+        self.record_sample()
         self.loop.observe_sample(j, compute_s, age_ns, age_ns is not None and age_ns > self.dt * 1e9,
                                  law_s=self.law_s, publish_s=publish_s, callback_s=callback_s)
+
+    def record_sample(self) -> None:
+        """The metrics of the law sample just taken (J_k from q, max |tau| of the law's torque):
+        `record` without the loop's timing, all `etilc offline` has to record (its samples are
+        consecutive and never late, so the loop statistics would stay as they start)."""
+        self.metrics.observe(self.j * self.dt, self.q, self.tau)
 
     def expired(self, stamp_ns: int, now_ns: int) -> bool:
         """Realtime: a state older than `state.max_age_samples` samples is not answered (counted as
@@ -252,16 +281,21 @@ class ControllerCore:
 
     def end_iteration(self) -> IterationOutcome:
         """Commit what iteration k learned, unless the iteration is invalid (a clipped command, or
-        a run of bad samples: a stall teaches nothing); then it is dropped. Back to IDLE."""
-        k = self.law.iteration
+        a run of bad samples: a stall teaches nothing); then it is dropped. In a replay nothing is
+        committed: a valid iteration only counts (`iteration`). Back to IDLE."""
+        k = self.iteration
         limit = self.shared.max_bad_samples
         reason = self.loop.invalid_reason(limit)
         proof = ProofFigures()
         if reason:
             self.law.abort_iteration()
-        else:
+        elif self.learning:
             self.law.end_iteration()
             proof = proof_figures(self.law)  # what the proof of Theorem 1 tracks
+        else:
+            self.law.abort_iteration()  # the memory stays the one replayed
+            self.replayed += 1
+            proof = proof_figures(self.law)  # this iteration's integral of s^T s, the memory replayed
         self.phase = IDLE
         self.finished = False
         return IterationOutcome(k, self.metrics.j_k, self.metrics.max_abs_tau, self.metrics.samples, reason,
