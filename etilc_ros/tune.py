@@ -183,6 +183,7 @@ class TunePlan:
     law_given: bool
     objective: str
     max_tau_nm: float | None
+    motion: str = ""  # the reference, as `etilc sweep` names it
 
     def identity(self) -> dict[str, Any]:
         """What the study measures: a resumed or shared study must measure the same."""
@@ -253,7 +254,7 @@ def plan_tune(config_paths: Sequence[str], params: Sequence[str], seeds: str, it
         if not law_takes(run_law, SweptKey(param.section, param.spec, ())):
             raise TuneError(f"law {run_law} does not take the key {param.name} (it takes {', '.join(LAW_KEYS[run_law])})")
     plan = TunePlan(tuple(config_paths), parsed, tuple(seed_list), n, run_law, law is not None, objective,
-                    None if max_tau_nm is None else float(max_tau_nm))
+                    None if max_tau_nm is None else float(max_tau_nm), base.shared.reference.describe())
     try:  # the config's own values: does it run at all?
         check_batchable(base)
     except BatchError as err:
@@ -657,7 +658,7 @@ def cmd_tune(args: Any, stdout: TextIO | None = None, clock: Callable[[], float]
     print(f"etilc tune: study {study_name!r} in {storage_url}: {before['complete']} complete, {before['pruned']} pruned, "
           f"{before['failed']} failed trials so far" + (f" (best {first.value:.4g}, trial {first.number})" if first else "")
           + f"; {args.trials} more, {args.batch} per vectorized batch of {len(plan.seeds)} seeds, {plan.iterations} "
-          f"iterations, objective {plan.objective}, pruner {args.pruner}", file=out, flush=True)
+          f"iterations, objective {plan.objective}, pruner {args.pruner}, motion {plan.motion}", file=out, flush=True)
     start = clock()
     best = None if first is None else (float(first.value), first.number)  # type: ignore[arg-type]
 
