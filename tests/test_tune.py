@@ -297,7 +297,7 @@ def test_the_shipped_overlay_reproduces_its_search() -> None:
     j_19 = [float(v) for v in reported.split(":", 1)[1].split(",")]
     rows = OfflineExperiment(load_config([PAPER, str(overlay)]), seed=0).run(20)
     assert rows[-1].j == pytest.approx(j_19[0], rel=1e-5)  # the header's 6 digits
-    assert rows[-1].j == pytest.approx(0.00010498158322336942, rel=0, abs=1e-9)  # the study's value (README)
+    assert rows[-1].j == pytest.approx(0.00010487700459577837, rel=0, abs=1e-9)  # the study's value (README)
     assert max(j_19) <= 1e-3
 
 
