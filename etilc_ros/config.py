@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import numpy as np
 import yaml
 
 from etilc_ros.laws import (
@@ -49,6 +50,7 @@ from etilc_ros.params import (
     SIM,
     TABLES,
     TRIAL,
+    MAX_TAU_PER_LIMIT,
     PAPER_EFFORT_LIMITS_NM,
     ConfigError,
     ParamValue,
@@ -59,6 +61,7 @@ from etilc_ros.params import (
 from etilc_sim import IntegratorConfig, PayloadProfile, TwoLinkArm, TwoLinkGeometry
 from etilc_sim.chain import JointLimits, SerialChain
 from etilc_sim.errors import ModelError
+from etilc_sim.pinocchio_backend import NominalGravity
 from etilc_sim.serial_arm import ChainPayload, ChainRegressorModel, SerialChainArm, gravity_vector
 from etilc_sim.simulation import InitialStateDistribution, SinusoidalDisturbance
 from etilc_sim.urdf import chain_from_urdf_file, chain_from_urdf_text, resolve_urdf_path
@@ -116,6 +119,25 @@ class ArmConfig:
     command_topic: str = table_default("command.topic")
     command_stamped: bool = table_default("command.stamped")
     command_reliable: bool = command_reliable(table_default("command.reliable"), table_default("command.stamped"))
+    gravity_compensated: bool = table_default("arm.gravity_compensated")
+    idle: str = "zero"  # arm.idle as resolved (`idle_mode`): zero | hold
+    hold_kd: float = table_default("arm.hold.kd")
+
+
+def idle_mode(idle: str, driver: str, gravity_mps2: float, gravity_compensated: bool) -> str:
+    """`arm.idle` as resolved: auto is hold on an external arm with gravity whose driver does not
+    compensate it (zero effort lets it fall), else zero (the simulator holds its own arm between
+    iterations; a compensating driver holds the arm's weight itself)."""
+    if idle != "auto":
+        return idle
+    return "hold" if driver == "external" and gravity_mps2 > 0.0 and not gravity_compensated else "zero"
+
+
+def theta0_mode(theta0: str, robot_model: str) -> str:
+    """`law.theta0` as resolved: auto is model for a URDF arm, zero for the paper's two-link arm."""
+    if theta0 != "auto":
+        return theta0
+    return "model" if robot_model == "urdf" else "zero"
 
 
 @dataclass(frozen=True)
@@ -141,6 +163,19 @@ class SharedConfig:
     robot_model: str = table_default("robot.model")
     urdf: UrdfSource | None = None  # robot_model urdf: the plant's source; the controller uses `geometry` only
     joint_limits: tuple[JointLimits, ...] = ()  # robot_model urdf: from the URDF
+    chain: SerialChain | None = None  # robot_model urdf: the URDF's chain, its nominal inertials (theta0, G(q))
+    gravity_mps2: float = table_default("robot.gravity_mps2")
+
+    @property
+    def abort_tau_nm(self) -> float:
+        """`abort.max_tau_nm` as resolved: its value, or (0, unset) MAX_TAU_PER_LIMIT times the largest effort limit."""
+        return self.max_tau_nm if self.max_tau_nm > 0.0 else MAX_TAU_PER_LIMIT * max(self.limits.effort_nm)
+
+    def nominal_gravity(self) -> NominalGravity | None:
+        """A new `NominalGravity` of the URDF's links (one per user), or None: the two-link arm, or no gravity."""
+        if self.chain is None or self.gravity_mps2 <= 0.0:
+            return None
+        return NominalGravity(self.chain.kinematics, self.chain.link_parameters(), gravity_vector(self.gravity_mps2))
 
 
 @dataclass(frozen=True)
@@ -163,6 +198,7 @@ class ControllerConfig:
     pdtype: PDTypeGains
     qfiltered: QFilteredGains
     checkpoint_dir: str
+    theta0: str = "zero"  # law.theta0 as resolved (`theta0_mode`): zero | model
 
 
 @dataclass(frozen=True)
@@ -238,7 +274,7 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
         raise ConfigError(f"{SHARED}: {err}") from err
     gravity = float(values["robot.gravity_mps2"])  # type: ignore[arg-type]
     geometry: TwoLinkGeometry | ChainRegressorModel
-    urdf, limits = None, ()
+    urdf, limits, chain = None, (), None
     if robot_model == "two_link":
         lengths = _n(values, "robot.link_lengths_m", n, SHARED)
         geometry = TwoLinkGeometry(l1_m=lengths[0], l2_m=lengths[1], gravity_mps2=gravity)
@@ -257,11 +293,11 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
     return SharedConfig(
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
         max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
-        arm=build_arm(values, n),
+        arm=build_arm(values, n, robot_model, gravity),
         limits=EffortLimits(_effort_limits(values, n, limits), float(values["limits.effort_rate_nm_per_s"])),  # type: ignore[arg-type]
         max_bad_samples=int(values["trial.max_bad_samples"]),  # type: ignore[arg-type]
         max_retries=int(values["trial.max_retries"]),  # type: ignore[arg-type]
-        robot_model=robot_model, urdf=urdf, joint_limits=limits,
+        robot_model=robot_model, urdf=urdf, joint_limits=limits, chain=chain, gravity_mps2=gravity,
     )
 
 
@@ -276,10 +312,21 @@ def _effort_limits(values: dict[str, ParamValue], n: int, joint_limits: Sequence
     raise ConfigError(f"{SHARED}: limits.effort_nm must give {n} effort limits (N m), one per joint")
 
 
-def build_arm(values: dict[str, ParamValue], n: int) -> ArmConfig:
+def build_arm(values: dict[str, ParamValue], n: int, robot_model: str = "two_link", gravity: float = 0.0) -> ArmConfig:
     """The arm contract's settings, checked against each other (each message names the key)."""
     driver, reset, service = str(values["arm.driver"]), str(values["arm.reset"]), str(values["arm.reset_service"])
     stamped = bool(values["command.stamped"])
+    compensated, idle = bool(values["arm.gravity_compensated"]), str(values["arm.idle"])
+    if compensated and (robot_model != "urdf" or gravity <= 0.0):
+        raise ConfigError(f"{SHARED}: arm.gravity_compensated: true needs robot.model: urdf (the URDF's gravity torque "
+                          f"is subtracted) and robot.gravity_mps2 > 0, got robot.model: {robot_model}, "
+                          f"robot.gravity_mps2: {gravity:g}")
+    if idle == "hold" and driver != "external":
+        raise ConfigError(f"{SHARED}: arm.idle: hold needs arm.driver: external; the simulator holds its own arm "
+                          f"between iterations (use arm.idle: auto or zero)")
+    if idle == "hold" and (robot_model != "urdf" or gravity <= 0.0) and not compensated:
+        raise ConfigError(f"{SHARED}: arm.idle: hold commands the URDF's gravity torque: it needs robot.model: urdf and "
+                          f"robot.gravity_mps2 > 0 (use arm.idle: auto or zero)")
     if reset == "sim" and driver != "sim":
         raise ConfigError(f"{SHARED}: arm.reset: sim resets through the simulator; with arm.driver: {driver} "
                           f"use arm.reset: trigger (a driver's home service) or homing")
@@ -301,6 +348,8 @@ def build_arm(values: dict[str, ParamValue], n: int) -> ArmConfig:
         max_age_samples=int(values["state.max_age_samples"]),  # type: ignore[arg-type]
         command_topic=str(values["command.topic"]), command_stamped=stamped,
         command_reliable=command_reliable(str(values["command.reliable"]), stamped),
+        gravity_compensated=compensated, idle=idle_mode(idle, driver, gravity, compensated),
+        hold_kd=float(values["arm.hold.kd"]),  # type: ignore[arg-type]
     )
 
 
@@ -340,6 +389,9 @@ def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
     if profile.mass(shared.grid.period_s) < 0.0:
         raise ConfigError(f"{SIM}: payload.rate_kgps makes the payload mass negative before T")
     arm: TwoLinkArm | SerialChainArm
+    if bool(values["plant.gravity_compensated"]) and (shared.robot_model != "urdf" or shared.gravity_mps2 <= 0.0):
+        raise ConfigError(f"{SIM}: plant.gravity_compensated: true needs robot.model: urdf and robot.gravity_mps2 > 0, "
+                          f"got robot.model: {shared.robot_model}, robot.gravity_mps2: {shared.gravity_mps2:g}")
     if isinstance(shared.geometry, TwoLinkGeometry):
         arm = TwoLinkArm(
             geometry=shared.geometry,
@@ -352,7 +404,8 @@ def build_sim(values: dict[str, ParamValue], shared: SharedConfig) -> SimConfig:
         assert shared.urdf is not None
         com = _n(values, "payload.com_m", 3, SIM)
         arm = SerialChainArm(shared.urdf.load(shared.joint_names), ChainPayload(profile, (com[0], com[1], com[2])),
-                             shared.geometry.gravity, armature_kgm2=_n(values, "plant.armature_kgm2", n, SIM))
+                             shared.geometry.gravity, armature_kgm2=_n(values, "plant.armature_kgm2", n, SIM),
+                             gravity_compensated=bool(values["plant.gravity_compensated"]))
         _check_initial_state_within_limits(values, shared)
     return SimConfig(
         arm=arm,
@@ -407,7 +460,24 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
         qfiltered=QFilteredGains(feedback=feedback, learning=pd("qfiltered.learning"), cutoff_hz=f("qfiltered.cutoff_hz"),
                                  order=int(values["qfiltered.order"])),  # type: ignore[arg-type]
         checkpoint_dir=str(values["checkpoint_dir"]),
+        theta0=_theta0(str(values["law.theta0"]), shared),
     )
+
+
+def _theta0(theta0: str, shared: SharedConfig) -> str:
+    resolved = theta0_mode(theta0, shared.robot_model)
+    if resolved == "model" and shared.chain is None:
+        raise ConfigError(f"{CONTROLLER}: law.theta0: model starts theta at the URDF's inertial parameters: it needs "
+                          f"robot.model: urdf (the paper's arm has no nominal parameters here; use zero or auto)")
+    return resolved
+
+
+def initial_theta(controller: ControllerConfig, shared: SharedConfig) -> np.ndarray | None:
+    """theta_{-1} of (14) for `law.theta0: model`: the URDF's links' `pi`, then the armature at 0 (the
+    layout of `ChainRegressorModel`'s theta); None for zero."""
+    if controller.theta0 != "model" or shared.chain is None:
+        return None
+    return np.concatenate((shared.chain.link_parameters().ravel(), np.zeros(shared.chain.n_joints)))
 
 
 def build_trial(values: dict[str, ParamValue]) -> TrialConfig:
@@ -458,9 +528,14 @@ def make_law(controller: ControllerConfig, shared: SharedConfig, law: str | None
     if build is None:
         raise ConfigError(f"{CONTROLLER}: law must be one of {', '.join(LAW_NAMES)}, got {name!r}")
     try:
-        return build(controller, shared, {"reference": shared.reference, "grid": shared.grid})
+        built = build(controller, shared, {"reference": shared.reference, "grid": shared.grid})
     except LawError as err:  # a gain the law refuses, e.g. a Q filter cut-off past the Nyquist rate
         raise ConfigError(f"{CONTROLLER}: {err}") from err
+    theta0 = initial_theta(controller, shared)
+    theta = built.memory.signals.get("theta")
+    if theta0 is not None and theta is not None and theta.shape[1] == theta0.size:
+        theta[:] = theta0  # theta_{-1}(t) = theta0 on the whole grid: (14)'s pull and theta_0(0)
+    return built
 
 
 def rectified_geometry(controller: ControllerConfig, shared: SharedConfig) -> TwoLinkGeometry:

@@ -187,6 +187,7 @@ TRIAL = "etilc_trial_manager"
 LAUNCHER = "etilc_launcher"
 
 PAPER_EFFORT_LIMITS_NM = (80.0, 12.0)  # limits.effort_nm: []: about 2.6x and 3x the joint peaks of the paper's run
+MAX_TAU_PER_LIMIT = 10.0  # abort.max_tau_nm: 0: this many times the largest effort limit
 _PAPER = "[" + ", ".join(f"{v:g}" for v in PAPER_EFFORT_LIMITS_NM) + "]"
 
 SHARED_PARAMS: tuple[ParamSpec, ...] = (
@@ -242,6 +243,17 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
        low_open=True),
     _f("arm.homing.tolerance_radps", 0.02, "... and every |dq| below this (rad/s)", 0.0, None, low_open=True),
     _f("arm.homing.timeout_s", 10.0, "Homing that takes longer aborts the trial (s)", 0.0, None, low_open=True),
+    ParamSpec("arm.gravity_compensated", "bool", False, "true: the driver adds the arm's own gravity torque to "
+              "every command (as Franka's FCI does); the controller keeps gravity in its regressor (robot.gravity_mps2 > 0) "
+              "and subtracts the URDF's nominal gravity torque G(q) (Pinocchio's computeGeneralizedGravity) from each "
+              "command; robot.model urdf only"),
+    ParamSpec("arm.idle", "str", "auto", "What the controller commands after an iteration, on abort, at shutdown and "
+              "while waiting (arm.driver: external): zero effort, or hold: the URDF's gravity torque the driver does "
+              "not add, minus arm.hold.kd dq; auto: hold on an external arm with gravity (robot.gravity_mps2 > 0) "
+              "that does not compensate it (arm.gravity_compensated false), else zero",
+              choices=("auto", "zero", "hold"),
+              unset="auto: hold on an external, gravity-loaded arm whose driver does not compensate gravity, else zero"),
+    _f("arm.hold.kd", 10.0, "Damping of arm.idle: hold (N m s/rad)", 0.0, None),
     _fa("limits.effort_nm", [], "Effort limit per joint (N m): every command is clipped to it, a clip makes the "
         f"iteration invalid, and the simulator refuses efforts beyond it; [] (unset): the URDF's limits, or {_PAPER} "
         "for the paper's arm (about 2.6x and 3x the joint peaks of its run)", 0.0, None, low_open=True,
@@ -252,14 +264,19 @@ SHARED_PARAMS: tuple[ParamSpec, ...] = (
               "samples without a state, or whose command left more than one sample after its state, is invalid: "
               "its memory is not committed and it is run again", 0, 1000000),
     ParamSpec("trial.max_retries", "int", 3, "Runs of an invalid iteration again before the trial aborts", 0, 1000),
-    _f("abort.max_tau_nm", 1.0e4, "The controller commands zero and the trial aborts when |tau| exceeds "
-       "this (N m)", 0.0, None, low_open=True),
+    ParamSpec("abort.max_tau_nm", "float", 0.0, "The controller stops (arm.idle's command) and the trial aborts "
+              f"when the law's |tau| exceeds this (N m); 0 (unset): {MAX_TAU_PER_LIMIT:g} times the largest effort "
+              "limit (limits.effort_nm)", 0.0, None,
+              unset=f"0: {MAX_TAU_PER_LIMIT:g} times the largest of limits.effort_nm"),
 )
 
 SIM_PARAMS: tuple[ParamSpec, ...] = (
     _f("plant.p1", 3.4, "Constant parameter p1 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
     _f("plant.p2", 0.2, "Constant parameter p2 of eq. (48) (kg m^2)", 0.0, None),
     _f("plant.p3", 0.15, "Constant parameter p3 of eq. (48) (kg m^2)", 0.0, None, low_open=True),
+    ParamSpec("plant.gravity_compensated", "bool", False, "robot.model urdf: the simulated arm is a driver that "
+              "adds its links' own gravity torque (the URDF's, no payload) to every command, as Franka's FCI does "
+              "(run it with arm.gravity_compensated: true)"),
     _fa("plant.armature_kgm2", [0.0, 0.0], "robot.model urdf: each drive's reflected rotor inertia, added to the "
         "diagonal of M (kg m^2); a URDF has none", 0.0, None),
     _f("payload.mass0_kg", 0.0, "Payload mass at t = 0 (kg)", 0.0, None),
@@ -293,6 +310,10 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("law", "str", "etilc", "Learning law: the paper's etilc (13)-(15), ptype (50), rectified (51)-(55), "
               "robust (57)-(60); Remark 3's iteration_domain (19) and time_domain (20); the classical "
               "baselines pdtype and qfiltered", choices=LAW_NAMES),
+    ParamSpec("law.theta0", "str", "auto", "theta_{-1} of eq. (14), where the learning starts: zero (the paper's), "
+              "or model: the URDF's nominal inertial parameters of every link (armature 0); auto: model for "
+              "robot.model urdf, zero for two_link (the paper's arm)", choices=("auto", "zero", "model"),
+              unset="auto: model for robot.model urdf, zero for the paper's two_link arm"),
     _f("gains.lambda", 5.0, "lambda of eq. (7)", 0.0, None, low_open=True),
     _f("gains.gamma1", 5.0, "gamma1 of eq. (13)", 0.0, None, low_open=True),
     _f("gains.gamma2", 2.0, "gamma2 of eq. (14)", 0.0, None, low_open=True),

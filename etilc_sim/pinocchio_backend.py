@@ -165,3 +165,20 @@ class PinocchioRegressor:
         """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body)."""
         jacobian = pin.computeJointJacobian(self._model_0, self._data_0, q, self.n)  # (6, n), the last body's frame
         return jacobian.T @ (inertia_regressor(jacobian @ xi) @ self._to_body)
+
+
+class NominalGravity:
+    """`G(q)` of the chain's own links, the URDF's inertial parameters without a payload, by
+    Pinocchio's `computeGeneralizedGravity`: what a driver that compensates gravity (Franka's FCI)
+    adds to every command, and what a controller knows of the arm's weight (`arm.gravity_compensated`,
+    `arm.idle: hold`). One model and one data per instance: one user each."""
+
+    def __init__(self, kinematics: ChainKinematics, links: np.ndarray, gravity: Vector) -> None:
+        self.model = build_model(kinematics, gravity, links)
+        self.data = self.model.createData()
+
+    def torque(self, q: Vector) -> Vector:
+        """`G(q)` (N m), `(n,)`; a batch `(B, n)` of positions gives `(B, n)`, arm by arm."""
+        if np.ndim(q) > 1:
+            return np.stack([self.torque(row) for row in q])
+        return pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, dtype=float)).copy()

@@ -26,7 +26,7 @@ from etilc_sim.errors import ModelError
 from etilc_sim.integrate import IntegratorConfig, held_step_arrays
 from etilc_sim.model import Matrix, Vector
 from etilc_sim.payload import PayloadProfile
-from etilc_sim.pinocchio_backend import PinocchioForwardDynamics, PinocchioRegressor
+from etilc_sim.pinocchio_backend import NominalGravity, PinocchioForwardDynamics, PinocchioRegressor
 
 STANDARD_GRAVITY = (0.0, 0.0, -9.81)  # m/s^2, along -z of the base (REP 103: z up)
 
@@ -135,12 +135,15 @@ class SerialChainArm:
     """The simulated arm: a `SerialChain` with its payload, gravity and effort limits (eq. 1).
 
     The torque applied is the command clipped to each joint's URDF effort limit (an actuator
-    cannot give more). Holds its own `ChainData`: one instance per simulator.
+    cannot give more). `gravity_compensated`: the arm is a driver that adds its links' own gravity
+    `G(q)` (`NominalGravity`: the URDF's, no payload) to the clipped command, as Franka's FCI does
+    (`plant.gravity_compensated`). Holds its own `ChainData`: one instance per simulator.
     """
 
     def __init__(
         self, chain: SerialChain, payload: ChainPayload | None = None, gravity: Vector = STANDARD_GRAVITY,
         *, armature_kgm2: Vector | None = None, limit_effort: bool = True, backend: str = "pinocchio",
+        gravity_compensated: bool = False,
     ) -> None:
         _check_backend(backend)
         self.backend = backend
@@ -163,6 +166,9 @@ class SerialChainArm:
         self._aba = PinocchioForwardDynamics(
             chain.kinematics, self._links, self._unit, self.gravity_vector_mps2, self.armature_kgm2,
             self.payload.profile.mass, self.payload.profile.rate_kgps) if backend == "pinocchio" else None
+        self.gravity_compensated = bool(gravity_compensated)
+        self._driver_gravity = (NominalGravity(chain.kinematics, self._links, self.gravity_vector_mps2)
+                                if self.gravity_compensated else None)
 
     # -- what the paper's symbols need ------------------------------------------------------
     def eta(self, t: float) -> Vector:
@@ -206,17 +212,24 @@ class SerialChainArm:
             return tau
         return np.minimum(np.maximum(tau, self._lower_limit_nm), self.effort_limit_nm)
 
+    def driven_torque(self, q: Vector, tau: Vector) -> Vector:
+        """What the joints get for the command `tau`: `applied_torque(tau)`, plus the links' own
+        gravity `G(q)` where the driver compensates it (`gravity_compensated`)."""
+        applied = self.applied_torque(tau)
+        return applied if self._driver_gravity is None else applied + self._driver_gravity.torque(q)
+
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
-        """Forward dynamics of eq. (1) with the clipped torque: Pinocchio's ABA (backend
-        `pinocchio`), or CRBA, RNEA and a Cholesky solve (`numpy`). A batch `(B, n)` is taken arm
-        by arm (both backends' algorithms are per arm)."""
+        """Forward dynamics of eq. (1) with the clipped torque (`driven_torque`): Pinocchio's ABA
+        (backend `pinocchio`), or CRBA, RNEA and a Cholesky solve (`numpy`). A batch `(B, n)` is
+        taken arm by arm (both backends' algorithms are per arm)."""
         if np.ndim(q) > 1:
             return np.stack([self.acceleration(t, *row) for row in zip(q, dq, np.broadcast_to(tau, np.shape(q)))])
+        driven = self.driven_torque(q, tau)
         if self._aba is not None:
-            ddq = self._aba.acceleration(t, q, dq, self.applied_torque(tau))
+            ddq = self._aba.acceleration(t, q, dq, driven)
             if ddq is not None:
                 return ddq
-        return dyn.forward_dynamics(self.chain.kinematics, self._data, q, dq, self.applied_torque(tau),
+        return dyn.forward_dynamics(self.chain.kinematics, self._data, q, dq, driven,
                                     self.parameters(t), self.payload_rate(), self.gravity_vector_mps2,
                                     self.armature_kgm2)
 

@@ -129,7 +129,9 @@ class BatchExperiment:
         self.joint_names = list(shared.joint_names)
         self.effort_limit = np.asarray(shared.limits.effort_nm, dtype=float)  # the controller's (ControllerCore)
         self.rate_step = shared.limits.rate_nm_per_s * self.dt
-        self.max_tau = [c.shared.max_tau_nm for c in self.configs]
+        self.max_tau = [c.shared.abort_tau_nm for c in self.configs]
+        # arm.gravity_compensated: the controller subtracts the URDF's G(q) from every command (ControllerCore)
+        self.compensate = shared.nominal_gravity() if shared.arm.gravity_compensated else None
         n_joints, b = len(self.joint_names), self.n_trials
         # per iteration: the states x_0..x_N, the commands held and whether each was clipped
         self.states = np.empty((self.n_ticks + 1, 2 * n_joints, b))
@@ -164,12 +166,15 @@ class BatchExperiment:
         torque, step, cos, sin = law.torque, plant.step, np.cos, np.sin
         states, commands, cuts = self.states, self.commands, self.cuts
         limit, rate_step = self.effort_limit, self.rate_step
+        n_joints = len(self.joint_names)
         command = np.zeros((self.n_trials, len(self.joint_names)))  # the rate limit starts from zero effort
         with np.errstate(all="ignore"):
             for j in range(n):
                 x = plant.x.T  # (2 n, B), what the laws read
                 states[j] = x
                 tau = np.stack(torque(j, x, cos(x[1]), sin(x[1])), axis=-1)
+                if self.compensate is not None:
+                    tau = tau - self.compensate.torque(x[:n_joints].T)
                 if ended is not None:
                     tau[ended] = 0.0
                 command, cuts[j] = limit_effort(tau, command, limit, rate_step)

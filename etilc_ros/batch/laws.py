@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from etilc_ros.config import ExperimentConfig
+from etilc_ros.config import ExperimentConfig, initial_theta
 from etilc_ros.metrics import sup_norm
 from etilc_ros.laws import desired_error_trajectory, quintic_blend
 from etilc_ros.laws.etilc import EtilcFamilyStep, reference_terms, tracking_terms_at
@@ -153,6 +153,10 @@ class BatchEtilc(BatchLaw):
             column(per_trial([self.dt * g.gamma2 for g in gains])), **extra)
         self.eta_bar = np.array([g.eta_bar for g in gains])[None, :, None]
         self.memory = np.zeros((n, b, m))
+        for i, config in enumerate(configs):  # theta_{-1} of (14): law.theta0, as `make_law` sets it
+            theta0 = initial_theta(config.controller, config.shared)
+            if theta0 is not None:
+                self.memory[:, i, :nt] = theta0
         self.iteration_domain, self.time_domain = name == "iteration_domain", name == "time_domain"
 
     def start_iteration(self, q0: np.ndarray, dq0: np.ndarray) -> None:

@@ -89,7 +89,14 @@ class ControllerCore:
         self.effort_limit = np.asarray(shared.limits.effort_nm, dtype=float)
         self.limit_values = self.effort_limit.tolist()  # for the per-sample check on floats
         self.rate_step = shared.limits.rate_nm_per_s * self.dt
-        self.max_tau = shared.max_tau_nm
+        self.max_tau = shared.abort_tau_nm
+        # G(q) of the URDF's links: subtracted from every command where the driver adds it
+        # (arm.gravity_compensated), added to the homing PD and the idle hold where it does not
+        gravity = shared.nominal_gravity()
+        self.compensate = gravity if self.arm_config.gravity_compensated else None
+        self.feedforward = None if self.arm_config.gravity_compensated else gravity
+        self.hold = self.arm_config.idle == "hold"
+        self.dq: np.ndarray = np.zeros(n)  # the last state's velocity (the idle hold's damping)
         self.wall_stamps = wall_stamps
         self.max_skew_ns = self.arm_config.max_stamp_skew_s * 1e9
         self.max_age_ns = self.arm_config.max_age_samples * self.dt * 1e9
@@ -139,15 +146,31 @@ class ControllerCore:
         self.phase = RUNNING
 
     def abort(self) -> list[float]:
-        """Back to IDLE, the iteration dropped; the zero command to send. Returns the phase it left
-        in `self.left`."""
+        """Back to IDLE, the iteration dropped; the idle command to send (`idle_command` at the last
+        state). Returns the phase it left in `self.left`."""
         if self.law.active:
             self.law.abort_iteration()
         self.left, self.phase = self.phase, IDLE
-        return self.zero_command()
+        return self.idle_command(self.q, self.dq)
 
     def zero_command(self) -> list[float]:
         self.last_effort = list(self.zero)
+        return self.last_effort
+
+    def gravity_feedforward(self, q: np.ndarray) -> np.ndarray | None:
+        """The URDF's G(q) the driver does not add (an arm with gravity, not compensated), else None."""
+        return None if self.feedforward is None else self.feedforward.torque(q)
+
+    def idle_command(self, q: np.ndarray, dq: np.ndarray) -> list[float]:
+        """What the arm gets outside an iteration (`arm.idle`): zero effort, or hold: the gravity the
+        driver does not add (`gravity_feedforward`) minus `arm.hold.kd` dq, within the effort limits."""
+        if not self.hold:
+            return self.zero_command()
+        tau = -self.arm_config.hold_kd * np.asarray(dq, dtype=float)
+        feedforward = self.gravity_feedforward(q)
+        if feedforward is not None:
+            tau = tau + feedforward
+        self.last_effort = np.clip(tau, -self.effort_limit, self.effort_limit).tolist()
         return self.last_effort
 
     # -- per sample ------------------------------------------------------------------------
@@ -187,6 +210,7 @@ class ControllerCore:
         started = time.perf_counter()
         tau = self.law.update(j * self.dt, self.dt, q, dq)
         self.law_s = time.perf_counter() - started
+        self.dq = dq
         values = tau.tolist()
         total = sum(values)
         if total - total != 0.0 and not all(map(math.isfinite, values)):  # NaN or inf in any joint
@@ -196,9 +220,12 @@ class ControllerCore:
             self.last_stamp_ns = stamp_ns  # the zero command answers this state
             raise IterationFailed(torque_past_bound(j, peak, self.max_tau))
         self.j, self.q, self.tau = j, q, values
-        if j == self.n_ticks:  # the iteration is over: zero effort
+        if self.compensate is not None:  # the driver adds G(q): the command is the law's torque without it
+            tau = tau - self.compensate.torque(q)
+            values = tau.tolist()
+        if j == self.n_ticks:  # the iteration is over: the idle command
             self.finished = True
-            command = list(self.zero)
+            command = list(self.idle_command(q, dq))
         elif within_limits(values, self.last_effort, self.limit_values, self.rate_step):
             command = values
         else:
@@ -239,15 +266,20 @@ class ControllerCore:
         assert homing is not None
         error = q - np.asarray(homing.home_q_rad)
         self.last_stamp_ns = stamp_ns
+        self.q, self.dq = q, dq
         if np.all(np.abs(error) < homing.tolerance_rad) and np.all(np.abs(dq) < homing.tolerance_radps):
             self.phase = ARMED
-            return self.zero_command()
+            return self.idle_command(q, dq)
         if self.clock() > self.homing_deadline:
             raise IterationFailed(
                 f"homing did not reach arm.home_q_rad within arm.homing.timeout_s = {homing.timeout_s:g} s "
                 f"(|q - home| = {float(np.max(np.abs(error))):.3g} rad, |dq| = {float(np.max(np.abs(dq))):.3g} rad/s)")
         bound = np.minimum(self.effort_limit, homing.max_effort_nm)
-        self.last_effort = np.clip(-homing.kp * error - homing.kd * dq, -bound, bound).tolist()
+        pd = np.clip(-homing.kp * error - homing.kd * dq, -bound, bound)
+        feedforward = self.gravity_feedforward(q)  # the arm's weight, which the PD would otherwise sag under
+        if feedforward is not None:
+            pd = np.clip(pd + feedforward, -self.effort_limit, self.effort_limit)
+        self.last_effort = pd.tolist()
         return self.last_effort
 
     def end_iteration(self) -> IterationOutcome:

@@ -6,9 +6,10 @@ per-iteration memory lives here. `start_iteration` arms the law (with `arm.reset
 first drives the arm to `arm.home_q_rad`); the next state received is sample 0 of iteration k.
 Sample j is the state whose time since sample 0 is nearest j dt (a later state never takes an
 earlier sample); the first state at or after T ends the iteration: the memory is committed,
-checkpointed (`checkpoint_dir`), zero effort commanded, and the iteration's result published
-with the controller's own loop statistics. Zero effort is also commanded on abort and when
-the node shuts down.
+checkpointed (`checkpoint_dir`), the idle command sent (`arm.idle`: zero effort, or hold: the
+URDF's gravity torque plus damping, answering every state while no iteration runs), and the
+iteration's result published with the controller's own loop statistics. The idle command is
+also sent on abort and when the node shuts down.
 """
 
 from __future__ import annotations
@@ -134,7 +135,7 @@ class ControllerNode(Node):
         else:  # a running iteration (or homing) stopped by hand: say so to whoever waits for its result
             self.fail("abort requested")
         response.success = True
-        response.message = f"aborted ({was}); zero effort commanded"
+        response.message = f"aborted ({was}); {'the gravity hold' if self.core.hold else 'zero effort'} commanded"
         return response
 
     def fail(self, reason: str) -> None:
@@ -151,13 +152,15 @@ class ControllerNode(Node):
             self.get_logger().warning(f"iteration {self.law.iteration} aborted: {reason}")
 
     def on_shutdown(self) -> None:
-        """Leave the arm with zero effort (a forward_command_controller holds the last command)."""
+        """Leave the arm with the idle command (a forward_command_controller holds the last command):
+        zero effort, or with `arm.idle: hold` the gravity torque at the last state."""
+        what = "zero effort" if not self.core.hold else "the gravity hold"
         try:
-            self.publish_command(self.core.last_stamp_ns, self.core.zero_command())
+            self.publish_command(self.core.last_stamp_ns, self.core.idle_command(self.core.q, np.zeros(len(self.joint_names))))
         except Exception as err:  # noqa: BLE001 - the context may already be gone
-            self.get_logger().error(f"could not command zero effort at shutdown: {err}")
+            self.get_logger().error(f"could not command {what} at shutdown: {err}")
             return
-        self.get_logger().info("shutdown: zero effort commanded")
+        self.get_logger().info(f"shutdown: {what} commanded")
         time.sleep(0.05)  # let a reliable writer hand the sample over before the node goes
 
     # -- the loop --------------------------------------------------------------------------
@@ -208,6 +211,8 @@ class ControllerNode(Node):
         core = self.core
         if core.phase == IDLE:
             self.states_total += 1
+            if core.hold:
+                self.hold_idle(raw)
             return
         started = time.perf_counter()
         read = self.state_reader.read(raw)
@@ -257,6 +262,20 @@ class ControllerNode(Node):
         core.record(computed - started, age_ns, published - computed, time.perf_counter() - started)
         if core.finished:
             self.end_iteration()
+
+    def hold_idle(self, raw: bytes) -> None:
+        """`arm.idle: hold` while no iteration runs: each state answered with the gravity hold."""
+        read = self.state_reader.read(raw)
+        if read is None:
+            try:
+                sample = self.checked_sample(raw)
+            except RejectedMessage:
+                return  # counted once an iteration reads such states; the hold keeps the last command
+            read = (sample.stamp_ns, sample.q, sample.dq)
+        stamp_ns, q, dq = read
+        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        self.core.q, self.core.dq = q, dq
+        self.publish_command(stamp_ns, self.core.idle_command(q, dq))
 
     def end_iteration(self) -> None:
         """The core commits iteration k (or drops it, when invalid); checkpoint, and the result."""
