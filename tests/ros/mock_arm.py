@@ -26,6 +26,15 @@ effort by itself, knows nothing of iterations or sample indices), other joint na
 state topic, and options for faults: random extra jitter, dropped states, no home service, a
 home service that refuses, and a driver that publishes nothing (its publisher still exists).
 
+`--plant panda`: instead of the two-link arm, a 7-joint Franka Panda with gravity, on Pinocchio's ABA
+over franka_description's URDF (`--urdf`, the file etilc ships): 0.1 kg m^2 reflected rotor inertia
+per joint (`--armature`, as MuJoCo Menagerie models it), a payload at the flange (`panda_link8`,
+5 cm along its z) filling at `--payload-rate` up to `--payload-full-s` (0.3 kg/s for 5 s: 1.5 kg),
+viscous friction (`--viscous`, 0.5 N m s/rad), gravity 9.81 m/s^2 along -z of panda_link0, and
+with `--gravity-compensated` a driver that adds the URDF links' own gravity torque (no payload)
+to every command, as Franka's FCI does. Its JointState lists 9 joints (the two finger joints at
+0), it takes 7 efforts on `/effort_controller/commands`; the effort limits are not enforced.
+
 Run: `python -m tests.ros.mock_arm [options] [--ros-args ...]`; `--help` lists the options.
 stdout: one `mock_arm: start {json}` line with the settings, one `mock_arm: exit {json}` line
 with the counts (and `mock_arm: warning ...` lines for rejected commands).
@@ -156,6 +165,111 @@ class TwoLinkPlant:
             self.q2 += h * self.dq2
             self.payload_t += h
 
+    @property
+    def positions(self) -> list[float]:
+        return [self.q1, self.q2]
+
+    @property
+    def velocities(self) -> list[float]:
+        return [self.dq1, self.dq2]
+
+
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+PANDA_EXTRA_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
+PANDA_HOME_RAD = (0.4, 0.0, 0.4, -1.7, 0.5, 2.1, 1.3)  # q_d(0) of config/panda.yaml's reference
+PANDA_URDF = os.path.join(os.path.dirname(__file__), "..", "..", "etilc_sim", "data", "panda.urdf")
+PANDA_FLANGE = "panda_link8"
+PAYLOAD_COM_M = (0.0, 0.0, 0.05)  # in the flange's frame
+GRAVITY_MPS2 = 9.81
+
+
+@dataclass(frozen=True)
+class PandaConstants:
+    """The Panda plant's own constants (the URDF gives kinematics and the links' inertials)."""
+
+    urdf: str = PANDA_URDF
+    armature_kgm2: float = 0.1
+    viscous_nms_per_rad: float = 0.5
+    payload_rate_kgps: float = 0.3
+    payload_full_s: float = 5.0
+    vessel_radius_m: float = 0.05
+    gravity_compensated: bool = False
+
+
+class PandaPlant:
+    """The Panda on Pinocchio: `M(q, m_p) ddq + h(q, dq, m_p) + b dq = tau (+ G_links(q) when the driver
+    compensates)`, M with the armature on its diagonal, m_p = k1 t (t since the last home, constant
+    from `payload_full_s`); each period `substeps` symplectic Euler steps, the payload's inertia set
+    once per period."""
+
+    def __init__(self, arm: PandaConstants, period_s: float, substeps: int) -> None:
+        import numpy as np
+        import pinocchio as pin
+
+        self.np, self.pin = np, pin
+        self.arm = arm
+        self.h = period_s / substeps
+        self.substeps = substeps
+        self.model = pin.buildModelFromUrdf(arm.urdf)
+        self.model.gravity = pin.Motion(np.array([0.0, 0.0, -GRAVITY_MPS2]), np.zeros(3))
+        self.model.armature = np.full(self.model.nv, arm.armature_kgm2)
+        self.data = self.model.createData()
+        self.nominal = self.model.copy()  # the driver's model: the URDF's links, no payload
+        self.nominal_data = self.nominal.createData()
+        self.last_joint = self.model.nv
+        self.link_inertia = self.model.inertias[self.last_joint].copy()
+        flange = self.model.frames[self.model.getFrameId(PANDA_FLANGE)].placement
+        self.payload_placement = flange * pin.SE3(np.eye(3), np.array(PAYLOAD_COM_M))
+        self.n = self.model.nv
+        self.q = np.zeros(self.n)
+        self.dq = np.zeros(self.n)
+        self.payload_t = 0.0
+        self._mass_set = -1.0
+
+    def place(self, q: Sequence[float], dq: Sequence[float]) -> None:
+        """Put the arm at (q, dq) with an empty vessel (payload time 0)."""
+        self.q = self.np.array(q, dtype=float)
+        self.dq = self.np.array(dq, dtype=float)
+        self.payload_t = 0.0
+
+    def payload_mass(self) -> float:
+        a = self.arm
+        return a.payload_rate_kgps * min(self.payload_t, a.payload_full_s)
+
+    def _set_payload(self) -> None:
+        mass = self.payload_mass()
+        if mass == self._mass_set:
+            return
+        pin, np = self.pin, self.np
+        r2 = self.arm.vessel_radius_m ** 2
+        disc = pin.Inertia(mass, np.zeros(3), np.diag([mass * r2 / 4.0, mass * r2 / 4.0, mass * r2 / 2.0]))
+        self.model.inertias[self.last_joint] = self.link_inertia + self.payload_placement.act(disc)
+        self._mass_set = mass
+
+    def driver_gravity(self, q: object) -> object:
+        """What a compensating driver adds: the URDF links' own G(q)."""
+        return self.pin.computeGeneralizedGravity(self.nominal, self.nominal_data, q)
+
+    def advance(self, tau: Sequence[float]) -> None:
+        """Integrate one period under a constant effort."""
+        self._set_payload()
+        pin, h = self.pin, self.h
+        command = self.np.asarray(tau, dtype=float)
+        for _ in range(self.substeps):
+            applied = command + self.driver_gravity(self.q) if self.arm.gravity_compensated else command
+            ddq = pin.aba(self.model, self.data, self.q, self.dq, applied - self.arm.viscous_nms_per_rad * self.dq)
+            self.dq = self.dq + h * ddq
+            self.q = self.q + h * self.dq
+            self.payload_t += h
+
+    @property
+    def positions(self) -> list[float]:
+        return self.q.tolist()
+
+    @property
+    def velocities(self) -> list[float]:
+        return self.dq.tolist()
+
 
 # -- settings ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -167,7 +281,7 @@ class MockSettings:
     controller: str = "effort_controller"
     state_topic: str = "/joint_states"
     home_service: str = "/mock_arm/home"
-    home_q_rad: tuple[float, float] = (1.05, 0.85)
+    home_q_rad: tuple[float, ...] = (1.05, 0.85)
     home_spread_rad: float = 0.05
     home_velocity_spread_radps: float = 0.05
     period_s: float = 0.001
@@ -181,6 +295,8 @@ class MockSettings:
     home_fails: bool = False
     silent: bool = False
     arm: ArmConstants = field(default_factory=ArmConstants)
+    plant: str = "two_link"  # two_link | panda
+    panda: PandaConstants = field(default_factory=PandaConstants)
 
     @property
     def command_topic(self) -> str:
@@ -216,12 +332,21 @@ def _check(ok: bool, option: str, allowed: str, value: object) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m tests.ros.mock_arm", description=__doc__.splitlines()[0])
-    p.add_argument("--joints", default="shoulder,elbow", help="driven joints, in command order (2 names)")
-    p.add_argument("--extra-joints", default="gripper_finger", help="undriven joints also published ('' for none)")
+    p.add_argument("--plant", choices=("two_link", "panda"), default="two_link",
+                   help="the arm: the two-link arm of (48), or the 7-joint Panda with gravity on Pinocchio")
+    p.add_argument("--joints", default=None, help="driven joints, in command order (2 names; panda: 7; "
+                   "default shoulder,elbow or panda_joint1..7)")
+    p.add_argument("--extra-joints", default=None, help="undriven joints also published ('' for none; default "
+                   "gripper_finger or panda_finger_joint1,2)")
+    p.add_argument("--gravity-compensated", action="store_true", help="panda: the driver adds the URDF links' "
+                   "gravity torque to every command (as Franka's FCI)")
+    p.add_argument("--armature", type=float, default=0.1, help="panda: reflected rotor inertia per joint (kg m^2)")
+    p.add_argument("--urdf", default=PANDA_URDF, help="panda: the URDF file")
     p.add_argument("--controller", default="effort_controller", help="commands on /<controller>/commands")
     p.add_argument("--state-topic", default="/joint_states")
     p.add_argument("--home-service", default="/mock_arm/home", help="std_srvs/Trigger that homes the arm")
-    p.add_argument("--home", default="1.05,0.85", help="home pose q (rad), 2 values")
+    p.add_argument("--home", default=None, help="home pose q (rad), one value per joint (default 1.05,0.85; "
+                   "panda: q_d(0) of config/panda.yaml)")
     p.add_argument("--home-spread", type=float, default=0.05, help="home lands at home + U(-x, x) per joint (rad)")
     p.add_argument("--home-velocity-spread", type=float, default=0.05, help="... with dq = U(-x, x) (rad/s)")
     p.add_argument("--period", type=float, default=0.001, help="loop period (s)")
@@ -232,11 +357,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=("events", "single"), default="events",
                    help="rclpy EventsExecutor or SingleThreadedExecutor (both spun from the one loop thread)")
     p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (0: normal; refusal ignored)")
-    p.add_argument("--viscous", type=float, default=0.05, help="viscous friction (N m s/rad)")
-    p.add_argument("--coulomb", type=float, default=0.02, help="smooth Coulomb friction (N m)")
+    p.add_argument("--viscous", type=float, default=None, help="viscous friction (N m s/rad; default 0.05, panda 0.5)")
+    p.add_argument("--coulomb", type=float, default=0.02, help="smooth Coulomb friction (N m; two_link)")
     p.add_argument("--payload-rate", type=float, default=0.3, help="payload fill rate k1 (kg/s); 0: no payload")
-    p.add_argument("--payload-full-s", type=float, default=math.inf,
-                   help="the payload stops growing this long after a home (s; default: never)")
+    p.add_argument("--payload-full-s", type=float, default=None,
+                   help="the payload stops growing this long after a home (s; default: never, panda 5 s: 1.5 kg)")
     p.add_argument("--no-home-service", action="store_true", help="fault: offer no home service")
     p.add_argument("--home-fails", action="store_true", help="fault: the home service answers success=false")
     p.add_argument("--silent", action="store_true", help="fault: publish no state at all (the publisher exists)")
@@ -244,15 +369,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from_args(own: argparse.Namespace) -> MockSettings:
-    joints = _names(own.joints, "--joints", allow_empty=False)
-    extra = _names(own.extra_joints, "--extra-joints", allow_empty=True)
-    _check(len(joints) == 2, "--joints", "exactly 2 names (the arm has two links)", own.joints)
+    panda = own.plant == "panda"
+    n = len(PANDA_JOINTS) if panda else 2
+    joints = _names(own.joints if own.joints is not None else ",".join(PANDA_JOINTS if panda else ("shoulder", "elbow")),
+                    "--joints", allow_empty=False)
+    extra = _names(own.extra_joints if own.extra_joints is not None else
+                   ",".join(PANDA_EXTRA_JOINTS if panda else ("gripper_finger",)), "--extra-joints", allow_empty=True)
+    _check(len(joints) == n, "--joints", f"exactly {n} names (the {own.plant} arm's joints)", own.joints)
+    _check(not own.gravity_compensated or panda, "--gravity-compensated", "with --plant panda (the two-link arm "
+           "has no gravity)", own.gravity_compensated)
+    _check(math.isfinite(own.armature) and own.armature >= 0.0, "--armature", ">= 0 (kg m^2)", own.armature)
+    _check(not panda or os.path.isfile(own.urdf), "--urdf", "an existing URDF file", own.urdf)
+    viscous = own.viscous if own.viscous is not None else (0.5 if panda else 0.05)
+    payload_full_s = own.payload_full_s if own.payload_full_s is not None else (5.0 if panda else math.inf)
     _check(len(set(joints + extra)) == len(joints + extra), "--joints/--extra-joints", "distinct names",
            [*joints, *extra])
     _check(bool(own.controller.strip("/")), "--controller", "a non-empty name", own.controller)
     _check(own.state_topic.startswith("/"), "--state-topic", "an absolute topic name", own.state_topic)
     _check(own.home_service.startswith("/"), "--home-service", "an absolute service name", own.home_service)
-    home = _floats(own.home, "--home", 2)
+    home = _floats(own.home if own.home is not None else ",".join(
+        str(v) for v in (PANDA_HOME_RAD if panda else (1.05, 0.85))), "--home", n)
     _check(0.0 <= own.home_spread < 1.0, "--home-spread", "[0, 1) rad", own.home_spread)
     _check(0.0 <= own.home_velocity_spread < 1.0, "--home-velocity-spread", "[0, 1) rad/s", own.home_velocity_spread)
     _check(1e-4 <= own.period <= 0.1, "--period", "[0.0001, 0.1] s", own.period)
@@ -260,17 +396,21 @@ def settings_from_args(own: argparse.Namespace) -> MockSettings:
     _check(0.0 <= own.jitter_us <= 1e6 * own.period, "--jitter-us", "[0, period] (us)", own.jitter_us)
     _check(0.0 <= own.drop < 1.0, "--drop", "[0, 1)", own.drop)
     _check(0 <= own.rt_priority <= 99, "--rt-priority", "0..99", own.rt_priority)
-    for option, value in (("--viscous", own.viscous), ("--coulomb", own.coulomb), ("--payload-rate", own.payload_rate)):
+    for option, value in (("--viscous", viscous), ("--coulomb", own.coulomb), ("--payload-rate", own.payload_rate)):
         _check(math.isfinite(value) and value >= 0.0, option, ">= 0", value)
-    _check(own.payload_full_s > 0.0, "--payload-full-s", "> 0 (s)", own.payload_full_s)
-    arm = ArmConstants(viscous_nms_per_rad=own.viscous, coulomb_nm=own.coulomb, payload_rate_kgps=own.payload_rate,
-                       payload_full_s=own.payload_full_s)
+    _check(payload_full_s > 0.0, "--payload-full-s", "> 0 (s)", payload_full_s)
+    arm = ArmConstants(viscous_nms_per_rad=viscous, coulomb_nm=own.coulomb, payload_rate_kgps=own.payload_rate,
+                       payload_full_s=payload_full_s)
+    panda_arm = PandaConstants(urdf=own.urdf, armature_kgm2=own.armature, viscous_nms_per_rad=viscous,
+                               payload_rate_kgps=own.payload_rate, payload_full_s=payload_full_s,
+                               gravity_compensated=own.gravity_compensated)
     return MockSettings(
         joints=joints, extra_joints=extra, controller=own.controller.strip("/"), state_topic=own.state_topic,
-        home_service=own.home_service, home_q_rad=(home[0], home[1]), home_spread_rad=own.home_spread,
+        home_service=own.home_service, home_q_rad=home, home_spread_rad=own.home_spread,
         home_velocity_spread_radps=own.home_velocity_spread, period_s=own.period, substeps=own.substeps,
         jitter_us=own.jitter_us, drop=own.drop, seed=own.seed, executor=own.executor, rt_priority=own.rt_priority,
         home_service_enabled=not own.no_home_service, home_fails=own.home_fails, silent=own.silent, arm=arm,
+        plant=own.plant, panda=panda_arm,
     )
 
 
@@ -299,12 +439,14 @@ class MockArm(Node):
         super().__init__("mock_arm", context=context)
         self.settings = settings
         self.counts = Counts()
-        self.plant = TwoLinkPlant(settings.arm, settings.period_s, settings.substeps)
+        self.plant: TwoLinkPlant | PandaPlant = (
+            PandaPlant(settings.panda, settings.period_s, settings.substeps) if settings.plant == "panda"
+            else TwoLinkPlant(settings.arm, settings.period_s, settings.substeps))
         seeds = random.Random(settings.seed)
         self.home_rng = random.Random(seeds.getrandbits(64))
         self.drop_rng = random.Random(seeds.getrandbits(64))
         self.jitter_rng = random.Random(seeds.getrandbits(64))
-        self.effort = (0.0, 0.0)  # held command: the effort applied now
+        self.effort: tuple[float, ...] = (0.0,) * len(settings.joints)  # held command: the effort applied now
         self.place_near_home()
 
         self.order = settings.published_names
@@ -333,7 +475,7 @@ class MockArm(Node):
         if not all(math.isfinite(v) for v in values):
             self.reject("rejected_non_finite", f"non-finite value in {list(values)}")
             return
-        self.effort = (float(values[0]), float(values[1]))
+        self.effort = tuple(float(v) for v in values)
         self.counts.commands_taken += 1
 
     def reject(self, reason: str, text: str) -> None:
@@ -358,9 +500,12 @@ class MockArm(Node):
 
     # -- the loop: controller_manager's read / update / write ---------------------------------
     def tick(self, periods: int) -> None:
-        tau1, tau2 = self.effort
+        effort = self.effort
         for _ in range(periods):
-            self.plant.advance(tau1, tau2)
+            if isinstance(self.plant, PandaPlant):
+                self.plant.advance(effort)
+            else:
+                self.plant.advance(*effort)
         c = self.counts
         c.ticks += 1
         c.periods += periods
@@ -371,7 +516,7 @@ class MockArm(Node):
             c.states_dropped += 1
             return
         p = self.plant
-        driven_q, driven_dq, driven_effort = (p.q1, p.q2), (p.dq1, p.dq2), (tau1, tau2)
+        driven_q, driven_dq, driven_effort = p.positions, p.velocities, effort
         msg = self.msg
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.position = [0.0 if i is None else driven_q[i] for i in self.sources]
@@ -461,7 +606,8 @@ def run(settings: MockSettings, ros_args: list[str]) -> int:
             "period_s": settings.period_s, "substeps": settings.substeps, "integrator": "semi-implicit Euler",
             "jitter_us": settings.jitter_us, "drop": settings.drop, "seed": settings.seed,
             "executor": settings.executor, "scheduling": scheduling, "arm": arm_text(settings.arm),
-            "start_q_rad": [node.plant.q1, node.plant.q2], "start_dq_radps": [node.plant.dq1, node.plant.dq2],
+            "plant": settings.plant, "panda": asdict(settings.panda) if settings.plant == "panda" else None,
+            "start_q_rad": node.plant.positions, "start_dq_radps": node.plant.velocities,
         }))
         gc.collect()
         gc.freeze()
@@ -495,7 +641,7 @@ def run(settings: MockSettings, ros_args: list[str]) -> int:
                 "states_per_s": round(c.states_published / elapsed, 1) if elapsed > 0 else 0.0,
                 "ticks_per_s": round(c.ticks / elapsed, 1) if elapsed > 0 else 0.0,
                 "lateness": lateness.summary(), "signal": stop[0] if stop else None,
-                "final_q_rad": [node.plant.q1, node.plant.q2], "final_effort": list(node.effort),
+                "final_q_rad": node.plant.positions, "final_effort": list(node.effort),
             }))
         if executor is not None:
             executor.shutdown()
