@@ -665,9 +665,15 @@ _NodeParameterDumper.add_representer(str, _represent_str)
 
 
 def _nest(flat: dict[str, Any]) -> dict[str, Any]:
+    """`{'a.b': 1}` -> `{'a': {'b': 1}}`; a key under another key's name (`law.theta0` beside `law`)
+    stays dotted in the parent's mapping, as rcl reads it (a name cannot be a value and a mapping)."""
     tree: dict[str, Any] = {}
     for name, value in flat.items():
-        *parents, leaf = name.split(".")
+        parts = name.split(".")
+        scalar = next((i for i in range(1, len(parts)) if ".".join(parts[:i]) in flat), None)
+        if scalar is not None:
+            parts = [*parts[: scalar - 1], ".".join(parts[scalar - 1 :])]
+        *parents, leaf = parts
         branch = tree
         for part in parents:
             branch = branch.setdefault(part, {})
