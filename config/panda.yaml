@@ -19,8 +19,7 @@
       offset_rad: [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8]
       amplitude_rad: [0.4, 0.3, 0.4, 0.3, 0.5, 0.3, 0.5]
       angular_rate_radps: [1.0, 1.5707963267948966, 1.0, 1.5707963267948966, 1.0, 1.5707963267948966, 1.0]
-    abort:
-      max_tau_nm: 10000.0
+    # abort.max_tau_nm is left unset: 10 times the largest effort limit, 870 N m
 
 etilc_sim:
   ros__parameters:

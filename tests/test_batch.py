@@ -173,13 +173,13 @@ def compare_verdicts(configs: list, seeds: list[int], iterations: int) -> list[t
 
 
 def test_a_clipped_panda_and_one_past_abort_max_tau_as_the_single_runs() -> None:
-    """config/panda.yaml (the URDF's effort limits, abort.max_tau_nm 1e4) with T = 0.3 s: seed 0
-    passes |tau| = 1e4 within iteration 1 (no J_1), seed 3 clips in iteration 2 (invalid, its
+    """config/panda.yaml (the URDF's effort limits, abort.max_tau_nm unset: 10 x 87 N m) with T = 0.3 s: seed 0
+    passes |tau| = 870 N m within iteration 1 (no J_1), seed 3 clips in iteration 2 (invalid, its
     J_2 listed); one batch, each trial as its single run, the first stopping while the other runs on."""
     c = load_config([CONFIG / "panda.yaml"], {"/**": {"trial.period_s": 0.3, "trial.t_eps_s": 0.1}})
     (s0, r0, n0), (s3, r3, n3) = compare_verdicts([c, c], [0, 3], 4)
     assert (s0, n0) == (ABORTED, 1)
-    assert re.fullmatch(r"etilc_controller: \|tau\| = [\d.]+ N m at sample \d+ exceeds abort.max_tau_nm = 10000", r0)
+    assert re.fullmatch(r"etilc_controller: \|tau\| = [\d.]+ N m at sample \d+ exceeds abort.max_tau_nm = 870", r0)
     assert (s3, n3) == (ABORTED, 3)
     assert re.fullmatch(r"iteration 2 was invalid \(a clip repeats .*\): \d+ commands clipped to the effort limits "
                         r"\(first at sample \d+: panda_joint\d .* N m by limits.effort_nm \d+\)", r3)

@@ -70,15 +70,29 @@ def test_lockstep_reproduces_offline(
         assert 0.0 < loop["latency_p50_s"] <= loop["latency_p99_s"] <= loop["latency_max_s"]
 
 
-def test_the_panda_in_lockstep_reproduces_offline(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
-    """7 joints from the URDF, gravity, a payload ramp at the flange: the same J_k as offline, 1e-9."""
+# A driver that adds the arm's gravity (plant.gravity_compensated) and a controller that subtracts it,
+# theta starting from zero instead of the URDF's parameters (law.theta0, a dotted key beside `law`)
+COMPENSATED = ("/**:\n  ros__parameters:\n    arm: {gravity_compensated: true}\n"
+               "etilc_sim:\n  ros__parameters:\n    plant: {gravity_compensated: true}\n"
+               "etilc_controller:\n  ros__parameters:\n    law.theta0: zero\n")
+
+
+@pytest.mark.parametrize("overlay", ["", COMPENSATED], ids=["uncompensated", "compensated-theta0-zero"])
+def test_the_panda_in_lockstep_reproduces_offline(overlay: str, tmp_path: Path, ros_env: dict[str, str],
+                                                  domain_id: int) -> None:
+    """7 joints from the URDF, gravity, a payload ramp at the flange: the same J_k as offline, 1e-9;
+    also with a gravity-compensating driver (arm.gravity_compensated, plant.gravity_compensated)."""
     short = tmp_path / "short.yaml"
     short.write_text("/**:\n  ros__parameters:\n    trial: {period_s: 1.0, t_eps_s: 0.6}\n")
     configs = [str(REPO / "config" / "panda.yaml"), str(short)]
+    if overlay:
+        extra = tmp_path / "overlay.yaml"
+        extra.write_text(overlay)
+        configs.append(str(extra))
     experiment = OfflineExperiment(load_config(configs), seed=3)
     want = [experiment.run_iteration().j for _ in range(2)]
     summary = tmp_path / "summary.json"
-    argv = etilc("launch", "--config", configs[0], "--config", configs[1], "--mode", "lockstep", "--iterations", "2",
+    argv = etilc("launch", *[arg for path in configs for arg in ("--config", path)], "--mode", "lockstep", "--iterations", "2",
                  "--seed", "3", "--domain-id", str(domain_id), "--json", str(summary))
     done = subprocess.run(argv, env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stdout + done.stderr
