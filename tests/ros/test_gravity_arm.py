@@ -1,0 +1,123 @@
+"""The stack on a 7-joint Panda with gravity behind a ros2_control-style driver: the stand-in of
+`tests/ros/mock_arm.py --plant panda` (Pinocchio's ABA on franka_description's URDF, 0.1 kg m^2
+reflected rotor inertia, a payload ramp to 1.5 kg at the flange, viscous friction 0.5 N m s/rad the
+controller does not model; 9 joints in its JointState, 7 efforts on /effort_controller/commands, a
+Trigger home near q_d(0)), with or without the driver compensating the arm's own gravity, arm and
+stack at 250 Hz (a rate a noisy shared machine holds), `config/panda.yaml` + `config/panda_fci.yaml`.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+from tests.ros.conftest import REPO, Procs, etilc
+from tests.ros.probe import TestNode
+from tests.ros.test_mock_arm import MockProcess
+
+PANDA_ARM = ("--plant", "panda", "--period", "0.004", "--rt-priority", "40")
+CONFIGS = ("config/panda.yaml", "config/panda_fci.yaml")
+RATE_250HZ = "/**:\n  ros__parameters:\n    trial: {dt_s: 0.004, max_retries: 10}\n"
+COMPENSATED = "/**:\n  ros__parameters:\n    arm: {gravity_compensated: true}\n"
+ITERATIONS = 6
+
+
+def launch(tmp_path: Path, env: dict[str, str], domain_id: int, iterations: int, *extra: str,
+           timeout_s: float = 300.0) -> tuple[subprocess.CompletedProcess[str], dict | None]:
+    summary = tmp_path / "summary.json"
+    argv = etilc("launch", *[a for c in CONFIGS for a in ("--config", c)], "--iterations", str(iterations),
+                 "--domain-id", str(domain_id), "--json", str(summary))
+    for i, text in enumerate((RATE_250HZ, *extra)):
+        path = tmp_path / f"extra{i}.yaml"
+        path.write_text(text)
+        argv += ["--config", str(path)]
+    done = subprocess.run(argv, env=env, cwd=REPO, capture_output=True, text=True, timeout=timeout_s)
+    return done, (json.loads(summary.read_text()) if summary.exists() else None)
+
+
+def learned(procs: Procs, tmp_path: Path, env: dict[str, str], domain_id: int, compensated: bool) -> list[dict]:
+    arm = MockProcess(procs, *PANDA_ARM, *(("--gravity-compensated",) if compensated else ()))
+    arm.wait_started()
+    done, summary = launch(tmp_path, env, domain_id, ITERATIONS, *((COMPENSATED,) if compensated else ()))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert summary is not None
+    status, counts = arm.stop()
+    assert status == 0 and counts["commands_rejected"] == 0, counts
+    valid = [it for it in summary["iterations"] if it["valid"]]
+    assert [it["k"] for it in valid] == list(range(ITERATIONS))
+    return valid
+
+
+def test_a_compensating_driver_learns_as_one_that_does_not(
+    procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    """With arm.gravity_compensated: true the controller keeps gravity in its regressor (theta learns
+    the payload's weight) and subtracts the URDF's G(q) from every command: it learns as on the same
+    arm without compensation; both start from the URDF's parameters (law.theta0: model) and stay
+    inside the effort limits (87 and 12 N m: no clip, every iteration valid)."""
+    rows = {}
+    for compensated in (True, False):
+        out = tmp_path / ("compensated" if compensated else "plain")
+        out.mkdir()
+        rows[compensated] = learned(procs, out, ros_env, domain_id, compensated)
+    for compensated, valid in rows.items():
+        j = [it["J"] for it in valid]
+        peak = max(it["max_abs_tau"] for it in valid)
+        print(f"panda, driver {'compensates' if compensated else 'does not compensate'} gravity: J_k",
+              [round(v, 5) for v in j], f"best {min(j):.5f} (k = {int(np.argmin(j))}), peak |tau| {peak:.1f} N m")
+        assert min(j[3:]) <= j[0] / 3, j  # a stall now and then spoils one iteration on a shared machine
+        assert all(it["loop"]["clamped"] == 0 for it in valid)
+    j_on, j_off = [[it["J"] for it in rows[c]] for c in (True, False)]
+    assert min(j_on[3:]) <= 2.0 * min(j_off[3:]), (j_on, j_off)
+
+
+def positions(probe: TestNode, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """The driven joints' positions (panda_joint1..7) at the first state and `seconds` later."""
+    got: list[tuple[float, np.ndarray]] = []
+
+    def on_state(msg: JointState) -> None:
+        order = [msg.name.index(f"panda_joint{i}") for i in range(1, 8)]
+        got.append((time.monotonic(), np.array([msg.position[i] for i in order])))
+
+    probe.node.create_subscription(JointState, "/joint_states", on_state, 10)
+    assert probe.spin_until(lambda: bool(got), 10.0)
+    start = got[-1][0]
+    assert probe.spin_until(lambda: got[-1][0] >= start + seconds, seconds + 10.0)
+    return got[0][1], got[-1][1]
+
+
+@pytest.mark.parametrize("idle", ["hold", "zero"])
+def test_after_the_trial_hold_keeps_the_arm_and_zero_lets_it_fall(
+    idle: str, procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+) -> None:
+    """An arm whose driver does not compensate gravity, after the trial: arm.idle: hold (the default
+    here) leaves the URDF's gravity torque commanded and the arm stays within 0.01 rad over 2 s;
+    zero effort lets it fall. The stand-in carries no payload here: the hold knows the URDF's links,
+    not a load the arm picked up (its weight would make the arm drift)."""
+    arm = MockProcess(procs, *PANDA_ARM, "--payload-rate", "0")
+    arm.wait_started()
+    over = "" if idle == "hold" else "/**:\n  ros__parameters:\n    arm: {idle: zero}\n"
+    done, summary = launch(tmp_path, ros_env, domain_id, 1, *((over,) if over else ()))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert summary is not None and summary["iterations"][-1]["valid"]
+    assert ("the gravity hold commanded" if idle == "hold" else "zero effort commanded") in done.stdout + done.stderr
+    probe = TestNode(domain_id, "gravity_probe")
+    try:
+        time.sleep(0.5)  # the arm settles under the last command
+        first, last = positions(probe, 2.0)
+    finally:
+        probe.close()
+    drift = float(np.max(np.abs(last - first)))
+    print(f"arm.idle: {idle}: drift over 2 s after the trial {drift:.4f} rad")
+    if idle == "hold":
+        assert drift < 0.01
+    else:
+        assert drift > 0.1  # falling
+    status, _ = arm.stop()
+    assert status == 0
