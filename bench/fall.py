@@ -1,7 +1,7 @@
 """Iteration 0 on the Panda of config/panda.yaml at 250 Hz when it starts from a fall: the arm
 (no gravity compensation) hangs at zero effort for `--fall` samples before sample 0, as an
 uncompensated driver's arm did between its home and the first command before `arm.idle: hold`.
-From theta = 0 and from the URDF's theta (`law.theta0`), with the URDF's effort limits and no
+From theta = 0 and from the URDF's theta (`theta0`), with the URDF's effort limits and no
 `abort.max_tau_nm`: J_0, the law's peak |tau| and the sample it happens at.
 
 Run: `.venv/bin/python bench/fall.py [--fall 0 25 40 50]`
@@ -24,7 +24,7 @@ HOME_OFFSET_RAD = 0.03  # the start: q_d(0) + 0.03 rad on every joint, at rest
 def iteration_zero(theta0: str, fall: int) -> tuple[float, float, int]:
     """J_0, the peak of the law's |tau| and its sample, after `fall` samples of zero effort."""
     config = load_config([CONFIG], {"/**": {"trial.dt_s": 0.004, "abort.max_tau_nm": 1.0e15},
-                                    "etilc_controller": {"law.theta0": theta0}})
+                                    "etilc_controller": {"theta0": theta0}})
     experiment = OfflineExperiment(config)
     core, sim = experiment.core, experiment.sim
     reference = config.shared.reference

@@ -134,7 +134,7 @@ def idle_mode(idle: str, driver: str, gravity_mps2: float, gravity_compensated: 
 
 
 def theta0_mode(theta0: str, robot_model: str) -> str:
-    """`law.theta0` as resolved: auto is model for a URDF arm, zero for the paper's two-link arm."""
+    """`theta0` as resolved: auto is model for a URDF arm, zero for the paper's two-link arm."""
     if theta0 != "auto":
         return theta0
     return "model" if robot_model == "urdf" else "zero"
@@ -198,7 +198,7 @@ class ControllerConfig:
     pdtype: PDTypeGains
     qfiltered: QFilteredGains
     checkpoint_dir: str
-    theta0: str = "zero"  # law.theta0 as resolved (`theta0_mode`): zero | model
+    theta0: str = "zero"  # theta0 as resolved (`theta0_mode`): zero | model
 
 
 @dataclass(frozen=True)
@@ -460,20 +460,20 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
         qfiltered=QFilteredGains(feedback=feedback, learning=pd("qfiltered.learning"), cutoff_hz=f("qfiltered.cutoff_hz"),
                                  order=int(values["qfiltered.order"])),  # type: ignore[arg-type]
         checkpoint_dir=str(values["checkpoint_dir"]),
-        theta0=_theta0(str(values["law.theta0"]), shared),
+        theta0=_theta0(str(values["theta0"]), shared),
     )
 
 
 def _theta0(theta0: str, shared: SharedConfig) -> str:
     resolved = theta0_mode(theta0, shared.robot_model)
     if resolved == "model" and shared.chain is None:
-        raise ConfigError(f"{CONTROLLER}: law.theta0: model starts theta at the URDF's inertial parameters: it needs "
+        raise ConfigError(f"{CONTROLLER}: theta0: model starts theta at the URDF's inertial parameters: it needs "
                           f"robot.model: urdf (the paper's arm has no nominal parameters here; use zero or auto)")
     return resolved
 
 
 def initial_theta(controller: ControllerConfig, shared: SharedConfig) -> np.ndarray | None:
-    """theta_{-1} of (14) for `law.theta0: model`: the URDF's links' `pi`, then the armature at 0 (the
+    """theta_{-1} of (14) for `theta0: model`: the URDF's links' `pi`, then the armature at 0 (the
     layout of `ChainRegressorModel`'s theta); None for zero."""
     if controller.theta0 != "model" or shared.chain is None:
         return None
@@ -665,15 +665,9 @@ _NodeParameterDumper.add_representer(str, _represent_str)
 
 
 def _nest(flat: dict[str, Any]) -> dict[str, Any]:
-    """`{'a.b': 1}` -> `{'a': {'b': 1}}`; a key under another key's name (`law.theta0` beside `law`)
-    stays dotted in the parent's mapping, as rcl reads it (a name cannot be a value and a mapping)."""
     tree: dict[str, Any] = {}
     for name, value in flat.items():
-        parts = name.split(".")
-        scalar = next((i for i in range(1, len(parts)) if ".".join(parts[:i]) in flat), None)
-        if scalar is not None:
-            parts = [*parts[: scalar - 1], ".".join(parts[scalar - 1 :])]
-        *parents, leaf = parts
+        *parents, leaf = name.split(".")
         branch = tree
         for part in parents:
             branch = branch.setdefault(part, {})

@@ -310,7 +310,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("law", "str", "etilc", "Learning law: the paper's etilc (13)-(15), ptype (50), rectified (51)-(55), "
               "robust (57)-(60); Remark 3's iteration_domain (19) and time_domain (20); the classical "
               "baselines pdtype and qfiltered", choices=LAW_NAMES),
-    ParamSpec("law.theta0", "str", "auto", "theta_{-1} of eq. (14), where the learning starts: zero (the paper's), "
+    ParamSpec("theta0", "str", "auto", "theta_{-1} of eq. (14) (every law with a theta), where the learning starts: zero (the paper's), "
               "or model: the URDF's nominal inertial parameters of every link (armature 0); auto: model for "
               "robot.model urdf, zero for two_link (the paper's arm)", choices=("auto", "zero", "model"),
               unset="auto: model for robot.model urdf, zero for the paper's two_link arm"),

@@ -1,5 +1,5 @@
 """Arms with gravity: a driver that compensates the arm's own weight (arm.gravity_compensated,
-plant.gravity_compensated), theta starting from the URDF (law.theta0), the idle hold (arm.idle) and
+plant.gravity_compensated), theta starting from the URDF (theta0), the idle hold (arm.idle) and
 abort.max_tau_nm from the effort limits; offline, in the batch and in the controller's core."""
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def test_the_command_is_the_laws_torque_minus_the_urdfs_gravity() -> None:
 
 def test_the_batch_is_the_single_run_with_a_compensating_driver_and_theta0() -> None:
     for theta0 in ("model", "zero"):
-        cs = [panda({**COMPENSATED, "etilc_controller": {"law.theta0": theta0, "gains.gamma3": g}})
+        cs = [panda({**COMPENSATED, "etilc_controller": {"theta0": theta0, "gains.gamma3": g}})
               for g in (2.0, 4.0)]
         batch = BatchExperiment(cs, [0, 1])
         rows = [batch.run_iteration() for _ in range(2)]
@@ -103,7 +103,7 @@ def test_the_batch_is_the_single_run_with_a_compensating_driver_and_theta0() -> 
 
 # -- theta0 ---------------------------------------------------------------------------------
 def test_theta0_model_starts_from_the_urdfs_parameters_and_lowers_j0() -> None:
-    model, zero = panda(), panda({"etilc_controller": {"law.theta0": "zero"}})
+    model, zero = panda(), panda({"etilc_controller": {"theta0": "zero"}})
     assert (model.controller.theta0, zero.controller.theta0) == ("model", "zero")
     law = make_law(model.controller, model.shared)
     chain = model.shared.chain
@@ -184,8 +184,8 @@ def test_abort_max_tau_defaults_to_a_multiple_of_the_effort_limits() -> None:
     (PANDA, {"/**": {"arm.gravity_compensated": True, "robot.gravity_mps2": 0.0}},
      r"arm.gravity_compensated: true needs .* robot.gravity_mps2 > 0"),
     (PAPER, {"etilc_sim": {"plant.gravity_compensated": True}}, r"plant.gravity_compensated: true needs robot.model: urdf"),
-    (PAPER, {"etilc_controller": {"law.theta0": "model"}}, r"law.theta0: model .* needs robot.model: urdf"),
-    (PANDA, {"etilc_controller": {"law.theta0": "urdf"}}, r"law.theta0 must be one of 'auto', 'zero', 'model'"),
+    (PAPER, {"etilc_controller": {"theta0": "model"}}, r"theta0: model .* needs robot.model: urdf"),
+    (PANDA, {"etilc_controller": {"theta0": "urdf"}}, r"theta0 must be one of 'auto', 'zero', 'model'"),
     (PANDA, {"/**": {"arm.idle": "brake"}}, r"arm.idle must be one of 'auto', 'zero', 'hold'"),
     (PANDA, {"/**": {"arm.idle": "hold"}}, r"arm.idle: hold needs arm.driver: external"),
     (PAPER, {"/**": {**EXTERNAL, "arm.idle": "hold"}}, r"arm.idle: hold .* needs robot.model: urdf"),

@@ -153,7 +153,7 @@ class BatchEtilc(BatchLaw):
             column(per_trial([self.dt * g.gamma2 for g in gains])), **extra)
         self.eta_bar = np.array([g.eta_bar for g in gains])[None, :, None]
         self.memory = np.zeros((n, b, m))
-        for i, config in enumerate(configs):  # theta_{-1} of (14): law.theta0, as `make_law` sets it
+        for i, config in enumerate(configs):  # theta_{-1} of (14): theta0, as `make_law` sets it
             theta0 = initial_theta(config.controller, config.shared)
             if theta0 is not None:
                 self.memory[:, i, :nt] = theta0

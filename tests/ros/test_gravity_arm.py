@@ -59,7 +59,7 @@ def test_a_compensating_driver_learns_as_one_that_does_not(
 ) -> None:
     """With arm.gravity_compensated: true the controller keeps gravity in its regressor (theta learns
     the payload's weight) and subtracts the URDF's G(q) from every command: it learns as on the same
-    arm without compensation; both start from the URDF's parameters (law.theta0: model) and stay
+    arm without compensation; both start from the URDF's parameters (theta0: model) and stay
     inside the effort limits (87 and 12 N m: no clip, every iteration valid)."""
     rows = {}
     for compensated in (True, False):

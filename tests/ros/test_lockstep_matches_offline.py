@@ -71,10 +71,10 @@ def test_lockstep_reproduces_offline(
 
 
 # A driver that adds the arm's gravity (plant.gravity_compensated) and a controller that subtracts it,
-# theta starting from zero instead of the URDF's parameters (law.theta0, a dotted key beside `law`)
+# theta starting from zero instead of the URDF's parameters (theta0)
 COMPENSATED = ("/**:\n  ros__parameters:\n    arm: {gravity_compensated: true}\n"
                "etilc_sim:\n  ros__parameters:\n    plant: {gravity_compensated: true}\n"
-               "etilc_controller:\n  ros__parameters:\n    law.theta0: zero\n")
+               "etilc_controller:\n  ros__parameters:\n    theta0: zero\n")
 
 
 @pytest.mark.parametrize("overlay", ["", COMPENSATED], ids=["uncompensated", "compensated-theta0-zero"])
