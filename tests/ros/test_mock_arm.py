@@ -18,16 +18,18 @@ import time
 from collections.abc import Iterator
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from etilc_ros.config import load_config
 from etilc_sim.payload import PayloadProfile
 from etilc_sim.two_link import TwoLinkArm
-from tests.ros.conftest import Procs
+from tests.ros.conftest import REPO, Procs
 from tests.ros.probe import TestNode
-from tests.ros.mock_arm import ArmConstants, TwoLinkPlant
+from tests.ros.mock_arm import PANDA_HOME_RAD, ArmConstants, PandaConstants, PandaPlant, TwoLinkPlant
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -152,6 +154,32 @@ def test_friction_is_the_viscous_and_smooth_coulomb_torque_the_simulator_lacks()
         torque = sim_arm.mass_matrix(np.array([0.0, q2]), t) @ difference
         expected = [-(0.05 * v + 0.02 * math.tanh(v / 0.01)) for v in (dq1, dq2)]
         np.testing.assert_allclose(torque, expected, rtol=1e-9, atol=1e-12)
+
+
+def test_the_panda_stand_in_is_the_simulators_panda_and_its_driver_adds_the_urdfs_gravity() -> None:
+    """--plant panda, its own model from the URDF (Pinocchio directly): no friction, an empty vessel,
+    the acceleration is etilc_sim's Panda's (config/panda.yaml); with --gravity-compensated the driver
+    adds the URDF's G(q), the controller's nominal gravity, so that zero effort holds the unloaded arm
+    still, while the plain stand-in falls."""
+    config = load_config([REPO / "config" / "panda.yaml"], {"etilc_sim": {"payload.rate_kgps": 0.0}})
+    sim_arm = config.sim.arm
+    plant = PandaPlant(PandaConstants(viscous_nms_per_rad=0.0, payload_rate_kgps=0.0), 0.004, 4)
+    rng = np.random.default_rng(19)
+    for _ in range(5):
+        q, dq, tau = rng.uniform(-1.0, 1.0, 7), rng.uniform(-1.0, 1.0, 7), rng.uniform(-5.0, 5.0, 7)
+        plant.place(q, dq)
+        plant._set_payload()
+        mine = pin.aba(plant.model, plant.data, q, dq, tau)
+        np.testing.assert_allclose(mine, sim_arm.acceleration(0.0, q, dq, tau), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(plant.driver_gravity(q), config.shared.nominal_gravity().torque(q), atol=1e-9)
+    drift = {}
+    for compensated in (True, False):
+        arm = PandaPlant(PandaConstants(payload_rate_kgps=0.0, gravity_compensated=compensated), 0.004, 4)
+        arm.place(PANDA_HOME_RAD, [0.0] * 7)
+        for _ in range(250):  # 1 s at zero effort
+            arm.advance([0.0] * 7)
+        drift[compensated] = float(np.max(np.abs(np.subtract(arm.positions, PANDA_HOME_RAD))))
+    assert drift[True] < 1e-9 and drift[False] > 0.5, drift
 
 
 def kinetic_energy(plant: TwoLinkPlant) -> float:
