@@ -164,7 +164,7 @@ LOOP_RELIABLE = "loop.reliable"  # the one shared key the node shells read direc
 # `law` parameter's choices, `--law`, etilc_ros.laws.LAW_NAMES) is this table's keys, in order.
 # Every other controller key is common (law, checkpoint_dir), every other section is read by every run.
 _SAMPLING = ("sampling.mode", "sampling.inertia_bound_kgm2")
-_ETILC = ("gains.lambda", "gains.gamma1", "gains.gamma2", "gains.gamma3", "gains.eta_bar", *_SAMPLING)
+_ETILC = ("gains.lambda", "gains.gamma1", "gains.gamma2", "gains.gamma3", "gains.eta_bar", "theta0", *_SAMPLING)
 LAW_KEYS: dict[str, tuple[str, ...]] = {
     # the paper's laws (13)-(15), (50), (51)-(55), (57)-(60)
     "etilc": (*_ETILC, "gains.mu"),
@@ -310,8 +310,9 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("law", "str", "etilc", "Learning law: the paper's etilc (13)-(15), ptype (50), rectified (51)-(55), "
               "robust (57)-(60); Remark 3's iteration_domain (19) and time_domain (20); the classical "
               "baselines pdtype and qfiltered", choices=LAW_NAMES),
-    ParamSpec("theta0", "str", "auto", "theta_{-1} of eq. (14) (every law with a theta), where the learning starts: zero (the paper's), "
-              "or model: the URDF's nominal inertial parameters of every link (armature 0); auto: model for "
+    ParamSpec("theta0", "str", "auto", "theta_{-1} of eq. (14) (every law with a theta), where the learning "
+              "starts: zero (the paper's), or model: the URDF's nominal inertial parameters of every link (armature "
+              "0); auto: model for "
               "robot.model urdf, zero for two_link (the paper's arm)", choices=("auto", "zero", "model"),
               unset="auto: model for robot.model urdf, zero for the paper's two_link arm"),
     _f("gains.lambda", 5.0, "lambda of eq. (7)", 0.0, None, low_open=True),

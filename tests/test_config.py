@@ -64,9 +64,11 @@ def test_paper_config_holds_the_papers_values() -> None:
 
 
 def test_defaults_are_the_papers() -> None:
-    """No file at all yields the same experiment as paper.yaml."""
-    empty = load_config([])
-    assert empty.raw == load_config([PAPER]).raw
+    """No file at all yields the same experiment as paper.yaml, but for the abort bound: the file
+    keeps its 1e4 N m, unset it is 10 times the largest effort limit (800 N m)."""
+    empty, paper = load_config([]), load_config([PAPER])
+    assert (empty.raw["/**"].pop("abort.max_tau_nm"), paper.raw["/**"].pop("abort.max_tau_nm")) == (0.0, 1.0e4)
+    assert empty.raw == paper.raw
     assert empty.controller.gains == EtilcGains()
 
 

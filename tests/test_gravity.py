@@ -167,8 +167,8 @@ def test_homing_adds_the_urdfs_gravity_to_the_pd() -> None:
 # -- abort.max_tau_nm ---------------------------------------------------------------------------
 def test_abort_max_tau_defaults_to_a_multiple_of_the_effort_limits() -> None:
     assert panda().shared.abort_tau_nm == MAX_TAU_PER_LIMIT * 87.0
-    assert load_config([PAPER]).shared.abort_tau_nm == 10000.0  # the paper's file sets it
-    assert load_config([PAPER], {"/**": {"abort.max_tau_nm": 0.0}}).shared.abort_tau_nm == MAX_TAU_PER_LIMIT * 80.0
+    assert load_config([]).shared.abort_tau_nm == MAX_TAU_PER_LIMIT * 80.0  # the paper's arm, nothing set
+    assert load_config([PAPER]).shared.abort_tau_nm == 1.0e4  # config/paper.yaml keeps its bound: as set
     config = panda()
     core = ControllerCore(config.shared, make_law(config.controller, config.shared))
     core.prepare()

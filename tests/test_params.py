@@ -219,12 +219,13 @@ def test_every_default_is_a_value_and_each_left_open_says_what_decides() -> None
     for table in TABLES.values():
         for spec in table:
             assert spec.default is not None, spec.name
-            if spec.default == [] or (spec.kind == "str" and spec.default == "auto"):
+            if spec.default == [] or (spec.kind == "str" and spec.default == "auto") or spec.name == "abort.max_tau_nm":
                 assert spec.unset, spec.name
                 open_ended[spec.name] = spec.default
             else:
                 assert not spec.unset, spec.name
-    assert open_ended == {"command.reliable": "auto", "arm.home_q_rad": [], "limits.effort_nm": [], "static_peers": []}
+    assert open_ended == {"command.reliable": "auto", "arm.home_q_rad": [], "limits.effort_nm": [], "static_peers": [],
+                          "arm.idle": "auto", "theta0": "auto", "abort.max_tau_nm": 0.0}  # 0: from the effort limits
 
 
 def test_a_word_switch_takes_yaml_booleans_as_its_words() -> None:
