@@ -10,15 +10,19 @@ from __future__ import annotations
 
 import json
 import subprocess
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
+from etilc_ros.config import load_config, write_node_parameter_file
+from etilc_ros.nodes.controller import ControllerNode
 from tests.ros.conftest import REPO, Procs, etilc
-from tests.ros.probe import TestNode
+from tests.ros.probe import TestNode, stack_node
 from tests.ros.test_mock_arm import MockProcess
 
 PANDA_ARM = ("--plant", "panda", "--period", "0.004", "--rt-priority", "40")
@@ -93,31 +97,55 @@ def positions(probe: TestNode, seconds: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("idle", ["hold", "zero"])
-def test_after_the_trial_hold_keeps_the_arm_and_zero_lets_it_fall(
-    idle: str, procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
+def test_between_iterations_hold_keeps_the_arm_and_zero_lets_it_fall(
+    idle: str, procs: Procs, tmp_path: Path, domain_id: int
 ) -> None:
-    """An arm whose driver does not compensate gravity, after the trial: arm.idle: hold (the default
-    here) leaves the URDF's gravity torque commanded and the arm stays within 0.01 rad over 2 s;
-    zero effort lets it fall. The stand-in carries no payload here: the hold knows the URDF's links,
-    not a load the arm picked up (its weight would make the arm drift)."""
-    arm = MockProcess(procs, *PANDA_ARM, "--payload-rate", "0")
+    """An arm whose driver does not compensate gravity, with the controller idle (after an iteration,
+    while the trial manager homes the arm, before the first): arm.idle: hold (the default here)
+    answers every state with the URDF's gravity torque minus damping, and the arm stays within
+    0.01 rad over 2 s; zero effort (the controller answers nothing) lets it fall. The stand-in
+    carries no payload here: the hold knows the URDF's links, not a load the arm picked up (its
+    weight would make the arm sink at weight / arm.hold.kd)."""
+    arm = MockProcess(procs, *PANDA_ARM, "--payload-rate", "0", "--home-velocity-spread", "0")
     arm.wait_started()
-    over = "" if idle == "hold" else "/**:\n  ros__parameters:\n    arm: {idle: zero}\n"
-    done, summary = launch(tmp_path, ros_env, domain_id, 1, *((over,) if over else ()))
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert summary is not None and summary["iterations"][-1]["valid"]
-    assert ("the gravity hold commanded" if idle == "hold" else "zero effort commanded") in done.stdout + done.stderr
+    config = load_config([REPO / c for c in CONFIGS], {"/**": {"trial.dt_s": 0.004, "arm.idle": idle}})
+    assert config.shared.arm.idle == idle
+    parameters = write_node_parameter_file(tmp_path / "controller.yaml", config)
     probe = TestNode(domain_id, "gravity_probe")
     try:
-        time.sleep(0.5)  # the arm settles under the last command
-        first, last = positions(probe, 2.0)
+        with stack_node(ControllerNode, domain_id, str(parameters)) as controller:
+            executor = SingleThreadedExecutor(context=controller.context)
+            executor.add_node(controller)
+            spinning = threading.Event()
+            spinning.set()
+
+            def spin() -> None:
+                while spinning.is_set():
+                    executor.spin_once(timeout_sec=0.01)
+
+            thread = threading.Thread(target=spin, daemon=True)
+            thread.start()
+            try:
+                deadline = time.monotonic() + 20.0  # discovery: the controller takes states, the driver its commands
+                while time.monotonic() < deadline and not (
+                        controller.states_total > 25 and controller.command_pub.get_subscription_count() > 0):
+                    time.sleep(0.05)
+                assert controller.states_total > 25, "the controller got no states"
+                assert probe.call("/mock_arm/home").success  # near q_d(0) again, at rest, under the idle command
+                time.sleep(0.2)
+                first, last = positions(probe, 2.0)
+            finally:
+                spinning.clear()
+                thread.join(timeout=5.0)
+                executor.shutdown()
     finally:
         probe.close()
+    status, counts = arm.stop()
     drift = float(np.max(np.abs(last - first)))
-    print(f"arm.idle: {idle}: drift over 2 s after the trial {drift:.4f} rad")
+    print(f"arm.idle: {idle}: drift over 2 s with the controller idle {drift:.4f} rad; driver: {counts}")
     if idle == "hold":
         assert drift < 0.01
     else:
         assert drift > 0.1  # falling
-    status, _ = arm.stop()
-    assert status == 0
+    assert status == 0 and counts["commands_rejected"] == 0
+    assert (counts["commands_taken"] > 400) == (idle == "hold"), counts  # hold answers each state (250 Hz)
