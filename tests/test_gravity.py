@@ -196,3 +196,13 @@ def test_abort_max_tau_defaults_to_a_multiple_of_the_effort_limits() -> None:
 def test_the_new_keys_are_validated_naming_key_and_allowed_values(config: Path, over: dict, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         load_config([config], over)
+
+
+def test_a_clip_with_a_compensating_driver_is_reported_as_the_single_run_reports_it() -> None:
+    """Effort limits of 0.5 N m: the command (the law's torque less G(q)) is clipped in iteration 0; the
+    batch names the same sample, joint and values as the single run."""
+    config = panda({**COMPENSATED, "/**": {**COMPENSATED["/**"], "limits.effort_nm": [0.5] * 7, "abort.max_tau_nm": 1.0e4}})
+    single = OfflineExperiment(config, seed=0).run_iteration()
+    batch = BatchExperiment([config], [0]).run_iteration()
+    assert single.reason and "clipped" in single.reason
+    assert batch.reason[0] == single.reason

@@ -224,7 +224,10 @@ class BatchExperiment:
                 before = self.commands[j - 1, i] if j else np.zeros(len(limits))
                 loop = ControllerLoopStats()  # the controller's count of the clips and its reason
                 loop.clamped = int(clamped[i])
-                loop.first_clip = describe_clip(j, self.joint_names, tau[j, i].tolist(), self.commands[j, i].tolist(),
+                asked = tau[j, i]  # what the limits saw: the law's torque, less G(q) for a compensating driver
+                if self.compensate is not None:
+                    asked = asked - self.compensate.torque(self.states[j, :len(limits), i])
+                loop.first_clip = describe_clip(j, self.joint_names, asked.tolist(), self.commands[j, i].tolist(),
                                                 limits, before.tolist())
                 reason[i] = loop.invalid_reason(config.shared.max_bad_samples)
             verdict = after_iteration(k, float(j_k[i]), reason[i], False, 1 if reason[i] else 0,
