@@ -9,7 +9,6 @@ defaults are the tables' (`table_default`).
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -39,10 +38,13 @@ from etilc_ros.laws import (
     RobustGains,
     RobustLaw,
     SamplingConfig,
+    SplineReference,
     TimeDomainLaw,
     TrialGrid,
 )
 from etilc_ros.laws.rectified import PRINTED_GRAVITY_MPS2
+from etilc_ros.motion import check_motion, check_period, read_motion, resolve_motion_path
+from etilc_ros.ros_yaml import load_ros_yaml, rcl_scalar  # re-exported: the parameter files are read with it
 from etilc_ros.params import (
     CONTROLLER,
     LAUNCHER,
@@ -142,10 +144,12 @@ def theta0_mode(theta0: str, robot_model: str) -> str:
 
 @dataclass(frozen=True)
 class EffortLimits:
-    """`limits.*`: |tau_i| <= effort_nm[i], and |tau_i - tau_i,prev| <= rate_nm_per_s dt."""
+    """`limits.*`: |tau_i| <= effort_nm[i], and |tau_i - tau_i,prev| <= rate_nm_per_s dt; before a
+    trial of a file motion, its inverse-dynamics torque within `margin` x effort_nm (etilc_ros.motion)."""
 
     effort_nm: tuple[float, ...]
     rate_nm_per_s: float = table_default("limits.effort_rate_nm_per_s")
+    margin: float = table_default("limits.effort_margin")
 
 
 @dataclass(frozen=True)
@@ -154,7 +158,7 @@ class SharedConfig:
     grid: TrialGrid
     t_eps_s: float
     geometry: TwoLinkGeometry
-    reference: CosineReference
+    reference: CosineReference | SplineReference  # SplineReference: reference.file (etilc_ros.motion)
     max_tau_nm: float = table_default("abort.max_tau_nm")
     arm: ArmConfig = field(default_factory=ArmConfig)
     limits: EffortLimits = field(default_factory=lambda: EffortLimits(PAPER_EFFORT_LIMITS_NM))
@@ -163,6 +167,7 @@ class SharedConfig:
     robot_model: str = table_default("robot.model")
     urdf: UrdfSource | None = None  # robot_model urdf: the plant's source; the controller uses `geometry` only
     joint_limits: tuple[JointLimits, ...] = ()  # robot_model urdf: from the URDF
+    position_limits_rad: tuple[tuple[float, float], ...] = ()  # limits.position_rad as (lower, upper) per joint
     chain: SerialChain | None = None  # robot_model urdf: the URDF's chain, its nominal inertials (theta0, G(q))
     gravity_mps2: float = table_default("robot.gravity_mps2")
 
@@ -199,6 +204,7 @@ class ControllerConfig:
     qfiltered: QFilteredGains
     checkpoint_dir: str
     theta0: str = "zero"  # theta0 as resolved (`theta0_mode`): zero | model
+    replay: bool = False  # run the memory of checkpoint_dir with learning off
 
 
 @dataclass(frozen=True)
@@ -283,22 +289,46 @@ def build_shared(values: dict[str, ParamValue]) -> SharedConfig:
         chain = urdf.load(names)
         geometry = ChainRegressorModel(chain.kinematics, gravity_vector(gravity))  # kinematics only
         limits = chain.limits
-    offset = _n(values, "reference.offset_rad", n, SHARED)
-    reference = CosineReference(
-        amplitude_rad=_n(values, "reference.amplitude_rad", n, SHARED),
-        angular_rate_radps=_n(values, "reference.angular_rate_radps", n, SHARED),
-        offset_rad=offset if any(offset) else (),
-    )
-    _check_reference_within_limits(reference, names, limits)
+    reference: CosineReference | SplineReference
+    motion_file = str(values["reference.file"])
+    if motion_file:  # the cosine keys are not used
+        reference = read_motion(motion_file, names)
+        check_period(reference, period)
+    else:
+        offset = _n(values, "reference.offset_rad", n, SHARED)
+        reference = CosineReference(
+            amplitude_rad=_n(values, "reference.amplitude_rad", n, SHARED),
+            angular_rate_radps=_n(values, "reference.angular_rate_radps", n, SHARED),
+            offset_rad=offset if any(offset) else (),
+        )
+        _check_reference_within_limits(reference, names, limits)
     return SharedConfig(
         joint_names=names, grid=grid, t_eps_s=t_eps, geometry=geometry, reference=reference,
         max_tau_nm=float(values["abort.max_tau_nm"]),  # type: ignore[arg-type]
         arm=build_arm(values, n, robot_model, gravity),
-        limits=EffortLimits(_effort_limits(values, n, limits), float(values["limits.effort_rate_nm_per_s"])),  # type: ignore[arg-type]
+        limits=EffortLimits(_effort_limits(values, n, limits), float(values["limits.effort_rate_nm_per_s"]),  # type: ignore[arg-type]
+                            float(values["limits.effort_margin"])),  # type: ignore[arg-type]
         max_bad_samples=int(values["trial.max_bad_samples"]),  # type: ignore[arg-type]
         max_retries=int(values["trial.max_retries"]),  # type: ignore[arg-type]
-        robot_model=robot_model, urdf=urdf, joint_limits=limits, chain=chain, gravity_mps2=gravity,
+        robot_model=robot_model, urdf=urdf, joint_limits=limits, position_limits_rad=_position_limits(values, names),
+        chain=chain, gravity_mps2=gravity,
     )
+
+
+def _position_limits(values: dict[str, ParamValue], names: Sequence[str]) -> tuple[tuple[float, float], ...]:
+    """`limits.position_rad` as (lower, upper) per joint; () when it is not set."""
+    flat = values["limits.position_rad"]
+    assert isinstance(flat, list)
+    if not flat:
+        return ()
+    if len(flat) != 2 * len(names):
+        raise ConfigError(f"{SHARED}: limits.position_rad must have {2 * len(names)} elements (lower, upper for each "
+                          f"joint), got {len(flat)}")
+    pairs = tuple((float(flat[2 * i]), float(flat[2 * i + 1])) for i in range(len(names)))
+    for name, (low, high) in zip(names, pairs):
+        if not low < high:
+            raise ConfigError(f"{SHARED}: limits.position_rad of joint {name} must be lower < upper, got [{low:g}, {high:g}]")
+    return pairs
 
 
 def _effort_limits(values: dict[str, ParamValue], n: int, joint_limits: Sequence[JointLimits]) -> tuple[float, ...]:
@@ -461,6 +491,7 @@ def build_controller(values: dict[str, ParamValue], shared: SharedConfig) -> Con
                                  order=int(values["qfiltered.order"])),  # type: ignore[arg-type]
         checkpoint_dir=str(values["checkpoint_dir"]),
         theta0=_theta0(str(values["theta0"]), shared),
+        replay=bool(values["replay"]),
     )
 
 
@@ -559,96 +590,6 @@ def command_line_overrides(
 
 
 # -- files ------------------------------------------------------------------------------
-# A parameter file must mean the same to `etilc offline` (PyYAML) as to the nodes (rcl's
-# parser, rcl_yaml_param_parser/src/parse.c `get_value`). PyYAML types plain scalars by YAML
-# 1.1 (`1e-3` is a string there, `1_000` and `1:30` are integers, `2024-01-01` a date); rcl
-# types each plain scalar itself: a bool word, else an integer if strtol(base 0) takes all of
-# it, else a float if strtod does, else a string; a quoted scalar is always a string. The
-# loader below keeps PyYAML's structure and applies rcl's typing to the plain scalars.
-_RCL_TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
-_RCL_FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
-_RCL_SPECIAL_FLOATS = {f"{sign}.{word}": float(f"{sign or '+'}{word}") for sign in ("", "+", "-")
-                       for word in ("inf", "Inf", "INF")}
-_RCL_SPECIAL_FLOATS.update({".nan": math.nan, ".NaN": math.nan, ".NAN": math.nan})
-_STRTOL = re.compile(r"\s*([+-]?)(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)")
-_STRTOD_DEC = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
-_STRTOD_HEX = re.compile(r"\s*[+-]?0[xX]([0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)([pP][+-]?\d+)?")
-_STRTOD_WORD = re.compile(r"\s*[+-]?(inf|infinity|nan(\([0-9A-Za-z_]*\))?)", re.IGNORECASE)
-_INT64 = 2**63
-
-
-class _Plain(str):
-    """An unquoted YAML scalar (plain or block), still to be typed the way rcl types it."""
-
-
-class _RosParameterLoader(yaml.SafeLoader):
-    """PyYAML's safe loader with no implicit typing: every unquoted scalar comes out as `_Plain`."""
-
-
-_RosParameterLoader.yaml_implicit_resolvers = {}
-
-
-def _construct_str(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> str:
-    value = loader.construct_scalar(node)
-    return str(value) if node.style in ("'", '"') else _Plain(value)  # rcl: only quotes make a string
-
-
-_RosParameterLoader.add_constructor("tag:yaml.org,2002:str", _construct_str)
-
-
-def rcl_scalar(text: str) -> bool | int | float | str:
-    """The value rcl's parameter parser gives an unquoted scalar `text` (see above)."""
-    if text in _RCL_TRUE:
-        return True
-    if text in _RCL_FALSE:
-        return False
-    match = _STRTOL.fullmatch(text)
-    if match is not None:
-        digits = match.group(2)
-        if digits[:2] in ("0x", "0X"):
-            number = int(digits, 16)
-        elif digits.startswith("0"):
-            number = int(digits, 8)
-        else:
-            number = int(digits)
-        number = -number if match.group(1) == "-" else number
-        if -_INT64 <= number < _INT64:  # strtol: out of range is ERANGE, and rcl tries strtod
-            return number
-    if text in _RCL_SPECIAL_FLOATS:
-        return _RCL_SPECIAL_FLOATS[text]
-    if _STRTOD_DEC.fullmatch(text) or _STRTOD_WORD.fullmatch(text):
-        word = _STRTOD_WORD.fullmatch(text)
-        if word is not None and word.group(1).lower().startswith("nan"):
-            return math.nan
-        value = float(text)
-    elif _STRTOD_HEX.fullmatch(text):
-        body = text.strip()
-        value = float.fromhex(body if re.search(r"[pP]", body) else body + "p0")
-    else:
-        return text
-    mantissa = re.sub(r"[eEpP].*", "", text)
-    overflow = math.isinf(value) and not _STRTOD_WORD.fullmatch(text)
-    underflow = value == 0.0 and re.search(r"[1-9a-fA-F]", re.sub(r"^\s*[+-]?0[xX]", "", mantissa)) is not None
-    return text if overflow or underflow else value  # strtod's ERANGE: rcl keeps the string
-
-
-def _typed(node: object) -> object:
-    if isinstance(node, dict):
-        return {str(key): _typed(value) for key, value in node.items()}
-    if isinstance(node, list):
-        return [_typed(value) for value in node]
-    if isinstance(node, _Plain):
-        if node == "":
-            raise ConfigError("a key has no value (an empty scalar is no parameter value)")
-        return rcl_scalar(str(node))
-    return node
-
-
-def load_ros_yaml(text: str) -> object:
-    """A YAML document typed as rcl types a ROS 2 parameter file (`1e-3` is a float, `'5'` a string)."""
-    return _typed(yaml.load(text, Loader=_RosParameterLoader))  # noqa: S506 - a SafeLoader subclass
-
-
 class _NodeParameterDumper(yaml.SafeDumper):
     """Quotes every string rcl would not read back as that string (`'1e-3'`, `'yes'`, `'5'`)."""
 
@@ -726,7 +667,11 @@ def read_parameter_file(path: str | os.PathLike[str]) -> dict[str, dict[str, obj
         params = body["ros__parameters"] or {}
         if not isinstance(params, dict):
             raise ConfigError(f"{path}: {section}.ros__parameters must be a mapping")
-        sections[section] = flatten(params)
+        flat = flatten(params)
+        motion = flat.get("reference.file")
+        if isinstance(motion, str) and motion:  # relative to this file; the nodes get it resolved
+            flat["reference.file"] = resolve_motion_path(motion, Path(path).parent)
+        sections[section] = flat
     return sections
 
 
@@ -739,6 +684,7 @@ def config_from_sections(
     raw = {name: validate_section(name, merged[name]) for name in TABLES}
     shared = build_shared(raw[SHARED])
     sim = build_sim(raw[SIM], shared)
+    check_motion(shared, sim.arm)  # a file motion is refused here, before any process starts
     if shared.arm.driver == "external" and sim.mode == "lockstep":
         raise ConfigError(f"{SIM}: mode lockstep steps the simulator; with arm.driver: external the arm runs on its "
                           f"own clock (use mode realtime)")

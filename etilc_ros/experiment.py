@@ -6,6 +6,10 @@ and rate limits) -> `record` (metrics) -> `sim.step` with the limited command; a
 commits the iteration or drops it as invalid), and after each iteration the trial manager's
 rule (`etilc_ros.control.trial.after_iteration`), so a lockstep ROS run can be compared with
 this one number for number, its status and reason too.
+
+`checkpoint_dir` keeps the memory after each valid iteration and resumes from it, as the
+controller node does; `replay` runs the memory learned in a checkpoint directory with learning
+off (`ControllerCore(learning=False)`: nothing committed, nothing written).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import NON_FINITE
 from etilc_ros.config import ExperimentConfig, make_law
+from etilc_ros.control.checkpoint import load_checkpoint, memory_path, replay_memory, save_checkpoint
 from etilc_ros.control.controller import ControllerCore, IterationFailed
 from etilc_ros.control.trial import ABORT, AGAIN, after_iteration
 from etilc_ros.laws import LearningLaw
@@ -84,10 +89,13 @@ class IterationResult:
                 **self.proof.as_dict()}
 
 
-def check_finite(k: int, t: float, x: Vector, tau: Vector) -> None:
-    """Raise `DivergenceError` when the state or torque is non-finite or beyond any sense."""
+def check_finite(k: int, t: float, x: Vector | list[float], tau: Vector | list[float] | None) -> None:
+    """Raise `DivergenceError` when the state or torque is non-finite or beyond any sense (`tau`
+    None: the state alone, where the controller's core has checked the torque)."""
     for name, v in (("state", x), ("torque", tau)):
-        values = np.asarray(v, dtype=float).tolist()
+        if v is None:
+            continue
+        values = v.tolist() if isinstance(v, np.ndarray) else v
         total = sum(values)
         # fast path on floats: no NaN (it would make the sum NaN, and NaN != NaN), all within the limit
         if total == total and max(values) <= DIVERGENCE_LIMIT and min(values) >= -DIVERGENCE_LIMIT:
@@ -103,12 +111,29 @@ class OfflineExperiment:
     """Runs iterations of one law against the simulated arm of the config, through the
     controller's core (`etilc_ros.control.controller`)."""
 
-    def __init__(self, config: ExperimentConfig, *, law: str | None = None, seed: int | None = None) -> None:
+    def __init__(self, config: ExperimentConfig, *, law: str | None = None, seed: int | None = None,
+                 checkpoint_dir: str | None = None, replay: str | None = None) -> None:
+        """`checkpoint_dir`: save the memory there after each valid iteration, resuming from the one
+        found there; `replay`: run the memory learned in that checkpoint directory, learning off
+        (`CheckpointError` for a directory that does not hold one of this law, arm and grid)."""
         self.config = config
         self.seed = config.trial.seed if seed is None else seed
         self.sim = ArmSimulation(config.sim.arm, config.sim.integrator, config.sim.disturbance)
-        self.core = ControllerCore(config.shared, make_law(config.controller, config.shared, law))
+        learning_law = make_law(config.controller, config.shared, law)
+        self.checkpoint_dir = None if replay is not None else checkpoint_dir
+        if replay is not None:
+            learning_law.load_memory(replay_memory(replay, learning_law, config.shared))
+        elif checkpoint_dir is not None and memory_path(checkpoint_dir, learning_law.name).exists():
+            learning_law.load_memory(load_checkpoint(memory_path(checkpoint_dir, learning_law.name), learning_law,
+                                                     config.shared))
+        self.core = ControllerCore(config.shared, learning_law, learning=replay is None)
         self.metrics = self.core.metrics
+        self.first_iteration = self.core.iteration  # 0, or where the checkpoint (resumed or replayed) left off
+
+    @property
+    def replay(self) -> bool:
+        """Learning off: the memory of `--replay` is run as it is."""
+        return not self.core.learning
 
     @property
     def law(self) -> LearningLaw:
@@ -125,7 +150,7 @@ class OfflineExperiment:
         `TrialAborted` when the controller would stop the trial (|tau| past `abort.max_tau_nm`)."""
         cfg = self.config
         core = self.core
-        k = self.law.iteration
+        k = core.iteration
         grid = cfg.shared.grid
         dt = grid.dt_s
         q0, dq0 = cfg.sim.initial_state.draw(self.seed, k)
@@ -133,6 +158,9 @@ class OfflineExperiment:
         core.prepare()
         core.start(0, self.sim.q.copy(), self.sim.dq.copy())
         n = grid.n_ticks
+        # the core raises on a non-finite torque and on one past abort.max_tau_nm: below the
+        # divergence limit that is the torque's check here as well
+        torque_checked = core.max_tau <= DIVERGENCE_LIMIT
         trace = None
         if keep_trace:
             joints = self.sim.model.n_joints
@@ -147,13 +175,15 @@ class OfflineExperiment:
                 if err.kind == NON_FINITE:
                     check_finite(k, t, self.sim.x, np.array([math.nan]))  # names the state when it is the culprit
                 raise TrialAborted.by_controller(err.reason) from err
-            check_finite(k, t, self.sim.x, core.tau)
-            core.record()
+            check_finite(k, t, self.sim.x, None if torque_checked else core.tau)
+            core.record_sample()
             if trace is not None:
                 trace.q[j], trace.dq[j], trace.tau[j] = q, dq, core.tau
             if j < n:
-                self.sim.step(np.array(command))
+                self.sim.step(core.tau_array if command is core.tau else np.array(command))  # the law's own array when unclipped
         out = core.end_iteration()
+        if self.checkpoint_dir is not None and out.valid:
+            save_checkpoint(self.law, self.checkpoint_dir, cfg.shared)
         return IterationResult(k, out.j, out.max_abs_tau, q0, dq0, trace, out.proof, out.reason, out.rerun,
                                core.loop.clamped)
 
@@ -161,11 +191,13 @@ class OfflineExperiment:
         self, iterations: int, on_iteration: Callable[[IterationResult], None] | None = None
     ) -> list[IterationResult]:
         """`iterations` iterations as the trial manager runs them: an invalid one again while the
-        rule says so (etilc_ros/control/trial.py); `TrialAborted` when it ends the trial."""
+        rule says so (etilc_ros/control/trial.py); `TrialAborted` when it ends the trial. A run
+        resumed or replayed from a checkpoint of k iterations runs k .. k + iterations - 1."""
         results: list[IterationResult] = []
         runs = 0  # invalid runs of the current k
         cfg = self.config
-        while self.law.iteration < iterations:
+        last = self.first_iteration + iterations
+        while self.core.iteration < last:
             result = self.run_iteration()
             results.append(result)
             if on_iteration is not None:

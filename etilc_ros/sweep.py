@@ -49,7 +49,7 @@ from etilc_ros.summary import write_summary
 
 MAX_BATCH = 128  # trials per vectorized pass (memory grows with it: ~1 MB per trial)
 # keys an offline run never reads (the nodes, the launcher and the ROS transport do)
-ONLINE_ONLY = {"command.stamped", "command.topic", "joint_names", "mode", "watchdog_timeout_s", "checkpoint_dir",
+ONLINE_ONLY = {"command.stamped", "command.topic", "joint_names", "mode", "watchdog_timeout_s", "checkpoint_dir", "replay",
                "timeout_s", "domain_id", "localhost_only"}
 ONLINE_PREFIXES = ("reset.",)
 
@@ -527,8 +527,10 @@ def cmd_sweep(args: Any, clock: Callable[[], float] = time.monotonic) -> int:
     except SweepError as err:
         raise ConfigError(str(err)) from err
     groups = batches(plan)
+    motions = "; ".join(dict.fromkeys(config.shared.reference.describe() for config in plan.configs.values()))
     print(f"etilc sweep: {len(plan.settings)} settings x {len(plan.seeds)} seeds = {plan.n_trials} trials, "
-          f"{plan.iterations} iterations, {len(groups)} vectorized batch{'es' if len(groups) != 1 else ''}",
+          f"{plan.iterations} iterations, {len(groups)} vectorized batch{'es' if len(groups) != 1 else ''}, "
+          f"motion {motions}",
           file=stdout, flush=True)
     total = sum(plan.iterations * plan.configs[g[0].setting].shared.grid.n_samples for g in groups)
     start = clock()
