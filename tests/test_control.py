@@ -79,29 +79,6 @@ def test_the_phase_machine_and_the_stamp_checks() -> None:
     assert out.valid == (core.loop.clamped == 0) and core.law.iteration == (1 if out.valid else 0)
 
 
-def test_in_realtime_sample_0_is_a_fresh_state_not_one_that_waited_while_arming() -> None:
-    """Armed, a state older than half a period (it waited in the queue) is passed over once, and the
-    next state is sample 0; a second old one is taken (an arm whose clock is off still starts)."""
-    config = load_config([CONFIG / "paper.yaml"], SHORT)
-    q, dq = np.array([1.05, 0.85]), np.array([0.01, 0.02])
-    t0, dt_ns = 5_000_000_000, 1_000_000
-    for wall_stamps, ages in ((True, (600_000, 100_000)), (True, (700_000, 700_000)), (False, (600_000, 0))):
-        core = ControllerCore(config.shared, make_law(config.controller, config.shared), wall_stamps=wall_stamps)
-        core.arm()
-        first = core.on_state(t0, q, dq, t0 + ages[0])
-        if not wall_stamps:  # lockstep: stamps are simulated time, every state is fresh
-            assert first is not None and core.phase == RUNNING and core.t0_ns == t0
-            continue
-        assert first is None and core.phase == ARMED and core.loop.start_passed_over == 1
-        second = core.on_state(t0 + dt_ns, q, dq, t0 + dt_ns + ages[1])
-        assert second is not None and core.phase == RUNNING and core.j == 0 and core.t0_ns == t0 + dt_ns
-        assert core.loop.start_passed_over == 1
-        core.abort()
-        core.arm()  # armed again: one state may be passed over again
-        assert core.on_state(t0 + 9 * dt_ns, q, dq, t0 + 9 * dt_ns + 600_000) is None
-        assert core.loop.start_passed_over == 1  # the statistics of the new iteration
-
-
 def test_a_clipped_iteration_is_not_committed_and_ends_the_offline_trial_as_lockstep_does() -> None:
     config = load_config([CONFIG / "paper.yaml"], {"/**": {**SHORT["/**"], "limits.effort_nm": [30.0, 3.0]}})
     experiment = OfflineExperiment(config, seed=2)

@@ -112,11 +112,6 @@ class ControllerCore:
         self.wall_stamps = wall_stamps
         self.max_skew_ns = self.arm_config.max_stamp_skew_s * 1e9
         self.max_age_ns = self.arm_config.max_age_samples * self.dt * 1e9
-        # realtime: sample 0 is a fresh state (its age under half a period), not one that waited in
-        # the queue while the controller was arming; one state at most is passed over for it, so an
-        # arm whose clock is off by more than that still starts (at the next state)
-        self.start_max_age_ns = 0.5 * self.dt * 1e9
-        self.passed_over_for_start = False
         self.phase = IDLE
         self.last_effort = list(self.zero)  # what the arm was last commanded (the rate limit's start)
         self.homing_deadline = 0.0
@@ -151,7 +146,6 @@ class ControllerCore:
             return (f"homing to {list(homing.home_q_rad)}; iteration {self.iteration} starts at the first state "
                     f"within tolerance")
         self.phase = ARMED
-        self.passed_over_for_start = False
         return f"iteration {self.iteration} starts at the next joint state"
 
     def prepare(self) -> None:
@@ -213,10 +207,6 @@ class ControllerCore:
             return self.home(stamp_ns, q, dq)
         if phase == ARMED:
             if self.expired(stamp_ns, now_ns):
-                return None
-            if self.wall_stamps and not self.passed_over_for_start and now_ns - stamp_ns > self.start_max_age_ns:
-                self.passed_over_for_start = True  # a state that waited: sample 0 is the next one
-                self.loop.start_passed_over += 1
                 return None
             self.start(stamp_ns, q, dq)
         elif stamp_ns == self.last_stamp_ns:
@@ -310,7 +300,6 @@ class ControllerCore:
         self.q, self.dq = q, dq
         if np.all(np.abs(error) < homing.tolerance_rad) and np.all(np.abs(dq) < homing.tolerance_radps):
             self.phase = ARMED
-            self.passed_over_for_start = False
             return self.idle_command(q, dq)
         if self.clock() > self.homing_deadline:
             raise IterationFailed(

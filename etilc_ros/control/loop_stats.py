@@ -33,7 +33,6 @@ class ControllerLoopStats:
         self.first_clip = ""  # the first clip of the iteration: joint, value, limit
         self.resent = 0
         self.expired = 0  # states older than state.max_age_samples when taken: not answered
-        self.start_passed_over = 0  # armed, a state older than half a period passed over for sample 0
         self.gap_max_ns = 0
         self.bad_run = 0  # consecutive samples without a state or answered late, now ...
         self.bad_run_max = 0  # ... and the longest
