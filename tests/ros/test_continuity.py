@@ -89,6 +89,14 @@ def test_a_frozen_recorder_fails_the_run(procs: Procs, tmp_path: Path, domain_id
     assert data["status"] == "failed" and "etilc_recorder" in data["reason"], data["reason"]
 
 
+def refused_launch(domain_id: int, ros_env: dict[str, str], more: list[str]) -> subprocess.CompletedProcess[str]:
+    """A 1-iteration launch with `more` arguments that must be refused: nothing started."""
+    done = subprocess.run(launch_args(domain_id, 1, *more), env=ros_env, cwd=REPO, capture_output=True, text=True,
+                          timeout=60)
+    assert "etilc launch:" not in done.stdout  # nothing started
+    return done
+
+
 def test_what_cannot_work_is_refused_before_anything_starts(
     tmp_path: Path, ros_env: dict[str, str], domain_id: int
 ) -> None:
@@ -101,12 +109,10 @@ def test_what_cannot_work_is_refused_before_anything_starts(
         (["--checkpoint-dir", "/proc/1/ck"], "checkpoint_dir /proc/1/ck is not writable"),
     ]
     for more, expected in cases:
-        done = subprocess.run(launch_args(domain_id, 1, *more), env=ros_env, cwd=REPO, capture_output=True, text=True,
-                              timeout=60)
+        done = refused_launch(domain_id, ros_env, more)
         assert done.returncode == 1, done.stdout + done.stderr
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("ERROR: ") and expected in lines[0], done.stderr
-        assert "etilc launch:" not in done.stdout  # nothing started
 
 
 def test_checkpoint_dir_from_the_config_file_is_honoured(tmp_path: Path, ros_env: dict[str, str], domain_id: int) -> None:
@@ -167,9 +173,7 @@ def test_a_replay_of_what_is_not_a_checkpoint_is_refused_before_anything_starts(
         (["--replay", str(other), "--checkpoint-dir", str(other)], "not allowed with argument"),
     ]
     for more, expected in cases:
-        done = subprocess.run(launch_args(domain_id, 1, *more), env=ros_env, cwd=REPO, capture_output=True, text=True,
-                              timeout=60)
+        done = refused_launch(domain_id, ros_env, more)
         assert done.returncode != 0, done.stdout + done.stderr
         assert expected in done.stderr, done.stderr
-        assert "etilc launch:" not in done.stdout  # nothing started
     assert not (tmp_path / "none").exists()
