@@ -23,8 +23,14 @@ run: $(STAMP)
 offline: $(STAMP)
 	$(BIN)/etilc offline --config config/paper.yaml --json $(RUN_DIR)/offline.json
 
+# The offline tests in TEST_WORKERS processes (pytest-xdist), then the end-to-end ROS tests one at
+# a time (two stacks at once would take each other's CPU); fails when either part fails.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -rs
+	$(BIN)/python -m pytest -q -rs -n $(TEST_WORKERS) --ignore=tests/ros; offline=$$?; \
+	$(BIN)/python -m pytest -q -rs tests/ros; ros=$$?; \
+	test $$offline -eq 0 && test $$ros -eq 0
 
 bench: $(STAMP)
 	$(BIN)/python bench/offline.py

@@ -17,8 +17,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg.lapack import dposv
 
+from etilc_sim import lapack
 from etilc_sim.chain import ChainData, ChainKinematics, spatial_inertia
 from etilc_sim.errors import ModelError
 from etilc_sim.model import Matrix, Vector
@@ -197,7 +197,7 @@ def forward_dynamics(
     mass = _crba_at(data, inertias)
     if armature is not None:
         mass.flat[:: kinematics.n_joints + 1] += armature
-    _, ddq, info = dposv(mass, rhs)
+    _, ddq, info = lapack.dposv()(mass, rhs)
     if info != 0:
         raise ModelError(f"the mass matrix is not positive definite at q = {np.round(data.q, 6).tolist()} (LAPACK info {info})")
     return ddq

@@ -28,15 +28,19 @@ from etilc_sim.chain_regressor import inertia_regressor
 from etilc_sim.errors import ModelError
 from etilc_sim.model import Matrix, Vector
 
-try:  # a run-time dependency (pyproject.toml); the message says what to install when it is missing
-    import pinocchio as pin
-except ImportError:  # pragma: no cover - pin is installed with etilc
-    pin = None
+pin = None  # imported by the first model built (`_require`): a run of the two-link arm never loads it
 
 
 def _require() -> None:
-    if pin is None:
-        raise ModelError("the serial-chain plant and regressors need Pinocchio: pip install pin==4.1.0")
+    """Import Pinocchio, a run-time dependency (pyproject.toml); say what to install when it is missing."""
+    global pin
+    if pin is not None:
+        return
+    try:
+        import pinocchio
+    except ImportError as err:  # pragma: no cover - pin is installed with etilc
+        raise ModelError("the serial-chain plant and regressors need Pinocchio: pip install pin==4.1.0") from err
+    pin = pinocchio
 
 
 def _revolute(axis: Vector) -> object:

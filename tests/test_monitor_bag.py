@@ -3,12 +3,12 @@
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import pytest
 
+from tests import domains
 from etilc_msgs_py import names
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,7 +25,7 @@ def monitor(monkeypatch: pytest.MonkeyPatch):
 
     monkeypatch.setattr(module, "RECORDER_COUNT_WAIT_S", 0.2)
     context = Context()
-    rclpy.init(context=context, domain_id=200 + os.getpid() % 31)
+    rclpy.init(context=context, domain_id=domains.claim(100, 200))
     lines: list[str] = []
     node = module.MonitorNode(load_config([REPO / "config" / "paper.yaml"]), say=lines.append, processes=None,
                               wait_for_recorder=True, context=context)

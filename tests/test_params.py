@@ -5,13 +5,13 @@ from __future__ import annotations
 import array
 import contextlib
 import os
-import random
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 import pytest
 
+from tests import domains
 from etilc_ros.params import TABLES, ConfigError, ParamSpec, defaults, flatten, validate_section
 
 
@@ -133,7 +133,7 @@ def ros_node(name: str, params_file: Path | None = None) -> Iterator[object]:
     args = ["--ros-args", "--params-file", str(params_file)] if params_file is not None else []
     context = Context()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(args=["test", *args], context=context, domain_id=random.randrange(100, 200))
+    rclpy.init(args=["test", *args], context=context, domain_id=domains.claim(100, 200))
     node = Node(name, context=context)
     try:
         yield node
@@ -283,7 +283,7 @@ def test_a_parameter_file_and_command_line_overrides_set_the_open_ended_ones(tmp
     text = "/**:\n  ros__parameters:\n    command: {reliable: true}\n    arm: {home_q_rad: []}\n"
     context = Context()
     rclpy.init(args=["test", "--ros-args", "--params-file", str(params_file(tmp_path, text)),
-                     "-p", "limits.effort_nm:=[60.0,30.0]"], context=context, domain_id=random.randrange(100, 200))
+                     "-p", "limits.effort_nm:=[60.0,30.0]"], context=context, domain_id=domains.claim(100, 200))
     try:
         node = Node("etilc_sim", context=context)
         values = declare_table(node, SHARED_PARAMS, SHARED)
@@ -296,7 +296,7 @@ def test_a_parameter_file_and_command_line_overrides_set_the_open_ended_ones(tmp
         rclpy.shutdown(context=context)
     context = Context()
     rclpy.init(args=["test", "--ros-args", "-p", "command.reliable:=false"], context=context,
-               domain_id=random.randrange(100, 200))
+               domain_id=domains.claim(100, 200))
     try:
         node = Node("etilc_sim", context=context)
         assert declare_table(node, SHARED_PARAMS, SHARED)["command.reliable"] == "false"

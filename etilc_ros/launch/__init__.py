@@ -82,6 +82,23 @@ def ros_environment(config: ExperimentConfig, domain_id: int | None) -> dict[str
 
 
 STACK_PROBE_S = 1.5  # how long the launcher listens for another stack before starting its own
+STACK_PROBE_ENV = "ETILC_STACK_PROBE_S"  # seconds to listen instead; 0: this host's locks alone decide
+
+
+def stack_probe_seconds() -> float:
+    """How long the DDS probe listens: `$ETILC_STACK_PROBE_S` (a number of seconds >= 0), else 1.5 s.
+    0 skips it, for a host whose every stack takes the file locks (the test suite: one domain per
+    test, held by a lock)."""
+    text = os.environ.get(STACK_PROBE_ENV, "").strip()
+    if not text:
+        return STACK_PROBE_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value >= 0.0 or value == float("inf"):
+        raise LaunchError(f"{STACK_PROBE_ENV}={text!r} is not a number of seconds >= 0 (default {STACK_PROBE_S:g})")
+    return value
 SHAREABLE_NODES = ("etilc_recorder", "etilc_domain_probe")  # may be on the domain already
 
 
@@ -403,7 +420,8 @@ def _run(options: LaunchOptions, record: RunRecord, say: Callable[[str], None]) 
         raise LaunchError(f"ROS_DOMAIN_ID={domain} already has an etilc stack ({', '.join(sorted(held))}; etilc launch "
                           f"PID {pids} on this host): stop it, or start this one on another domain with --domain-id")
     record.locks = locks
-    others = [n for n in etilc_nodes_on_domain() if n in mine or options.nodes is None]
+    listen_s = stack_probe_seconds()
+    others = [n for n in etilc_nodes_on_domain(listen_s) if n in mine or options.nodes is None] if listen_s else []
     if others:
         raise LaunchError(f"ROS_DOMAIN_ID={domain} already has an etilc stack ({', '.join(others)}): "
                           f"stop it, or start this one on another domain with --domain-id")

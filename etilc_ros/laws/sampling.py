@@ -19,10 +19,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.linalg.lapack import dposv
 
 from etilc_ros.laws.errors import LawError
 from etilc_ros.params import table_default
+from etilc_sim import lapack
 from etilc_sim.model import Matrix, Vector
 
 SamplingMode = Literal["implicit", "literal"]
@@ -82,7 +82,7 @@ def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
                                             d1 + weight * m11, s0, s1))
         a = (c * weight) * ww
         a.flat[:: n + 1] += c * diagonal + 1.0  # I + c (weight ww + diag(diagonal))
-        _, x, info = dposv(a, s)
+        _, x, info = lapack.dposv()(a, s)
         return x if info == 0 else np.linalg.solve(a, s)
     diagonal = np.broadcast_to(diagonal, s.shape)
     if n == 2:

@@ -134,6 +134,24 @@ def test_a_second_state_publisher_aborts_the_trial_naming_the_topic(
         assert it["J"] == pytest.approx(offline.run_iteration().j, rel=0, abs=1e-9)
 
 
+def test_a_stack_no_lock_shows_is_found_by_the_dds_probe(ros_env: dict[str, str], domain_id: int) -> None:
+    """A stack of another host (or container) holds no lock here: the launcher's DDS probe finds
+    it (listening `ETILC_STACK_PROBE_S`, 1.5 s by default) and nothing starts."""
+    from tests.ros.probe import TestNode
+
+    other = TestNode(domain_id, "etilc_controller")
+    try:
+        env = {k: v for k, v in ros_env.items() if k != "ETILC_STACK_PROBE_S"}
+        done = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations",
+                                    "1", "--domain-id", str(domain_id)), env=env, cwd=REPO, capture_output=True,
+                              text=True, timeout=60)
+    finally:
+        other.close()
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert f"ERROR: ROS_DOMAIN_ID={domain_id} already has an etilc stack (etilc_controller): " in done.stderr
+    assert "etilc launch: law" not in done.stdout  # nothing started
+
+
 def test_a_second_stack_on_the_domain_is_refused_and_the_first_finishes(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int
 ) -> None:
