@@ -35,6 +35,15 @@ def recorder_child() -> None:  # pragma: no cover - runs in the child
         pass  # not allowed (no CAP_SYS_NICE): the recorder runs at the normal priority
 
 
+def is_stopped(pid: int) -> bool:
+    """The process is stopped (SIGSTOP, a debugger): it acts on no signal but SIGKILL until continued."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rpartition(b")")[2].split()[0] in (b"T", b"t")
+    except (OSError, IndexError):
+        return False
+
+
 class Processes:
     """Child processes started by the launcher, ended by PID."""
 
@@ -54,7 +63,9 @@ class Processes:
 
     def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
         """SIGINT, then SIGTERM, then SIGKILL, each by PID, until every child is gone; returns
-        each child's exit status (None if it outlived even SIGKILL's wait)."""
+        each child's exit status (None if it outlived even SIGKILL's wait). A stopped child is
+        continued after the signal, so that it stops as cleanly as the others (the controller's
+        last command is zero effort) instead of waiting for SIGKILL."""
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             alive = [p for p in self.children.values() if p.poll() is None]
             if not alive:
@@ -62,6 +73,8 @@ class Processes:
             for p in alive:
                 try:
                     os.kill(p.pid, sig)
+                    if sig != signal.SIGKILL and is_stopped(p.pid):
+                        os.kill(p.pid, signal.SIGCONT)
                 except ProcessLookupError:
                     pass
             deadline = time.monotonic() + wait

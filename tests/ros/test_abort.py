@@ -4,6 +4,7 @@ node stops answering; the launcher exits 3 and keeps what was done."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -67,3 +68,7 @@ def test_a_frozen_node_aborts_the_trial_and_is_named(
     assert stack.returncode == 3, out
     assert f"trial aborted: {node} stopped answering" in out
     assert json.loads(summary.read_text())["aborted"] is True
+    # the launcher continued the stopped node with its SIGINT: it stopped cleanly, not by SIGKILL
+    logs = Path(re.search(r"logs in (\S+)", out).group(1))
+    if node == "etilc_controller":
+        assert "shutdown: zero effort commanded" in (logs / "etilc_controller.log").read_text()
