@@ -79,6 +79,37 @@ def test_the_phase_machine_and_the_stamp_checks() -> None:
     assert out.valid == (core.loop.clamped == 0) and core.law.iteration == (1 if out.valid else 0)
 
 
+def test_in_realtime_sample_0_is_a_state_stamped_after_arming_ended() -> None:
+    """Armed at wall time A, a state stamped before A (it waited while the law prepared) is passed
+    over, counted, and the next state is sample 0; one is passed over at most (a driver whose clock
+    is behind still starts); a state stamped after A is sample 0 whatever the transport's delay; in
+    lockstep (simulated time) every state is fresh."""
+    config = load_config([CONFIG / "paper.yaml"], SHORT)
+    q, dq = np.array([1.05, 0.85]), np.array([0.01, 0.02])
+    armed, dt_ns = 5_000_000_000, 1_000_000
+    cases = ((True, armed - 300_000, armed + 700_000),  # waited: passed over, the next is sample 0
+             (True, armed - 300_000, armed - 200_000),  # a clock behind: the second is taken anyway
+             (True, armed + 100, None),  # stamped after arming, arrived 0.4 ms later: sample 0
+             (False, armed - 300_000, None))  # lockstep
+    for wall_stamps, first_stamp, second_stamp in cases:
+        core = ControllerCore(config.shared, make_law(config.controller, config.shared), wall_stamps=wall_stamps,
+                              wall_clock_ns=lambda: armed)
+        core.arm()
+        first = core.on_state(first_stamp, q, dq, first_stamp + 400_000)
+        if second_stamp is None:
+            assert first is not None and core.phase == RUNNING and core.t0_ns == first_stamp
+            assert core.loop.start_passed_over == 0
+            continue
+        assert first is None and core.phase == ARMED and core.loop.start_passed_over == 1
+        second = core.on_state(second_stamp, q, dq, second_stamp + 400_000)
+        assert second is not None and core.phase == RUNNING and core.j == 0 and core.t0_ns == second_stamp
+        assert core.loop.start_passed_over == 1 and core.loop.as_dict()["start_passed_over"] == 1
+        core.abort()
+        core.arm()  # armed again: the statistics are the new iteration's, and one state may be passed over again
+        assert core.loop.start_passed_over == 0
+        assert core.on_state(armed - dt_ns, q, dq, armed) is None and core.loop.start_passed_over == 1
+
+
 def test_a_clipped_iteration_is_not_committed_and_ends_the_offline_trial_as_lockstep_does() -> None:
     config = load_config([CONFIG / "paper.yaml"], {"/**": {**SHORT["/**"], "limits.effort_nm": [30.0, 3.0]}})
     experiment = OfflineExperiment(config, seed=2)

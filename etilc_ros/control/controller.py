@@ -78,7 +78,8 @@ class ControllerCore:
     state older than `state.max_age_samples` is not answered, and a command's age is measured)."""
 
     def __init__(self, shared: SharedConfig, law: LearningLaw, *, wall_stamps: bool = False,
-                 clock: Callable[[], float] = time.monotonic, learning: bool = True) -> None:
+                 clock: Callable[[], float] = time.monotonic, wall_clock_ns: Callable[[], int] = time.time_ns,
+                 learning: bool = True) -> None:
         self.shared = shared
         self.law = law
         self.learning = learning  # False: a replay, nothing committed
@@ -91,6 +92,7 @@ class ControllerCore:
         self.metrics = IterationMetrics(shared.reference, shared.t_eps_s)
         self.loop = ControllerLoopStats()
         self.clock = clock
+        self.wall_clock_ns = wall_clock_ns  # the clock of the stamps in realtime (the node's `now_ns`)
         n = len(self.joint_names)
         self.zero = [0.0] * n
         self.effort_limit = np.asarray(shared.limits.effort_nm, dtype=float)
@@ -112,6 +114,9 @@ class ControllerCore:
         self.wall_stamps = wall_stamps
         self.max_skew_ns = self.arm_config.max_stamp_skew_s * 1e9
         self.max_age_ns = self.arm_config.max_age_samples * self.dt * 1e9
+        # realtime: when arming ended; a state stamped before it waited (in a queue, or for a loop
+        # that shares the controller's thread) while the law prepared, and sample 0 is the next one
+        self.armed_ns: int | None = None
         self.phase = IDLE
         self.last_effort = list(self.zero)  # what the arm was last commanded (the rate limit's start)
         self.homing_deadline = 0.0
@@ -146,6 +151,7 @@ class ControllerCore:
             return (f"homing to {list(homing.home_q_rad)}; iteration {self.iteration} starts at the first state "
                     f"within tolerance")
         self.phase = ARMED
+        self.armed_ns = self.wall_clock_ns() if self.wall_stamps else None
         return f"iteration {self.iteration} starts at the next joint state"
 
     def prepare(self) -> None:
@@ -208,6 +214,12 @@ class ControllerCore:
         if phase == ARMED:
             if self.expired(stamp_ns, now_ns):
                 return None
+            if self.armed_ns is not None:
+                older = stamp_ns < self.armed_ns
+                self.armed_ns = None  # one state at most is passed over: an arm whose clock is behind still starts
+                if older:
+                    self.loop.start_passed_over += 1
+                    return None
             self.start(stamp_ns, q, dq)
         elif stamp_ns == self.last_stamp_ns:
             self.loop.resent += 1  # the same state again (its command was lost): the same answer

@@ -33,6 +33,7 @@ class ControllerLoopStats:
         self.first_clip = ""  # the first clip of the iteration: joint, value, limit
         self.resent = 0
         self.expired = 0  # states older than state.max_age_samples when taken: not answered
+        self.start_passed_over = 0  # armed, a state stamped before arming ended: sample 0 is the next
         self.gap_max_ns = 0
         self.bad_run = 0  # consecutive samples without a state or answered late, now ...
         self.bad_run_max = 0  # ... and the longest
@@ -108,6 +109,7 @@ class ControllerLoopStats:
             "bad_run_max": self.bad_run_max,
             "resent": self.resent,
             "expired": self.expired,
+            "start_passed_over": self.start_passed_over,
             "gap_max_s": self.gap_max_ns * 1e-9,
             "compute_p50_s": percentile_or_nan(self.compute_s, 50),
             "compute_p99_s": percentile_or_nan(self.compute_s, 99),

@@ -70,7 +70,8 @@ SELF_STALL_S = 0.25  # a timer this much later than its period: the trial manage
 # client's response reader yet ("failed to send response (timeout)"), as on a machine where
 # discovery lags; the controller's start and an arm's own reset service are sent once
 RESEND_S = 1.0
-CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "expired", "gap_max_s",
+CONTROLLER_LOOP_KEYS = ("states", "missing", "late_commands", "clamped", "bad_run_max", "resent", "expired",
+                        "start_passed_over", "gap_max_s",
                         "compute_p50_s", "compute_p99_s", "age_p50_s", "age_p99_s", "law_p50_s", "law_p99_s",
                         "publish_p50_s", "callback_p50_s", "callback_p99_s", "controller_rss_kb")
 PROOF_KEYS = ("s_sq_integral", "theta_norm", "eta_norm")  # etilc_ros.metrics.ProofFigures
