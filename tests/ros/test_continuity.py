@@ -28,7 +28,8 @@ def test_three_and_three_resumed_iterations_are_six(tmp_path: Path, ros_env: dic
     runs = []
     for part in (1, 2):
         summary = tmp_path / f"part{part}.json"
-        done = subprocess.run(launch_args(domain_id, 3, "--checkpoint-dir", str(checkpoints), "--json", str(summary)),
+        done = subprocess.run(launch_args(domain_id, 3, "--checkpoint-dir", str(checkpoints), "--json", str(summary),
+                                          "--in-process"),  # checkpoints are the controller's, however composed
                               env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
         assert done.returncode == 0, done.stdout + done.stderr
         runs.append((done.stdout, json.loads(summary.read_text())))
@@ -135,12 +136,13 @@ def test_a_replay_runs_the_learned_memory_and_leaves_it_byte_identical(
 
     checkpoints = tmp_path / "ck"
     learn, replay = tmp_path / "learn.json", tmp_path / "replay.json"
-    done = subprocess.run(launch_args(domain_id, 4, "--checkpoint-dir", str(checkpoints), "--json", str(learn)),
+    done = subprocess.run(launch_args(domain_id, 4, "--checkpoint-dir", str(checkpoints), "--json", str(learn),
+                                      "--in-process"),
                           env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stdout + done.stderr
     memory = checkpoints / "etilc_memory.npz"
     before = hashlib.sha256(memory.read_bytes()).hexdigest()
-    done = subprocess.run(launch_args(domain_id, 2, "--replay", str(checkpoints), "--json", str(replay)),
+    done = subprocess.run(launch_args(domain_id, 2, "--replay", str(checkpoints), "--json", str(replay), "--in-process"),
                           env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stdout + done.stderr
     assert hashlib.sha256(memory.read_bytes()).hexdigest() == before

@@ -1,7 +1,10 @@
 """Every law, the same experiment in lockstep as offline: `etilc launch --mode lockstep --law L`
 against `etilc offline --law L`, J_k to 1e-9, each iteration's validity and reason, the trial's
 status and reason. T = 1 s; with joint 1 limited to 30 N m, pdtype and qfiltered clip at k = 1
-(seed 5), so the `aborted` path is compared too."""
+(seed 5), so the `aborted` path is compared too. The stack runs in one process (`--in-process`,
+the same nodes and core): what the law does cannot depend on how the nodes are spread over
+processes, and the multi-process lockstep is compared with offline in
+tests/ros/test_lockstep_matches_offline.py."""
 
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ def test_lockstep_runs_every_law_as_offline(law: str, tmp_path: Path, ros_env: d
     offline_json, launch_json = tmp_path / "offline.json", tmp_path / "launch.json"
     offline_status = main(["offline", *[str(REPO / a) if a.startswith("config/") else a for a in common],
                            "--json", str(offline_json)])
-    done = subprocess.run(etilc("launch", *common, "--mode", "lockstep", "--domain-id", str(domain_id),
+    done = subprocess.run(etilc("launch", *common, "--mode", "lockstep", "--in-process", "--domain-id", str(domain_id),
                                 "--json", str(launch_json)), env=ros_env, cwd=REPO, capture_output=True, text=True,
                           timeout=240)
     assert done.returncode == offline_status, done.stdout + done.stderr

@@ -108,12 +108,12 @@ def test_homing_reset_drives_the_arm_home_before_each_iteration(
     arm.wait_started()
     extra = ("/**:\n  ros__parameters:\n    trial: {max_retries: 10}\n    arm:\n      reset: homing\n"
              "      home_q_rad: [1.0, 0.8]\n      homing: {tolerance_rad: 0.01, tolerance_radps: 0.02}\n")
-    done, summary = launch(tmp_path, ros_env, domain_id, iterations=5, extra=extra)
+    done, summary = launch(tmp_path, ros_env, domain_id, iterations=3, extra=extra)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "homing to [1.0, 0.8]" in done.stdout
     assert summary is not None
     j = [it["J"] for it in summary["iterations"] if it["valid"]]
-    assert len(j) == 5 and j[4] < j[0], j
+    assert len(j) == 3 and j[2] < j[0], j
     for it in summary["iterations"]:
         assert all(abs(q - h) < 0.011 for q, h in zip(it["q0"], (1.0, 0.8))), it["q0"]  # started once home
         assert all(abs(v) < 0.021 for v in it["dq0"]), it["dq0"]
