@@ -241,6 +241,7 @@ def run_arm(ticks: int, rate_hz: float, rt_priority: int, out: Path) -> int:
 
     from etilc_msgs_py.convert import set_stamp, stamp_to_ns
     from etilc_msgs_py.qos import LOOP_QOS
+    from etilc_ros.control.hold import TickSchedule
     from etilc_ros.metrics import LoopStatistics
     from etilc_ros.nodes.common import make_executor, quiet_garbage_collector
     from etilc_ros.nodes.sim import pace
@@ -272,20 +273,17 @@ def run_arm(ticks: int, rate_hz: float, rt_priority: int, out: Path) -> int:
     stats = LoopStatistics()
     clock = node.get_clock()
     total = warmup + ticks + DRAIN_TICKS
-    loop = {"index": 0, "base": 0, "stamp": 0, "run": 0, "run_max": 0}
+    loop = {"index": 0, "stamp": 0, "run": 0, "run_max": 0}
+    schedule = TickSchedule(period_ns)
     counted: list[int] = []  # stamps of the counted states
 
-    def on_tick() -> None:
-        now_ns = clock.now().nanoseconds
-        if loop["index"] == 0:
-            loop["base"] = now_ns - period_ns
-        index = loop["index"] + 1
-        behind_ns = now_ns - (loop["base"] + index * period_ns)
-        if behind_ns >= period_ns:  # a stall past a whole period: the steps it missed are late
-            index += behind_ns // period_ns
+    def on_tick(due: int, late_s: float) -> None:
+        # the simulator's schedule: a stall past whole periods skips instants, whose samples are late
+        first = schedule.index + 1
+        schedule.advance(clock.now().nanoseconds, due, int(late_s * 1e9))
+        index = schedule.index
         # the samples this tick steps through, counted where they fall in (warmup, warmup + ticks]:
         # a stall across either end still counts exactly `ticks` samples
-        first = loop["index"] + 1
         on_time = answered[0] == loop["stamp"]
         for sample in range(max(first, warmup + 1), min(index, warmup + ticks) + 1):
             good = on_time and sample == first
@@ -293,7 +291,7 @@ def run_arm(ticks: int, rate_hz: float, rt_priority: int, out: Path) -> int:
             loop["run"] = 0 if good else loop["run"] + 1
             loop["run_max"] = max(loop["run_max"], loop["run"])
         loop["index"] = index
-        stamp = loop["base"] + index * period_ns
+        stamp = schedule.stamp_ns
         loop["stamp"] = stamp
         set_stamp(state.header.stamp, stamp)
         state.position = [0.0, 0.0]

@@ -134,3 +134,45 @@ def test_the_realtime_tick_schedule_keeps_one_grid_through_a_stall() -> None:
     assert schedule.advance(t0 + 2 * dt + 10) == 1  # the next, on time
     assert schedule.advance(t0 + 7 * dt + 5) == 5 and schedule.stamp_ns == t0 + 7 * dt  # a stall: 4 periods missed
     assert schedule.advance(t0 + 8 * dt) == 1 and schedule.stamp_ns == t0 + 8 * dt  # the same grid after it
+
+
+def test_the_tick_schedule_follows_the_pacing_loop_and_stamps_the_instants_it_was_due() -> None:
+    """With the pacing loop's `due` and `late_ns` (etilc_ros.nodes.sim.pace): the grid is fixed at
+    the instant the first tick was due, a tick late by 1.5 periods stands for 2 instants, and the
+    next tick, 0.5 period later, for 1: the stamps stay the instants, never ahead of the clock."""
+    from etilc_ros.control.hold import TickSchedule
+
+    dt = 1_000_000
+    schedule = TickSchedule(dt)
+    slot0 = 9_000_000
+    assert schedule.advance(slot0 + 700_000, 1, 700_000) == 1 and schedule.stamp_ns == slot0  # late first tick
+    assert schedule.advance(slot0 + dt + 20_000, 1, 20_000) == 1 and schedule.stamp_ns == slot0 + dt
+    assert schedule.advance(slot0 + 3 * dt + 500_000, 2, 500_000) == 2 and schedule.stamp_ns == slot0 + 3 * dt
+    assert schedule.advance(slot0 + 4 * dt + 1_000, 1, 1_000) == 1 and schedule.stamp_ns == slot0 + 4 * dt
+
+
+def test_pace_runs_no_catch_up_tick_after_a_late_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tick 1.5 periods late stands for two instants (`due` 2); the next tick waits for the next
+    instant of the grid instead of running at once for one already counted."""
+    import etilc_ros.nodes.sim as sim
+
+    period = 0.001
+    clock = {"now": 100.0}
+    monkeypatch.setattr(sim.time, "monotonic", lambda: clock["now"])
+    monkeypatch.setattr(sim.rclpy, "ok", lambda: True)
+    ticks: list[tuple[float, int, float]] = []
+
+    class Executor:
+        def spin_once(self, timeout_sec: float) -> None:
+            clock["now"] += timeout_sec  # nothing to serve: the wait passes
+
+    def on_tick(due: int, late_s: float) -> None:
+        ticks.append((clock["now"], due, late_s))
+        if len(ticks) == 2:
+            clock["now"] += 2.5 * period  # the third tick runs 1.5 periods after its instant
+
+    sim.pace(Executor(), period, on_tick, lambda: len(ticks) >= 5)
+    slots = [100.0 + i * period for i in range(6)]
+    assert [due for _, due, _ in ticks] == [1, 1, 2, 1, 1]
+    assert ticks[2][0] == pytest.approx(slots[3] + 0.5 * period) and ticks[2][2] == pytest.approx(0.5 * period)
+    assert ticks[3][0] == pytest.approx(slots[4]) and ticks[4][0] == pytest.approx(slots[5])

@@ -53,23 +53,29 @@ REPUBLISH_CHECK_S = 0.002  # how often the node checks the timeout (wall time)
 
 
 class TickSchedule:
-    """Ticks on one grid of instants `base + i dt`. The first tick fixes the grid (it follows the
-    timer's own phase). A tick that runs late but within its period is still that period's tick
-    (1 step); only a stall past whole periods adds (late) steps, one per period missed."""
+    """Ticks on one grid of instants `base + i dt`. The first tick fixes the grid at the instant
+    it was due (the pacing loop's own phase). A tick that runs late but within its period is still
+    that period's tick (1 step); only a stall past whole periods adds (late) steps, one per period
+    missed. The pacing loop (`etilc_ros.nodes.sim.pace`) says how many instants a tick stands
+    for (`due`); without it (a timer's tick) the schedule judges by `now_ns`."""
 
     def __init__(self, dt_ns: int) -> None:
         self.dt_ns = dt_ns
         self.index = 0  # the period of the last tick
         self.base_ns = 0
 
-    def advance(self, now_ns: int) -> int:
-        """The tick at `now_ns`: the steps it owes (at least 1)."""
+    def advance(self, now_ns: int, due: int | None = None, late_ns: int = 0) -> int:
+        """The tick at `now_ns`, `late_ns` after the last instant it stands for: the steps it owes
+        (at least 1)."""
         if self.index == 0:
-            self.base_ns = now_ns - self.dt_ns
+            self.base_ns = now_ns - late_ns - self.dt_ns
         index = self.index + 1
-        behind_ns = now_ns - (self.base_ns + index * self.dt_ns)
-        if behind_ns >= self.dt_ns:
-            index += behind_ns // self.dt_ns
+        if due is not None:
+            index = self.index + max(1, due)
+        else:
+            behind_ns = now_ns - (self.base_ns + index * self.dt_ns)
+            if behind_ns >= self.dt_ns:
+                index += behind_ns // self.dt_ns
         steps = int(index - self.index)
         self.index = index
         return steps
@@ -265,11 +271,11 @@ class ArmHold:
             if len(recent) >= 20:  # adapt to the link: loopback ~0.3 ms, another host more
                 self.republish_after_s = min(max(4.0 * float(np.median(recent)), REPUBLISH_MIN_S), REPUBLISH_MAX_S)
 
-    def tick(self, now_ns: int) -> None:
-        """Realtime: one period of the wall-clock loop at ROS time `now_ns`. A callback that runs
-        late but within its period is still that period's tick; only a stall past a whole period
-        adds (late) steps."""
-        steps = self.schedule.advance(now_ns)
+    def tick(self, now_ns: int, due: int | None = None, late_ns: int = 0) -> None:
+        """Realtime: one period of the wall-clock loop at ROS time `now_ns` (`due` and `late_ns`:
+        `TickSchedule.advance`). A callback that runs late but within its period is still that
+        period's tick; only a stall past a whole period adds (late) steps."""
+        steps = self.schedule.advance(now_ns, due, late_ns)
         pending, self.pending = self.pending, None
         if self.phase == HELD and self.release_origin_ns is not None:
             self.release()

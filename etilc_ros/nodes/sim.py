@@ -21,7 +21,6 @@ so that the states stamped from then on show it (`ArmHold.reset_stamp_ns`). Whic
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Callable, Sequence
 
@@ -188,8 +187,10 @@ class SimNode(Node):
             self.rejections.reject("command", err)
 
     # -- the loop --------------------------------------------------------------------------
-    def on_tick(self) -> None:
-        self.hold.tick(self.get_clock().now().nanoseconds)
+    def on_tick(self, due: int | None = None, late_s: float = 0.0) -> None:
+        """A tick of the realtime loop: from `pace` (`due` grid instants passed, `late_s` after the
+        last), or from the fallback timer (None: the schedule judges by the clock)."""
+        self.hold.tick(self.get_clock().now().nanoseconds, due, int(late_s * 1e9))
 
     def spin_with(self, executor: rclpy.executors.Executor, done: Callable[[], bool] = lambda: False) -> None:
         """The realtime loop: serve messages until each tick is due, then tick, until `done()`.
@@ -249,31 +250,36 @@ def _deserialized(raw: bytes, kind: type) -> object:
         raise RejectedMessage(UNEXPECTED, f"not a {kind.__name__} ({len(raw)} bytes): {err}") from err
 
 
-def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[[], None],
+def pace(executor: rclpy.executors.Executor, period_s: float, on_tick: Callable[[int, float], None],
          done: Callable[[], bool], drain: Callable[[], int] | None = None) -> None:
-    """Serve messages until each tick is due, then `on_tick()`, every `period_s`, until `done()`.
+    """Serve messages until each tick is due, then `on_tick(due, late_s)`, every `period_s`, until `done()`.
 
-    The ticks stay on one grid of instants, `start + i period_s`, whatever happens: a stall past
-    whole periods skips those instants (the tick counts the steps it missed), it never moves the
-    grid. The states' stamps are on that grid, so a tick on time publishes a state as young as its
-    stamp says. (Restarting the schedule at the end of a stall, as this loop once did, shifted the
-    ticks by a fraction of a period for good: every state then left up to a period older than
-    its stamp, and a controller judging late by the stamp saw runs of hundreds of late samples
-    on a quiet machine.) `etilc_ros/floor.py` paces its bare round trip with this same loop.
+    The ticks stay on one grid of instants, `start + i period_s`, whatever happens, and this loop
+    alone decides which of them a tick stands for: `due` instants have passed since the last
+    tick (1 on time, or late within a period; more after a stall past whole periods, which
+    skips them), and the tick runs `late_s` after the last of them. The next tick is the next
+    instant of the grid, never a catch-up tick for an instant already counted. The states'
+    stamps are on that grid (`etilc_ros.control.hold.TickSchedule`), so a tick on time
+    publishes a state as young as its stamp says. (Restarting the schedule at the end of a
+    stall, as this loop once did, shifted the ticks by a fraction of a period for good; and a
+    schedule that judged the stall by its own clock while this loop ran the next instant at once
+    counted that instant twice: its stamps then ran a period ahead of the wall clock, and every
+    state and command looked a period younger than it was.) `etilc_ros/floor.py` paces its
+    bare round trip with this same loop.
     """
     next_tick = time.monotonic()
     while rclpy.ok() and not done():
         if drain is not None:
             drain()  # what an in-process link queued: the state's answer comes at once
-        remaining = next_tick - time.monotonic()
+        now = time.monotonic()
+        remaining = next_tick - now
         if remaining > 0.0:
             executor.spin_once(timeout_sec=remaining)
             continue
-        on_tick()
-        next_tick += period_s
-        behind = time.monotonic() - next_tick
-        if behind > period_s:  # skip the instants the stall missed, on the same grid
-            next_tick += math.floor(behind / period_s) * period_s
+        due = 1 + int((now - next_tick) // period_s)
+        last = next_tick + (due - 1) * period_s
+        on_tick(due, now - last)
+        next_tick = last + period_s
 
 
 def main(args: Sequence[str] | None = None) -> int:
