@@ -142,43 +142,69 @@ class TwoLinkGeometry:
         return w_r
 
 
-def forward_dynamics_48(k: tuple[float, ...], cos: Callable[[Any], Any], sin: Callable[[Any], Any],  # type: ignore[no-untyped-def]
-                        pair: Callable[[Any, Any], Any], tau1, tau2, t: float, q, dq):
+def payload_terms_48(k: tuple[float, ...], t: float) -> tuple[Any, ...]:
+    """What eq. (48) takes of time t alone, from the arm's constants `k` (`TwoLinkArm.dynamics_constants`):
+    with the payload mass `m = m_0 + k_1 t`, the mass matrix's `m22 = m22a0 + m22am m`, `m12b = m12b0 + m12bm m`,
+    `m11a = m11a0 + m11am m`, `m11b = m11b0 + m11bm m`; F's `f1a, f1b, f2a, f2b, f3`; gravity's
+    `G1 = g1a + g1m m`, `G2 = g2a + g2m m` and whether it is on. The same for every arm of a batch, so a
+    batch takes them once per RK4 stage time (`TwoLinkArm.batch_payload_terms`)."""
+    m0, rate, m11a0, m11am, m11b0, m11bm, m22a0, m22am, m12b0, m12bm, f1a, f1b, f2a, f2b, f3, g1a, g1m, g2a, g2m = k
+    m = m0 + rate * t
+    return (m22a0 + m22am * m, m12b0 + m12bm * m, m11a0 + m11am * m, m11b0 + m11bm * m, f1a, f1b, f2a, f2b, f3,
+            g1a + g1m * m, g2a + g2m * m, g1m != 0.0)
+
+
+def forward_dynamics_48(terms: Callable[[float], tuple[Any, ...]], cos: Callable[[Any], Any],  # type: ignore[no-untyped-def]
+                        sin: Callable[[Any], Any], pair: Callable[[Any, Any], Any], tau1, tau2, t: float, q, dq):
     """Eq. (48) solved for `ddq = pair(ddq1, ddq2)` at time t, with the joint pairs as complex
     numbers `q = q1 + i q2`, `dq = dq1 + i dq2`: Python complex numbers with `math.cos, math.sin`
     (one arm), or complex arrays of one shape with numpy's (a batch); the same operations either way.
     The leading arguments are what a trial holds fixed (bound once, `functools.partial`), the last
-    three what `etilc_sim.integrate.rk4` passes.
+    three what `etilc_sim.integrate.rk4` passes; `terms(t)` is `payload_terms_48` at t (floats for one
+    arm; for a batch the same numbers as 0-d arrays, which numpy takes without a conversion per call).
 
-    With the arm's constants `k` (`TwoLinkArm.dynamics_constants`) and the payload mass
-    `m = m_0 + k_1 t` (`etilc_sim.payload`; `I_p = m R^2 / 2`, `dm_p = k_1`, `dI_p = k_1 R^2 / 2`):
-
-        M(q2, t) = [[m11a + m11b c2, m12a + m12b c2], [m12a + m12b c2, m12a]],  each coefficient `a + b m`
+        M(q2, t) = [[m11a + m11b c2, m22 + m12b c2], [m22 + m12b c2, m22]]
         b = tau - C dq - F dq - G
           = [tau1 + h dq2 (2 dq1 + dq2) - f1 dq1 - f2 dq2 - G1 c1 - G2 c12,
              tau2 - h dq1^2 - f2 dq1 - f3 dq2 - G2 c12],  h = m12b s2,  f_i = v_i dm_p + dI_p
         M ddq = b by Cramer's rule.
     """
-    m0, rate, m11a0, m11am, m11b0, m11bm, m22a0, m22am, m12b0, m12bm, f1a, f1b, f2a, f2b, f3, g1a, g1m, g2a, g2m = k
-    m = m0 + rate * t
+    m22, m12b, m11a, m11b, f1a, f1b, f2a, f2b, f3, g1, g2, gravity = terms(t)
     q2, dq1, dq2 = q.imag, dq.real, dq.imag
     c2 = cos(q2)
-    m22 = m22a0 + m22am * m
-    m12b = m12b0 + m12bm * m
     m12 = m22 + m12b * c2
-    m11 = m11a0 + m11am * m + (m11b0 + m11bm * m) * c2
+    m11 = m11a + m11b * c2
     hs = m12b * sin(q2)
     hv2 = hs * dq2
     f2 = f2a + f2b * c2
     b1 = tau1 + (dq1 * ((hv2 + hv2) - (f1a + f1b * c2)) + dq2 * (hv2 - f2))
     b2 = tau2 - (dq1 * (hs * dq1 + f2) + f3 * dq2)
-    if g1m != 0.0:  # g l1: gravity on
+    if gravity:
         q1 = q.real
-        g12 = (g2a + g2m * m) * cos(q1 + q2)
-        b1 = b1 - ((g1a + g1m * m) * cos(q1) + g12)
+        g12 = g2 * cos(q1 + q2)
+        b1 = b1 - (g1 * cos(q1) + g12)
         b2 = b2 - g12
     det = m11 * m22 - m12 * m12
     return pair((m22 * b1 - m12 * b2) / det, (m11 * b2 - m12 * b1) / det)
+
+
+class PayloadTerms(dict):  # type: ignore[type-arg]
+    """`payload_terms_48(k, t)` per t, kept once computed (the RK4 stage times recur every
+    iteration), each value made by `kind` (`float`, or `np.array` for a batch's 0-d arrays); at
+    most `LIMIT` times are kept (then it starts again), so an arm that runs on does not grow it."""
+
+    LIMIT = 1 << 16
+
+    def __init__(self, k: tuple[float, ...], kind: Callable[[float], Any]) -> None:
+        super().__init__()
+        self.k, self.kind = k, kind
+
+    def __missing__(self, t: float) -> tuple[Any, ...]:
+        if len(self) >= self.LIMIT:
+            self.clear()
+        kind = self.kind
+        terms = self[t] = tuple(v if type(v) is bool else kind(v) for v in payload_terms_48(self.k, t))
+        return terms
 
 
 @dataclass(frozen=True)
@@ -281,14 +307,14 @@ class TwoLinkArm:
         q, dq, tau = (np.asarray(v, dtype=float) for v in (q, dq, tau))
         if q.ndim == 1:
             return np.array(self.acceleration2(t, *q.tolist(), *dq.tolist(), *tau.tolist()))
-        ddq = forward_dynamics_48(self.dynamics_constants, np.cos, np.sin, _complex_array, tau[..., 0], tau[..., 1], t,
+        ddq = forward_dynamics_48(self.batch_payload_terms, np.cos, np.sin, _complex_array, tau[..., 0], tau[..., 1], t,
                                   _complex_array(q[..., 0], q[..., 1]), _complex_array(dq[..., 0], dq[..., 1]))
         return np.stack((ddq.real, ddq.imag), axis=-1)
 
     def acceleration2(self, t: float, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
                       ) -> tuple[float, float]:
         """Forward dynamics of eq. (48) on Python floats, `(ddq1, ddq2)`: `forward_dynamics_48`."""
-        ddq = forward_dynamics_48(self.dynamics_constants, math.cos, math.sin, complex, float(tau1), float(tau2), t,
+        ddq = forward_dynamics_48(self.payload_terms, math.cos, math.sin, complex, float(tau1), float(tau2), t,
                                   complex(q1, q2), complex(dq1, dq2))
         return ddq.real, ddq.imag
 
@@ -301,16 +327,27 @@ class TwoLinkArm:
         if type(x) is not np.ndarray or x.ndim == 1:
             q1, q2, v1, v2 = x.tolist() if type(x) is np.ndarray else (float(v) for v in x)
             u1, u2 = tau.tolist() if type(tau) is np.ndarray else (float(v) for v in tau)
-            acceleration = partial(forward_dynamics_48, self.dynamics_constants, math.cos, math.sin, complex, u1, u2)
+            acceleration = partial(forward_dynamics_48, self.payload_terms, math.cos, math.sin, complex, u1, u2)
             q, dq = rk4(acceleration, t, h, substeps, complex(q1, q2), complex(v1, v2))
             return np.array((q.real, q.imag, dq.real, dq.imag))
         x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        accelerations = partial(forward_dynamics_48, self.dynamics_constants, np.cos, np.sin, _complex_array,
+        accelerations = partial(forward_dynamics_48, self.batch_payload_terms, np.cos, np.sin, _complex_array,
                                 tau[..., 0], tau[..., 1])
         q, dq = rk4(accelerations, t, h, substeps, _complex_array(x[..., 0], x[..., 1]),
                     _complex_array(x[..., 2], x[..., 3]))
         return np.stack((q.real, q.imag, dq.real, dq.imag), axis=-1)
+
+    @cached_property
+    def payload_terms(self) -> Callable[[float], tuple[Any, ...]]:
+        """t -> `payload_terms_48` of this arm at t (floats), what one arm's `forward_dynamics_48` takes."""
+        return PayloadTerms(self.dynamics_constants, float).__getitem__
+
+    @cached_property
+    def batch_payload_terms(self) -> Callable[[float], tuple[Any, ...]]:
+        """`payload_terms` as 0-d arrays (the same numbers), what a batch's `forward_dynamics_48` takes:
+        numpy takes a 0-d array operand without the conversion a float costs in every call."""
+        return PayloadTerms(self.dynamics_constants, np.array).__getitem__
 
     @cached_property
     def dynamics_constants(self) -> tuple[float, ...]:

@@ -172,7 +172,7 @@ class BatchExperiment:
         n = self.n_ticks
         running = self.running
         ended = None if running.all() else np.flatnonzero(~running)
-        torque, step, cos, sin = law.torque, plant.step, np.cos, np.sin
+        torque, step = law.torque, plant.step
         states, commands, cuts = self.states, self.commands, self.cuts
         limit, rate_step = self.effort_limit, self.rate_step
         n_joints = len(self.joint_names)
@@ -181,10 +181,11 @@ class BatchExperiment:
             for j in range(n):
                 x = plant.x.T  # (2 n, B), what the laws read
                 states[j] = x
-                tau = np.stack(torque(j, x, cos(x[1]), sin(x[1])), axis=-1)
+                tau = torque(j, x)  # (B, n), maybe a view of the law's trace
                 if self.compensate is not None:
                     tau = tau - self.compensate.torque(x[:n_joints].T)
                 if ended is not None:
+                    tau = tau.copy()
                     tau[ended] = 0.0
                 command, cuts[j] = limit_effort(tau, command, limit, rate_step)
                 commands[j] = command
@@ -193,7 +194,7 @@ class BatchExperiment:
                     on_progress(j, n + 1)
             x = plant.x.T
             states[n] = x
-            torque(n, x, cos(x[1]), sin(x[1]))  # the command at t = T: computed and learned, never held
+            torque(n, x)  # the command at t = T: computed and learned, never held
             law.end_iteration()
             j_k, peak = law.figures(self.j_eps)
             theta_norm, eta_norm = law.norms()

@@ -3,8 +3,8 @@
 Each class mirrors its single-trial law in `etilc_ros.laws` formula by formula (the equation
 numbers are in those modules). The memory of iteration k is one array per law with the batch
 axis second, `(n_samples, B, ...)`; a gain that differs between trials is an array over B,
-the others 0-d arrays. Per sample, `torque(j, x, c2, s2)` takes the states `x` (4, B) and
-`cos q2`, `sin q2` and returns the torques of both joints, each of shape (B,).
+the others 0-d arrays. Per sample, `torque(j, x)` takes the states `x` (2 n, B) and returns the
+torques (B, n) (a view of the law's own trace where it keeps one: the caller copies before writing).
 
 Numpy's cost per call, not the arithmetic, dominates arrays of a few dozen trials: the
 regressors of (49) and (55) are written into one array per sample, `R` (B, 2, n), so every
@@ -93,8 +93,8 @@ class BatchLaw(ABC):
         """Measured initial states (2, B) of iteration k."""
 
     @abstractmethod
-    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The torques (B,) of both joints at sample j."""
+    def torque(self, j: int, x: np.ndarray) -> np.ndarray:
+        """The torques (B, n) at sample j, from the states x (2 n, B)."""
 
     @abstractmethod
     def end_iteration(self) -> None:
@@ -189,7 +189,7 @@ class BatchEtilc(BatchLaw):
         self.s_trace = np.empty((self.grid.n_samples, nj, b))
         self.s_sq_integral = None
 
-    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, ...]:
+    def torque(self, j: int, x: np.ndarray) -> np.ndarray:
         nj = self.n_joints
         xb = x.T
         q, dq = xb[:, :nj], xb[:, nj:]
@@ -205,7 +205,7 @@ class BatchEtilc(BatchLaw):
         self.tau[j] = tau
         if j < self.n_ticks:  # theta_k(t_{j+1}); t = T is not held
             family.advance(p, projected, target)
-        return tuple(tau.T)
+        return tau
 
     def end_iteration(self) -> None:
         self.memory = self.current
@@ -259,7 +259,7 @@ class BatchFeedforward(BatchLaw):
         self.current = self.memory.copy()
         self.start_traces()
 
-    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def torque(self, j: int, x: np.ndarray) -> np.ndarray:
         sub, mul = np.subtract, np.multiply
         nj = self.n_joints
         error = sub(x[:nj], self._qd[j], out=self.error[j])  # q - q_d = -e
@@ -271,7 +271,7 @@ class BatchFeedforward(BatchLaw):
             rate_error = sub(x[nj:], self._dqd[j])  # dq - dq_d = -de
             sub(sub(u, mul(self.lp, error)), mul(self.ld, rate_error), out=self.current[j])  # u + Lp e + Ld de
             tau = sub(sub(u, mul(self.kp, error)), mul(self.kd, rate_error), out=self.tau[j])  # u + Kp e + Kd de
-        return tuple(tau)
+        return tau.T
 
     def end_iteration(self) -> None:
         if self.name == "qfiltered":
@@ -323,8 +323,9 @@ class BatchRectified(BatchLaw):
         self.s_trace = np.empty((self.grid.n_samples, 2, self.n_trials))
         self.s_sq_integral = None
 
-    def torque(self, j: int, x: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def torque(self, j: int, x: np.ndarray) -> np.ndarray:
         lam, R, sub, add, mul = self.lam, self.R, np.subtract, np.add, np.multiply
+        c2, s2 = np.cos(x[1]), np.sin(x[1])
         e = sub(x[0:2], self._qr[j], out=self.error[j])
         de = sub(x[2:4], self._dqr[j])
         s = add(de, mul(lam, e), out=self.s_trace[j])
@@ -356,7 +357,7 @@ class BatchRectified(BatchLaw):
         theta = sub(self.theta_previous[j], mul(self.gamma5_col, (s_bar[:, None, :] @ R)[:, 0, :]),
                     out=self.current[j])  # (52)
         tau = sub((R @ theta[:, :, None])[:, :, 0], mul(self.gamma4_col, s_bar), out=self.tau[j])  # (51)
-        return tau[:, 0], tau[:, 1]
+        return tau
 
     def end_iteration(self) -> None:
         self.memory = self.current

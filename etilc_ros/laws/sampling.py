@@ -84,13 +84,15 @@ def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
         a.flat[:: n + 1] += c * diagonal + 1.0  # I + c (weight ww + diag(diagonal))
         _, x, info = dposv(a, s)
         return x if info == 0 else np.linalg.solve(a, s)
+    if n == 2:  # per-trial values as (B,) rows, shared ones as they are: the same numbers as broadcast
+        w = weight[:, 0] if np.ndim(weight) == 2 else weight
+        cc = c[:, 0] if np.ndim(c) == 2 else c
+        d0, d1 = (diagonal[:, 0], diagonal[:, -1]) if np.ndim(diagonal) == 2 else (diagonal, diagonal)
+        out = np.empty(s.shape)
+        out[:, 0], out[:, 1] = implicit_error2(cc, d0 + w * ww[:, 0, 0], 0.0 + w * ww[:, 0, 1], 0.0 + w * ww[:, 1, 0],
+                                               d1 + w * ww[:, 1, 1], s[:, 0], s[:, 1])
+        return out
     diagonal = np.broadcast_to(diagonal, s.shape)
-    if n == 2:
-        w = np.broadcast_to(weight, (s.shape[0], 1))[:, 0]
-        cc = np.broadcast_to(c, (s.shape[0], 1))[:, 0]
-        return np.stack(implicit_error2(cc, diagonal[:, 0] + w * ww[:, 0, 0], 0.0 + w * ww[:, 0, 1],
-                                        0.0 + w * ww[:, 1, 0], diagonal[:, 1] + w * ww[:, 1, 1], s[:, 0], s[:, 1]),
-                        axis=-1)
     cw = np.broadcast_to(np.multiply(c, weight), (s.shape[0], 1))[:, :, None]
     a = cw * ww
     a += np.eye(n)
