@@ -141,7 +141,7 @@ class PinocchioForwardDynamics:
             pin.forwardKinematics(model, data, q, dq)
             self._fext[n] = -(self._rate_inertia * data.v[n])  # -I(dpi_p) v_n: J_n^T of it is -F dq
             ddq = pin.aba(model, data, q, dq, tau, self._fext)
-        total = float(ddq.sum())
+        total = sum(ddq.tolist())  # finite iff every ddq_i is (a check only: a quarter of ddq.sum()'s cost)
         return ddq if total - total == 0.0 else None
 
 
@@ -166,20 +166,38 @@ class PinocchioRegressor:
         return out
 
     def slotine_li_into(self, out: Matrix, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> None:
-        """`slotine_li` written into the first `10 (n + 1)` columns of `out`."""
+        """`slotine_li` written into the first `10 (n + 1)` columns of `out`; `(B, n)` inputs and a
+        `(B, n, m)` out for a batch (Pinocchio's two regressors arm by arm, the rest on the batch)."""
         n = self.n
-        up = pin.computeJointTorqueRegressor(self._model_4g, self._data_4g, q, dq + db, 4.0 * ddb)
-        down = pin.computeJointTorqueRegressor(self._model_0, self._data_0, q, dq - db, self._zero)
-        links = out[:, : N_PARAMETERS * n]
-        np.subtract(up, down, out=links)
+        up_v, down_v, up_a = dq + db, dq - db, 4.0 * ddb
+        links = out[..., : N_PARAMETERS * n]
+        if np.ndim(q) == 1:
+            np.subtract(self._up(q, up_v, up_a), self._down(q, down_v), out=links)
+        else:
+            for i in range(len(q)):
+                np.subtract(self._up(q[i], up_v[i], up_a[i]), self._down(q[i], down_v[i]), out=links[i])
         links *= 0.25
         # the payload rides the last body: its columns are the last body's, through the tip placement
-        np.matmul(links[:, N_PARAMETERS * (n - 1) :], self._to_body, out=out[:, N_PARAMETERS * n : N_PARAMETERS * (n + 1)])
+        np.matmul(links[..., N_PARAMETERS * (n - 1) :], self._to_body,
+                  out=out[..., N_PARAMETERS * n : N_PARAMETERS * (n + 1)])
+
+    def _up(self, q: Vector, v: Vector, a: Vector) -> Matrix:
+        return pin.computeJointTorqueRegressor(self._model_4g, self._data_4g, q, v, a)
+
+    def _down(self, q: Vector, v: Vector) -> Matrix:
+        return pin.computeJointTorqueRegressor(self._model_0, self._data_0, q, v, self._zero)
 
     def payload_rate(self, q: Vector, xi: Vector) -> Matrix:
-        """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body)."""
-        jacobian = pin.computeJointJacobian(self._model_0, self._data_0, q, self.n)  # (6, n), the last body's frame
-        return jacobian.T @ (inertia_regressor(jacobian @ xi) @ self._to_body)
+        """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body); `(B, n, 10)`
+        for `(B, n)` inputs (the Jacobian arm by arm)."""
+        if np.ndim(q) == 1:
+            jacobian = self._jacobian(q)  # (6, n), the last body's frame
+            return jacobian.T @ (inertia_regressor(jacobian @ xi) @ self._to_body)
+        jacobian = np.stack([self._jacobian(row) for row in q])
+        return jacobian.transpose(0, 2, 1) @ (inertia_regressor((jacobian @ xi[:, :, None])[:, :, 0]) @ self._to_body)
+
+    def _jacobian(self, q: Vector) -> Matrix:
+        return pin.computeJointJacobian(self._model_0, self._data_0, q, self.n)
 
 
 class NominalGravity:

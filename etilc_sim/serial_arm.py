@@ -105,22 +105,23 @@ class ChainRegressorModel:
     def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`[Phi | W]`, `(n, 11 n + 20)`, in one array: the links' Slotine-Li columns, the
         armature's `diag(ddb)`, the payload's columns, then its rate's. A batch `(B, n)` of inputs
-        gives `(B, n, 11 n + 20)`, arm by arm (both backends' algorithms are per arm)."""
-        if np.ndim(q) > 1:
-            return np.stack([self.stacked_regressor(*row) for row in zip(q, dq, db, ddb)])
+        gives `(B, n, 11 n + 20)`: Pinocchio's algorithms arm by arm, the rest on the batch (the numpy
+        backend arm by arm)."""
         if not all(type(v) is np.ndarray for v in (q, dq, db, ddb)):
             q, dq, db, ddb = (np.asarray(v, dtype=float) for v in (q, dq, db, ddb))
+        if q.ndim > 1 and self._pinocchio is None:
+            return np.stack([self.stacked_regressor(*row) for row in zip(q, dq, db, ddb)])
         n, links, n_theta = self.n_joints, self.n_links, self.n_theta
         xi = 0.5 * (db + dq)
         if self._pinocchio is not None:
             # [links | payload | armature | rate] in the scratch order, then the armature moved in place
-            out = np.empty((n, n_theta + self.n_eta))
+            out = np.empty(q.shape[:-1] + (n, n_theta + self.n_eta))
             self._pinocchio.slotine_li_into(out, q, dq, db, ddb)
-            payload = out[:, links : links + N_PARAMETERS].copy()
-            out[:, links:n_theta] = 0.0
-            out.flat[self._diagonal] = ddb  # armature: I_a,j ddb_j
-            out[:, n_theta : n_theta + N_PARAMETERS] = payload
-            out[:, n_theta + N_PARAMETERS :] = self._pinocchio.payload_rate(q, xi)
+            payload = out[..., links : links + N_PARAMETERS].copy()
+            out[..., links:n_theta] = 0.0
+            out.reshape(q.shape[:-1] + (-1,))[..., self._diagonal] = ddb  # armature: I_a,j ddb_j
+            out[..., n_theta : n_theta + N_PARAMETERS] = payload
+            out[..., n_theta + N_PARAMETERS :] = self._pinocchio.payload_rate(q, xi)
             return out
         y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
         out = np.zeros((n, n_theta + self.n_eta))
@@ -222,9 +223,17 @@ class SerialChainArm:
         """Forward dynamics of eq. (1) with the clipped torque (`driven_torque`): Pinocchio's ABA
         (backend `pinocchio`), or CRBA, RNEA and a Cholesky solve (`numpy`). A batch `(B, n)` is
         taken arm by arm (both backends' algorithms are per arm)."""
-        if np.ndim(q) > 1:
-            return np.stack([self.acceleration(t, *row) for row in zip(q, dq, np.broadcast_to(tau, np.shape(q)))])
-        driven = self.driven_torque(q, tau)
+        if np.ndim(q) > 1:  # the driven torques of the batch at once (elementwise), then arm by arm
+            driven = self.driven_torque(q, tau if np.shape(tau) == np.shape(q) else np.broadcast_to(tau, np.shape(q)))
+            out = np.empty(np.shape(q))
+            for i in range(len(out)):
+                out[i] = self._forward_dynamics(t, q[i], dq[i], driven[i])
+            return out
+        return self._forward_dynamics(t, q, dq, self.driven_torque(q, tau))
+
+    def _forward_dynamics(self, t: float, q: Vector, dq: Vector, driven: Vector) -> Vector:
+        """`ddq` of one arm for the joint torques `driven`: ABA where it vouches for its answer, else
+        the checked path (CRBA, RNEA, Cholesky)."""
         if self._aba is not None:
             ddq = self._aba.acceleration(t, q, dq, driven)
             if ddq is not None:

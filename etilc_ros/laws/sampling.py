@@ -92,9 +92,8 @@ def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
         out[:, 0], out[:, 1] = implicit_error2(cc, d0 + w * ww[:, 0, 0], 0.0 + w * ww[:, 0, 1], 0.0 + w * ww[:, 1, 0],
                                                d1 + w * ww[:, 1, 1], s[:, 0], s[:, 1])
         return out
-    diagonal = np.broadcast_to(diagonal, s.shape)
-    cw = np.broadcast_to(np.multiply(c, weight), (s.shape[0], 1))[:, :, None]
-    a = cw * ww
+    cw = np.multiply(c, weight)  # a float, 0-d or (B, 1): against (B, n, n) as a scalar or (B, 1, 1)
+    a = (cw[:, :, None] if np.ndim(cw) == 2 else cw) * ww
     a += np.eye(n)
-    a[:, np.arange(n), np.arange(n)] += np.multiply(c, diagonal)
+    a[:, np.arange(n), np.arange(n)] += np.multiply(c, diagonal)  # (B, n) from any of diagonal's shapes
     return np.linalg.solve(a, s[..., None])[..., 0]
