@@ -171,12 +171,13 @@ class PinocchioRegressor:
         n = self.n
         up_v, down_v, up_a = dq + db, dq - db, 4.0 * ddb
         links = out[..., : N_PARAMETERS * n]
+        difference = np.empty(links.shape)  # contiguous: Pinocchio's rows are subtracted into it at half the cost
         if np.ndim(q) == 1:
-            np.subtract(self._up(q, up_v, up_a), self._down(q, down_v), out=links)
+            np.subtract(self._up(q, up_v, up_a), self._down(q, down_v), out=difference)
         else:
-            for i in range(len(q)):
-                np.subtract(self._up(q[i], up_v[i], up_a[i]), self._down(q[i], down_v[i]), out=links[i])
-        links *= 0.25
+            for qi, ui, ai, di, row in zip(q, up_v, up_a, down_v, difference):
+                np.subtract(self._up(qi, ui, ai), self._down(qi, di), out=row)
+        np.multiply(difference, 0.25, out=links)
         # the payload rides the last body: its columns are the last body's, through the tip placement
         np.matmul(links[..., N_PARAMETERS * (n - 1) :], self._to_body,
                   out=out[..., N_PARAMETERS * n : N_PARAMETERS * (n + 1)])

@@ -225,10 +225,7 @@ class SerialChainArm:
         taken arm by arm (both backends' algorithms are per arm)."""
         if np.ndim(q) > 1:  # the driven torques of the batch at once (elementwise), then arm by arm
             driven = self.driven_torque(q, tau if np.shape(tau) == np.shape(q) else np.broadcast_to(tau, np.shape(q)))
-            out = np.empty(np.shape(q))
-            for i in range(len(out)):
-                out[i] = self._forward_dynamics(t, q[i], dq[i], driven[i])
-            return out
+            return np.array([self._forward_dynamics(t, *row) for row in zip(q, dq, driven)])
         return self._forward_dynamics(t, q, dq, self.driven_torque(q, tau))
 
     def _forward_dynamics(self, t: float, q: Vector, dq: Vector, driven: Vector) -> Vector:
