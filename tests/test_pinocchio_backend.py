@@ -77,3 +77,17 @@ def test_a_non_physical_payload_is_still_refused_by_the_checked_path() -> None:
 def test_an_unknown_backend_is_refused() -> None:
     with pytest.raises(ModelError, match="backend must be one of pinocchio, numpy"):
         ChainRegressorModel(three_joint_chain().kinematics, backend="mujoco")
+
+
+@pytest.mark.parametrize("name", sorted(CHAINS))
+def test_a_batch_is_each_arm_exactly(name: str) -> None:
+    """A batch `(B, n)` runs Pinocchio arm by arm and the rest on the whole batch: each row is the
+    one-arm result to the bit (ABA and the stacked regressor)."""
+    chain = CHAINS[name]
+    arm = arms(chain, PAYLOADS["ramp"], "pinocchio")
+    rng = np.random.default_rng(9)
+    q, dq, db, ddb, tau = (rng.normal(0.0, 1.5, (5, chain.n_joints)) for _ in range(5))
+    np.testing.assert_array_equal(arm.acceleration(0.3, q, dq, tau),
+                                  np.array([arm.acceleration(0.3, *row) for row in zip(q, dq, tau)]))
+    np.testing.assert_array_equal(arm.stacked_regressor(q, dq, db, ddb),
+                                  np.array([arm.stacked_regressor(*row) for row in zip(q, dq, db, ddb)]))

@@ -189,3 +189,31 @@ def test_bad_geometry(kwargs: dict, message: str) -> None:
 def test_bad_constant_parameters(kwargs: dict) -> None:
     with pytest.raises(ModelError, match=r"p1, p3 must be > 0 and p2 >= 0"):
         TwoLinkArm(**kwargs)
+
+
+@pytest.mark.parametrize("gravity", [0.0, 9.81])
+def test_a_batch_steps_each_arm_as_one_arm_does(gravity: float) -> None:
+    """The batch form of (48) (its time-only terms as 0-d arrays, kept per stage time) gives each
+    arm the single arm's numbers exactly, step after step."""
+    from etilc_sim.integrate import IntegratorConfig
+
+    arm, config = make_arm(gravity, mass0=0.2), IntegratorConfig(dt_s=1e-3, substeps=2)
+    rng = np.random.default_rng(3)
+    x, tau = rng.normal(size=(5, 4)), rng.normal(size=(5, 2))
+    singles = [row.copy() for row in x]
+    for j in range(3):
+        x = arm.held_step(config, j * 1e-3, x, tau)
+        singles = [arm.held_step(config, j * 1e-3, s, u) for s, u in zip(singles, tau)]
+        np.testing.assert_array_equal(x, np.array(singles))
+
+
+def test_the_kept_payload_terms_stay_bounded() -> None:
+    """An arm that runs on (a node's clock) does not grow its per-time cache past its limit."""
+    from etilc_sim.two_link import PayloadTerms, payload_terms_48
+
+    arm = make_arm()
+    terms = PayloadTerms(arm.dynamics_constants, float)
+    terms.LIMIT = 4
+    for j in range(10):
+        assert terms[j * 1e-3] == payload_terms_48(arm.dynamics_constants, j * 1e-3)
+        assert len(terms) <= 4
