@@ -191,11 +191,10 @@ class PinocchioRegressor:
     def payload_rate(self, q: Vector, xi: Vector) -> Matrix:
         """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body); `(B, n, 10)`
         for `(B, n)` inputs (the Jacobian arm by arm)."""
-        if np.ndim(q) == 1:
-            jacobian = self._jacobian(q)  # (6, n), the last body's frame
-            return jacobian.T @ (inertia_regressor(jacobian @ xi) @ self._to_body)
-        jacobian = np.stack([self._jacobian(row) for row in q])
-        return jacobian.transpose(0, 2, 1) @ (inertia_regressor((jacobian @ xi[:, :, None])[:, :, 0]) @ self._to_body)
+        # (6, n) in the last body's frame, or (B, 6, n); J_n xi as a one-column product (the numbers of `J_n @ xi`)
+        jacobian = self._jacobian(q) if np.ndim(q) == 1 else np.stack([self._jacobian(row) for row in q])
+        velocity = (jacobian @ xi[..., None])[..., 0]
+        return np.swapaxes(jacobian, -1, -2) @ (inertia_regressor(velocity) @ self._to_body)
 
     def _jacobian(self, q: Vector) -> Matrix:
         return pin.computeJointJacobian(self._model_0, self._data_0, q, self.n)
