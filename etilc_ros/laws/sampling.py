@@ -15,6 +15,7 @@ never exceeds 1 in norm: the sampled loop contracts for any gain, and `s_bar -> 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -94,6 +95,14 @@ def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
         return out
     cw = np.multiply(c, weight)  # a float, 0-d or (B, 1): against (B, n, n) as a scalar or (B, 1, 1)
     a = (cw[:, :, None] if np.ndim(cw) == 2 else cw) * ww
-    a += np.eye(n)
-    a[:, np.arange(n), np.arange(n)] += np.multiply(c, diagonal)  # (B, n) from any of diagonal's shapes
+    a += _identity(n)
+    a.reshape(a.shape[0], n * n)[:, :: n + 1] += np.multiply(c, diagonal)  # the diagonals (a view), (B, n)
     return np.linalg.solve(a, s[..., None])[..., 0]
+
+
+@functools.lru_cache(maxsize=8)
+def _identity(n: int) -> np.ndarray:
+    """`np.eye(n)`, made once per n (read-only)."""
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
