@@ -15,6 +15,7 @@ never exceeds 1 in norm: the sampled loop contracts for any gain, and `s_bar -> 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -84,15 +85,24 @@ def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
         a.flat[:: n + 1] += c * diagonal + 1.0  # I + c (weight ww + diag(diagonal))
         _, x, info = lapack.dposv()(a, s)
         return x if info == 0 else np.linalg.solve(a, s)
-    diagonal = np.broadcast_to(diagonal, s.shape)
-    if n == 2:
-        w = np.broadcast_to(weight, (s.shape[0], 1))[:, 0]
-        cc = np.broadcast_to(c, (s.shape[0], 1))[:, 0]
-        return np.stack(implicit_error2(cc, diagonal[:, 0] + w * ww[:, 0, 0], 0.0 + w * ww[:, 0, 1],
-                                        0.0 + w * ww[:, 1, 0], diagonal[:, 1] + w * ww[:, 1, 1], s[:, 0], s[:, 1]),
-                        axis=-1)
-    cw = np.broadcast_to(np.multiply(c, weight), (s.shape[0], 1))[:, :, None]
-    a = cw * ww
-    a += np.eye(n)
-    a[:, np.arange(n), np.arange(n)] += np.multiply(c, diagonal)
+    if n == 2:  # per-trial values as (B,) rows, shared ones as they are: the same numbers as broadcast
+        w = weight[:, 0] if np.ndim(weight) == 2 else weight
+        cc = c[:, 0] if np.ndim(c) == 2 else c
+        d0, d1 = (diagonal[:, 0], diagonal[:, -1]) if np.ndim(diagonal) == 2 else (diagonal, diagonal)
+        out = np.empty(s.shape)
+        out[:, 0], out[:, 1] = implicit_error2(cc, d0 + w * ww[:, 0, 0], 0.0 + w * ww[:, 0, 1], 0.0 + w * ww[:, 1, 0],
+                                               d1 + w * ww[:, 1, 1], s[:, 0], s[:, 1])
+        return out
+    cw = np.multiply(c, weight)  # a float, 0-d or (B, 1): against (B, n, n) as a scalar or (B, 1, 1)
+    a = (cw[:, :, None] if np.ndim(cw) == 2 else cw) * ww
+    a += _identity(n)
+    a.reshape(a.shape[0], n * n)[:, :: n + 1] += np.multiply(c, diagonal)  # the diagonals (a view), (B, n)
     return np.linalg.solve(a, s[..., None])[..., 0]
+
+
+@functools.lru_cache(maxsize=8)
+def _identity(n: int) -> np.ndarray:
+    """`np.eye(n)`, made once per n (read-only)."""
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
