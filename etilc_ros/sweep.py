@@ -181,6 +181,9 @@ class Setting:
 
     values: tuple[tuple[str, ParamValue], ...]
 
+    def __hash__(self) -> int:  # a per-joint value is a list: hash what it prints as
+        return hash(repr(self.values))
+
     def as_dict(self) -> dict[str, ParamValue]:
         return dict(self.values)
 

@@ -193,3 +193,13 @@ def test_abort_max_j_rad_swept_in_one_batch() -> None:
     assert bounded.j == pytest.approx(free.j[:2], rel=0, abs=1e-12)  # the same trial until the bound stops it
     summary = summarize(plan, [bounded, free])
     assert [(s.aborted, s.diverged, len(s.median)) for s in summary] == [(1, 0, 2), (0, 0, 4)]
+
+
+def test_a_per_joint_list_is_swept_like_a_number() -> None:
+    """`--set pdtype.learning_d=[2,0.4],[4,0.8]` (bench/sweep.py's key for pdtype): two settings,
+    each configured with its list, and the sweep's J_k are each single run's."""
+    plan = plan_sweep([PAPER], ["pdtype.learning_d=[2,0.4],[4,0.8]"], "0", 1, law="pdtype")
+    assert [s.as_dict() for s in plan.settings] == [{"pdtype.learning_d": [2.0, 0.4]},
+                                                     {"pdtype.learning_d": [4.0, 0.8]}]
+    assert len({hash(s) for s in plan.settings}) == 2 and plan.settings[0] == plan.settings[0]
+    assert [list(plan.configs[s].controller.pdtype.learning.kd) for s in plan.settings] == [[2.0, 0.4], [4.0, 0.8]]
