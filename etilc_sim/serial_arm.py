@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from etilc_sim import chain_dynamics as dyn
+from etilc_sim import lapack
 from etilc_sim.chain import N_PARAMETERS, ChainData, ChainKinematics, SerialChain, frozen, parameters_from_com
 from etilc_sim.chain_regressor import payload_rate_regressor, slotine_li_regressor
 from etilc_sim.errors import ModelError
@@ -147,6 +148,7 @@ class SerialChainArm:
         gravity_compensated: bool = False,
     ) -> None:
         _check_backend(backend)
+        lapack.dposv()  # the checked path's Cholesky solve: imported now, never inside a tick
         self.backend = backend
         self.chain = chain
         self.payload = payload or ChainPayload()

@@ -150,3 +150,14 @@ def test_the_probe_sees_a_run_load_them(tmp_path: Path) -> None:
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["status"] == 0 and {"numpy", "yaml"} <= set(result["loaded"])
     assert "rclpy" not in result["loaded"]
+
+
+def test_a_law_on_more_than_two_joints_has_lapack_before_its_first_sample() -> None:
+    """The sampled error of a 7-joint law solves by LAPACK: scipy.linalg is imported when the law
+    is built (0.3 s), never at the loop's first sample, where it stalled a realtime iteration."""
+    probe = ("import sys; from etilc_ros.config import load_config, make_law; "
+             "c = load_config(['config/panda.yaml']); "
+             "make_law(c.controller, c.shared); print('scipy.linalg' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "True"

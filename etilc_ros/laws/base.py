@@ -21,6 +21,7 @@ from etilc_ros.laws.memory import IterationMemory
 from etilc_ros.laws.reference import Reference
 from etilc_ros.params import table_default
 from etilc_sim.model import Vector
+from etilc_sim import lapack
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,8 @@ class LearningLaw(ABC):
         self.reference = reference
         self.grid = grid
         self.n_joints = n_joints
+        if n_joints > 2:  # the sampled error solves by LAPACK (etilc_ros.laws.sampling): import it now,
+            lapack.dposv()  # not at the loop's first sample (scipy.linalg takes 0.3 s: a stall there)
         # q_d, dq_d, ddq_d at every sample t_j, once: the loop looks them up instead of evaluating
         self._reference_on_grid = reference.sample(grid.times())
         self.memory = IterationMemory(
