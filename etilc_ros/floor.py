@@ -273,7 +273,7 @@ def run_arm(ticks: int, rate_hz: float, rt_priority: int, out: Path) -> int:
     stats = LoopStatistics()
     clock = node.get_clock()
     total = warmup + ticks + DRAIN_TICKS
-    loop = {"index": 0, "stamp": 0, "run": 0, "run_max": 0}
+    loop = {"stamp": 0, "run": 0, "run_max": 0}
     schedule = TickSchedule(period_ns)
     counted: list[int] = []  # stamps of the counted states
 
@@ -290,7 +290,6 @@ def run_arm(ticks: int, rate_hz: float, rt_priority: int, out: Path) -> int:
             stats.step(good)
             loop["run"] = 0 if good else loop["run"] + 1
             loop["run_max"] = max(loop["run_max"], loop["run"])
-        loop["index"] = index
         stamp = schedule.stamp_ns
         loop["stamp"] = stamp
         set_stamp(state.header.stamp, stamp)
@@ -303,7 +302,7 @@ def run_arm(ticks: int, rate_hz: float, rt_priority: int, out: Path) -> int:
         pub.publish(state)
 
     try:
-        pace(executor, period_ns * 1e-9, on_tick, lambda: loop["index"] >= total)
+        pace(executor, period_ns * 1e-9, on_tick, lambda: schedule.index >= total)
     finally:
         executor.shutdown()
         node.destroy_node()
