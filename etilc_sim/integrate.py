@@ -30,27 +30,35 @@ class IntegratorConfig:
             raise ModelError(f"substeps must be >= 1, got {self.substeps}")
 
 
-def rk4(acceleration: Callable[[float, Any, Any], Any], t: float, h: float, substeps: int, q: Any, dq: Any
-        ) -> tuple[Any, Any]:
+def rk4_weights(h: float) -> tuple[float, float, float]:
+    """What `rk4` scales the state by: `h / 2`, `h` and `h / 6`."""
+    return 0.5 * h, h, h / 6.0
+
+
+def rk4(acceleration: Callable[[float, Any, Any], Any], t: float, h: float, substeps: int, q: Any, dq: Any,
+        weights: tuple[Any, Any, Any] | None = None) -> tuple[Any, Any]:
     """Classical RK4 for `ddq = acceleration(t, q, dq)`, `substeps` steps of `h` from `t`.
 
     `q` and `dq` are anything that adds and scales by a float: one arm's arrays `(n,)`, a batch's
     `(B, n)`, or the two-link arm's joint pair as one complex number `q1 + i q2` (a float or a
     complex array over a batch: adding and scaling by a real act on both parts alone, exactly).
-    The stages: `k = (dq, ddq)` at `t`, `t + h/2` (twice) and `t + h`.
+    The stages: `k = (dq, ddq)` at `t`, `t + h/2` (twice) and `t + h`. `weights` are `rk4_weights(h)`
+    in the form the state scales by most cheaply (0-d arrays of its dtype for a batch); the same
+    numbers. Doubling is written as a sum (the same number, without a scaling).
     """
-    half, sixth = 0.5 * h, h / 6.0
+    mid = 0.5 * h
+    half, whole, sixth = (mid, h, h / 6.0) if weights is None else weights  # rk4_weights(h)
     for i in range(substeps):
         ti = t + i * h
         a = acceleration(ti, q, dq)
         b = dq + half * a
-        c = acceleration(ti + half, q + half * dq, b)
+        c = acceleration(ti + mid, q + half * dq, b)
         d = dq + half * c
-        e = acceleration(ti + half, q + half * b, d)
-        f = dq + h * e
-        g = acceleration(ti + h, q + h * d, f)
-        q = q + sixth * (dq + 2.0 * b + 2.0 * d + f)
-        dq = dq + sixth * (a + 2.0 * c + 2.0 * e + g)
+        e = acceleration(ti + mid, q + half * b, d)
+        f = dq + whole * e
+        g = acceleration(ti + h, q + whole * d, f)
+        q = q + sixth * (dq + (b + b) + (d + d) + f)
+        dq = dq + sixth * (a + (c + c) + (e + e) + g)
     return q, dq
 
 
