@@ -92,19 +92,23 @@ class IterationResult:
 def check_finite(k: int, t: float, x: Vector | list[float], tau: Vector | list[float] | None) -> None:
     """Raise `DivergenceError` when the state or torque is non-finite or beyond any sense (`tau`
     None: the state alone, where the controller's core has checked the torque)."""
-    for name, v in (("state", x), ("torque", tau)):
-        if v is None:
-            continue
-        values = v.tolist() if isinstance(v, np.ndarray) else v
-        total = sum(values)
-        # fast path on floats: no NaN (it would make the sum NaN, and NaN != NaN), all within the limit
-        if total == total and max(values) <= DIVERGENCE_LIMIT and min(values) >= -DIVERGENCE_LIMIT:
-            continue
-        peak = float(np.max(np.abs(v)))
-        if not math.isfinite(peak):
-            raise DivergenceError(k, t, f"{name} is not finite")
-        if peak > DIVERGENCE_LIMIT:
-            raise DivergenceError(k, t, f"|{name}| reached {peak:.3g}")
+    _check_values(k, t, "state", x)
+    if tau is not None:
+        _check_values(k, t, "torque", tau)
+
+
+def _check_values(k: int, t: float, name: str, v: Vector | list[float]) -> None:
+    """`check_finite` of one signal."""
+    values = v.tolist() if type(v) is np.ndarray else v
+    total = sum(values)
+    # fast path on floats: no NaN (it would make the sum NaN, and NaN != NaN), all within the limit
+    if total == total and max(values) <= DIVERGENCE_LIMIT and min(values) >= -DIVERGENCE_LIMIT:
+        return
+    peak = float(np.max(np.abs(v)))
+    if not math.isfinite(peak):
+        raise DivergenceError(k, t, f"{name} is not finite")
+    if peak > DIVERGENCE_LIMIT:
+        raise DivergenceError(k, t, f"|{name}| reached {peak:.3g}")
 
 
 class OfflineExperiment:
@@ -161,26 +165,27 @@ class OfflineExperiment:
         # the core raises on a non-finite torque and on one past abort.max_tau_nm: below the
         # divergence limit that is the torque's check here as well
         torque_checked = core.max_tau <= DIVERGENCE_LIMIT
+        sim, joints = self.sim, self.sim.model.n_joints
         trace = None
         if keep_trace:
-            joints = self.sim.model.n_joints
             trace = Trace(grid.times(), np.empty((n + 1, joints)), np.empty((n + 1, joints)), np.empty((n + 1, joints)))
         for j in range(n + 1):
             t = j * dt
-            q, dq = self.sim.q.copy(), self.sim.dq.copy()
+            x = sim.x  # replaced by every step, never written in place: views of it keep this sample's state
+            q, dq = x[:joints], x[joints:]
             try:
                 command = core.sample(j, q, dq)
             except IterationFailed as err:
                 core.abort()
                 if err.kind == NON_FINITE:
-                    check_finite(k, t, self.sim.x, np.array([math.nan]))  # names the state when it is the culprit
+                    check_finite(k, t, x, np.array([math.nan]))  # names the state when it is the culprit
                 raise TrialAborted.by_controller(err.reason) from err
-            check_finite(k, t, self.sim.x, None if torque_checked else core.tau)
+            check_finite(k, t, x, None if torque_checked else core.tau)
             core.record_sample()
             if trace is not None:
                 trace.q[j], trace.dq[j], trace.tau[j] = q, dq, core.tau
             if j < n:
-                self.sim.step(core.tau_array if command is core.tau else np.array(command))  # the law's own array when unclipped
+                sim.step(core.tau_array if command is core.tau else np.array(command))  # the law's own array when unclipped
         out = core.end_iteration()
         if self.checkpoint_dir is not None and out.valid:
             save_checkpoint(self.law, self.checkpoint_dir, cfg.shared)

@@ -79,7 +79,8 @@ class RobotModel(RegressorModel, Protocol):
         ...
 
     def held_step(self, config: object, t: float, x: Vector, tau: Vector) -> Vector:
-        """`x = [q, dq]` one sample on with `tau` held (`etilc_sim.integrate.rk4`); `(2 n,)` or `(B, 2 n)`."""
+        """`x = [q, dq]` one sample on with `tau` held (`etilc_sim.integrate.rk4`); `(2 n,)` or `(B, 2 n)`,
+        a new array (`x` is not written)."""
         ...
 
 

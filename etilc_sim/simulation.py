@@ -55,7 +55,9 @@ class ArmSimulation:
     """State `x = [q, dq]` at trial time `t`, advanced with the torque held over each sample.
 
     One arm (`x` of shape `(2 n,)`) or a batch of B arms of the same model, each with its own
-    state and disturbance phases (`x` of shape `(B, 2 n)`, `reset` with `(B, n)` arrays)."""
+    state and disturbance phases (`x` of shape `(B, 2 n)`, `reset` with `(B, n)` arrays).
+    `reset` and `step` replace `x` by a new array (a model's `held_step` returns one) and never
+    write into it: a view of `x` keeps the state it was taken of."""
 
     def __init__(
         self, model: RobotModel, integrator: IntegratorConfig, disturbance: SinusoidalDisturbance | None = None
