@@ -11,7 +11,7 @@ and the medians and the median of the per-repetition ratios are printed, both fo
 (perf_counter) and for the CPU time of this process (process_time, less disturbed by other load
 on a shared machine). `--cli` also times the two commands end to end as subprocesses (with the
 interpreter's start-up and imports), as many times, alternating. The sweep's J_k are compared with the single runs' as a check.
-Last, the share of the effort limiter in the sweep's time per sample: `limit_effort` on the batch's
+Last, the share of the effort limiter in the sweep's time per sample: `clip_effort` on the batch's
 (trials, joints) commands, timed alone, against the sweep's CPU time per sample of its batches.
 
 Run: `.venv/bin/python bench/sweep.py [--law etilc] [--repeat 3] [--cli]`.
@@ -35,7 +35,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from etilc_ros.config import load_config  # noqa: E402
-from etilc_ros.control.limits import limit_effort  # noqa: E402
+from etilc_ros.control.limits import clip_effort  # noqa: E402
 from etilc_ros.sweep import batches  # noqa: E402
 from etilc_ros.experiment import OfflineExperiment  # noqa: E402
 from etilc_ros.params import LAW_NAMES  # noqa: E402
@@ -107,11 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     n_batch_samples = sum(args.iterations * shared.grid.n_ticks for _ in batches(plan))
     tau = np.full((max(len(g) for g in batches(plan)), len(shared.joint_names)), 0.5)
     calls = 20000
-    limiter_s = min(timeit.repeat(lambda: limit_effort(tau, tau, np.asarray(shared.limits.effort_nm),
-                                                         shared.limits.rate_nm_per_s * shared.grid.dt_s),
+    limit, rate_step, cut = np.asarray(shared.limits.effort_nm), np.array(shared.limits.rate_nm_per_s * shared.grid.dt_s), \
+        np.empty(tau.shape, dtype=bool)
+    limiter_s = min(timeit.repeat(lambda: np.not_equal(clip_effort(tau, tau, limit, rate_step), tau, out=cut),
                                   number=calls, repeat=3)) / calls
     per_sample_s = med["sweep_cpu_s"] / n_batch_samples
-    print(f"limiter: {limiter_s * 1e6:.1f} us per call of limit_effort on {tau.shape}, {100 * limiter_s / per_sample_s:.1f} % "
+    print(f"limiter: {limiter_s * 1e6:.1f} us per call of clip_effort and its comparison on {tau.shape}, {100 * limiter_s / per_sample_s:.1f} % "
           f"of the sweep's {per_sample_s * 1e6:.0f} us (cpu) per sample of a batch")
     figures = {"law": args.law, "set": swept, "seeds": args.seeds, "iterations": args.iterations, "trials": n_trials,
                **med, "ratio_wall": ratio_wall, "ratio_cpu": ratio_cpu, "max_j_gap": gap, "limiter_s": limiter_s,

@@ -35,7 +35,7 @@ def _pair(v: Vector) -> tuple[float, float]:
 
 def _complex_array(real: np.ndarray, imag: np.ndarray) -> np.ndarray:
     """`real + i imag` for arrays."""
-    out = np.empty(np.shape(real), dtype=complex)
+    out = np.empty(real.shape, dtype=complex)
     out.real = real
     out.imag = imag
     return out

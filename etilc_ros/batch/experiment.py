@@ -1,7 +1,7 @@
 """B trials of one law on one arm, advanced together: plant, law and metrics on arrays over B.
 
 The loop of `etilc_ros.experiment.OfflineExperiment`, per sample j: the law's torque, the
-effort and rate limits of the controller (`etilc_ros.control.limits.limit_effort`, over the
+effort and rate limits of the controller (`etilc_ros.control.limits.clip_effort`, over the
 batch axis), then one held step of the plant with the limited command. After the iteration,
 each trial gets the verdict its single run gets, from the same functions: the first sample at
 which the controller or `check_finite` stops it (|tau| past `abort.max_tau_nm`: `aborted`; a
@@ -23,7 +23,7 @@ from etilc_ros.batch.errors import BatchError
 from etilc_ros.batch.laws import BatchLaw, make_batch_law
 from etilc_ros.config import ExperimentConfig, rectified_geometry
 from etilc_ros.control.controller import torque_past_bound
-from etilc_ros.control.limits import describe_clip, limit_effort
+from etilc_ros.control.limits import clip_effort, describe_clip
 from etilc_ros.control.loop_stats import ControllerLoopStats
 from etilc_ros.control.trial import ABORT, after_iteration
 from etilc_ros.experiment import DIVERGENCE_LIMIT, DivergenceError, TrialAborted, check_finite
@@ -130,15 +130,15 @@ class BatchExperiment:
         self.dt = grid.dt_s
         self.joint_names = list(shared.joint_names)
         self.effort_limit = np.asarray(shared.limits.effort_nm, dtype=float)  # the controller's (ControllerCore)
-        self.rate_step = shared.limits.rate_nm_per_s * self.dt
+        self.rate_step = np.array(shared.limits.rate_nm_per_s * self.dt)  # 0-d: no float converted per call
         self.max_tau = [c.shared.abort_tau_nm for c in self.configs]
         # arm.gravity_compensated: the controller subtracts the URDF's G(q) from every command (ControllerCore)
         self.compensate = shared.nominal_gravity() if shared.arm.gravity_compensated else None
         n_joints, b = len(self.joint_names), self.n_trials
-        # per iteration: the states x_0..x_N, the commands held and whether each was clipped
+        # per iteration: the states x_0..x_N, the commands held and which joints' were clipped
         self.states = np.empty((self.n_ticks + 1, 2 * n_joints, b))
         self.commands = np.empty((self.n_ticks, b, n_joints))
-        self.cuts = np.empty((self.n_ticks, b), dtype=bool)
+        self.cuts = np.empty((self.n_ticks, b, n_joints), dtype=bool)
         self.iteration = 0
         self.status = [RUNNING] * b
         self.end_reason = [""] * b
@@ -187,7 +187,8 @@ class BatchExperiment:
                 if ended is not None:
                     tau = tau.copy()
                     tau[ended] = 0.0
-                command, cuts[j] = limit_effort(tau, command, limit, rate_step)
+                command = clip_effort(tau, command, limit, rate_step)
+                np.not_equal(command, tau, out=cuts[j])
                 commands[j] = command
                 step(command)
                 if on_progress is not None and j % PROGRESS_TICKS == 0:
@@ -218,8 +219,9 @@ class BatchExperiment:
                  | ~np.all(np.isfinite(state), axis=1) | np.any(state > DIVERGENCE_LIMIT, axis=1))
         stopped = running & stops.any(axis=0)
         first_stop = np.argmax(stops, axis=0)
-        clamped = self.cuts.sum(axis=0)
-        first_cut = np.argmax(self.cuts, axis=0)
+        cuts = self.cuts.any(axis=2)  # (N, B): the samples whose command was clipped
+        clamped = cuts.sum(axis=0)
+        first_cut = np.argmax(cuts, axis=0)
         counted = running & ~stopped
         reason = [""] * self.n_trials
         limits = self.effort_limit.tolist()

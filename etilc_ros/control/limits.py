@@ -8,15 +8,18 @@ from typing import Sequence
 import numpy as np
 
 
-def limit_effort(tau: np.ndarray, last: np.ndarray, limit: np.ndarray, rate_step: float) -> tuple[np.ndarray, np.ndarray]:
-    """`tau` (..., n) within `+-limit` (n,), then within `last +- rate_step` (`last` (..., n): the
-    command before, `rate_step`: the rate limit times dt), as `np.clip` twice. Returns the command
-    and, per row (...), whether anything was clipped."""
-    tau = np.asarray(tau, dtype=float)
-    last = np.asarray(last, dtype=float)
+def clip_effort(tau: np.ndarray, last: np.ndarray, limit: np.ndarray, rate_step: float | np.ndarray) -> np.ndarray:
+    """The command: `tau` (..., n) within `+-limit` (n,), then within `last +- rate_step` (`last`
+    (..., n): the command before, `rate_step`: the rate limit times dt), as `np.clip` twice."""
     # np.clip(x, low, high) is minimum(maximum(x, low), high): the same numbers for finite values,
     # without np.clip's wrapper (a third of the cost on a handful of joints)
-    command = np.minimum(np.maximum(np.minimum(np.maximum(tau, -limit), limit), last - rate_step), last + rate_step)
+    return np.minimum(np.maximum(np.minimum(np.maximum(tau, -limit), limit), last - rate_step), last + rate_step)
+
+
+def limit_effort(tau: np.ndarray, last: np.ndarray, limit: np.ndarray, rate_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """`clip_effort`, and per row (...) whether anything was clipped."""
+    tau = np.asarray(tau, dtype=float)
+    command = clip_effort(tau, np.asarray(last, dtype=float), limit, rate_step)
     return command, (command != tau).any(axis=-1)
 
 
