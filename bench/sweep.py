@@ -107,13 +107,13 @@ def main(argv: list[str] | None = None) -> int:
     n_batch_samples = sum(args.iterations * shared.grid.n_ticks for _ in batches(plan))
     tau = np.full((max(len(g) for g in batches(plan)), len(shared.joint_names)), 0.5)
     calls = 20000
-    limit, rate_step, cut = np.asarray(shared.limits.effort_nm), np.array(shared.limits.rate_nm_per_s * shared.grid.dt_s), \
-        np.empty(tau.shape, dtype=bool)
+    limit, cut = np.asarray(shared.limits.effort_nm), np.empty(tau.shape, dtype=bool)
+    rate_step = np.array(shared.limits.rate_nm_per_s * shared.grid.dt_s)
     limiter_s = min(timeit.repeat(lambda: np.not_equal(clip_effort(tau, tau, limit, rate_step), tau, out=cut),
                                   number=calls, repeat=3)) / calls
     per_sample_s = med["sweep_cpu_s"] / n_batch_samples
-    print(f"limiter: {limiter_s * 1e6:.1f} us per call of clip_effort and its comparison on {tau.shape}, {100 * limiter_s / per_sample_s:.1f} % "
-          f"of the sweep's {per_sample_s * 1e6:.0f} us (cpu) per sample of a batch")
+    print(f"limiter: {limiter_s * 1e6:.1f} us per call of clip_effort and its comparison on {tau.shape}, "
+          f"{100 * limiter_s / per_sample_s:.1f} % of the sweep's {per_sample_s * 1e6:.0f} us (cpu) per sample of a batch")
     figures = {"law": args.law, "set": swept, "seeds": args.seeds, "iterations": args.iterations, "trials": n_trials,
                **med, "ratio_wall": ratio_wall, "ratio_cpu": ratio_cpu, "max_j_gap": gap, "limiter_s": limiter_s,
                "sweep_cpu_per_sample_s": per_sample_s}

@@ -23,7 +23,7 @@ import numpy as np
 from etilc_msgs_py import names
 from etilc_msgs_py.convert import NON_FINITE
 from etilc_ros.config import ExperimentConfig, make_law
-from etilc_ros.control.checkpoint import load_checkpoint, memory_path, replay_memory, save_checkpoint
+from etilc_ros.control.checkpoint import load_start_memory, save_checkpoint
 from etilc_ros.control.controller import ControllerCore, IterationFailed
 from etilc_ros.control.trial import ABORT, AGAIN, after_iteration
 from etilc_ros.laws import LearningLaw
@@ -125,11 +125,7 @@ class OfflineExperiment:
         self.sim = ArmSimulation(config.sim.arm, config.sim.integrator, config.sim.disturbance)
         learning_law = make_law(config.controller, config.shared, law)
         self.checkpoint_dir = None if replay is not None else checkpoint_dir
-        if replay is not None:
-            learning_law.load_memory(replay_memory(replay, learning_law, config.shared))
-        elif checkpoint_dir is not None and memory_path(checkpoint_dir, learning_law.name).exists():
-            learning_law.load_memory(load_checkpoint(memory_path(checkpoint_dir, learning_law.name), learning_law,
-                                                     config.shared))
+        load_start_memory(learning_law, config.shared, self.checkpoint_dir, replay)
         self.core = ControllerCore(config.shared, learning_law, learning=replay is None)
         self.metrics = self.core.metrics
         self.first_iteration = self.core.iteration  # 0, or where the checkpoint (resumed or replayed) left off

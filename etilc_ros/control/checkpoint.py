@@ -99,3 +99,19 @@ def replay_memory(directory: str | Path, law: LearningLaw, shared: object) -> It
     if memory.iteration == 0:
         raise CheckpointError(f"--replay {directory}: {path.name} holds no learned iteration (iteration 0)")
     return memory
+
+
+def load_start_memory(law: LearningLaw, shared: object, checkpoint_dir: str | Path | None,
+                      replay: str | Path | None) -> str:
+    """The memory a run starts from, loaded into `law`: the one learned in `replay` (learning off,
+    `replay_memory`), else the checkpoint of `checkpoint_dir` when it holds one (resumed), else
+    none. `etilc offline` and the controller node call it. Returns what was loaded, for a log line
+    ('' for nothing)."""
+    if replay is not None:
+        law.load_memory(replay_memory(replay, law, shared))
+        return f"replaying the memory of {replay} at iteration {law.iteration}, learning off"
+    if checkpoint_dir is not None and memory_path(checkpoint_dir, law.name).exists():
+        path = memory_path(checkpoint_dir, law.name)
+        law.load_memory(load_checkpoint(path, law, shared))
+        return f"resumed from {path} at iteration {law.iteration}"
+    return ""

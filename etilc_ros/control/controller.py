@@ -346,3 +346,15 @@ class ControllerCore:
         self.finished = False
         return IterationOutcome(k, self.metrics.j_k, self.metrics.max_abs_tau, self.metrics.samples, reason,
                                 self.loop.stalled(limit), self.q0, self.dq0, self.t0_ns, proof)
+
+    def result_values(self, out: IterationOutcome) -> dict[str, object]:
+        """The values of the controller's result for the iteration `out` (`names.CONTROLLER_RESULT`):
+        the outcome, the loop statistics with their phases, and the proof's figures the law has."""
+        return {
+            "k": out.k, "law": self.law.name, "status": "done", "valid": out.valid, "reason": out.reason,
+            "rerun": out.rerun, "J": out.j, "max_abs_tau": out.max_abs_tau, "samples": out.samples,
+            "stamp0_ns": out.stamp0_ns, "q0": [float(v) for v in out.q0], "dq0": [float(v) for v in out.dq0],
+            **self.loop.as_dict(),
+            **self.loop.phases(self.dt, self.shared.grid.period_s),
+            **{key: value for key, value in out.proof.as_dict().items() if value is not None},
+        }

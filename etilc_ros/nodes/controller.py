@@ -43,7 +43,7 @@ from etilc_msgs_py.convert import (
 from etilc_msgs_py.wire import Float64ArrayWriter, JointStateReader, JointStateWriter, clock_ns
 from etilc_msgs_py.qos import DIAGNOSTICS_QOS, LOOP_SUBSCRIPTION_QOS, REPORT_QOS, command_qos
 from etilc_ros.config import build_controller, build_shared, make_law
-from etilc_ros.control.checkpoint import CheckpointError, load_checkpoint, memory_path, replay_memory, save_checkpoint
+from etilc_ros.control.checkpoint import CheckpointError, load_start_memory, save_checkpoint
 from etilc_ros.control.controller import ARMED, HOMING, IDLE, RUNNING, ControllerCore, IterationFailed
 from etilc_ros.control.loop_stats import ControllerLoopStats
 from etilc_ros.laws import LawError
@@ -68,14 +68,12 @@ class ControllerNode(Node):
         # With wall-clock stamps, the age of a state when its command is published is measured.
         self.wall_stamps = not bool(self.get_parameter("use_sim_time").value)
         self.checkpoint_dir = Path(self.config.checkpoint_dir) if self.config.checkpoint_dir else None
-        if self.config.replay:
-            if self.checkpoint_dir is None:
-                raise CheckpointError("replay needs checkpoint_dir, the directory of the memory to replay")
-            self.law.load_memory(replay_memory(self.checkpoint_dir, self.law, self.shared))
-            self.get_logger().info(f"replaying the memory of {self.checkpoint_dir} at iteration {self.law.iteration}, "
-                                   f"learning off")
-        elif self.checkpoint_dir is not None:
-            self.resume_from_checkpoint()
+        if self.config.replay and self.checkpoint_dir is None:
+            raise CheckpointError("replay needs checkpoint_dir, the directory of the memory to replay")
+        loaded = load_start_memory(self.law, self.shared, None if self.config.replay else self.checkpoint_dir,
+                                   self.checkpoint_dir if self.config.replay else None)
+        if loaded:
+            self.get_logger().info(loaded)
         self.core = ControllerCore(self.shared, self.law, wall_stamps=self.wall_stamps, learning=not self.config.replay)
         self.loop = self.core.loop
         self.joint_names = list(self.shared.joint_names)
@@ -115,17 +113,6 @@ class ControllerNode(Node):
             f"command {self.arm.command_topic} ({'stamped' if self.arm.command_stamped else 'unstamped'}, "
             f"{'reliable' if self.arm.command_reliable else 'best effort'}), reset {self.arm.reset}"
         )
-
-    # -- memory ----------------------------------------------------------------------------
-    def checkpoint_path(self) -> Path:
-        assert self.checkpoint_dir is not None
-        return memory_path(self.checkpoint_dir, self.law.name)
-
-    def resume_from_checkpoint(self) -> None:
-        path = self.checkpoint_path()
-        if path.exists():
-            self.law.load_memory(load_checkpoint(path, self.law, self.shared))
-            self.get_logger().info(f"resumed from {path} at iteration {self.law.iteration}")
 
     # -- services --------------------------------------------------------------------------
     def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -200,9 +187,13 @@ class ControllerNode(Node):
             self._clock_set_ns = now_ns
             self.get_clock().set_ros_time_override(RosTime(nanoseconds=now_ns, clock_type=ClockType.ROS_TIME))
 
-    def checked_sample(self, raw: bytes) -> StateSample:
-        """A state outside the reader's fast path: deserialized and checked the slow way, which
-        names what is wrong (`RejectedMessage`); a state that passes teaches the reader its layout."""
+    def read_state(self, raw: bytes) -> StateSample:
+        """The state in `raw`: by the reader's fast path, else deserialized and checked the slow way,
+        which names what is wrong (`RejectedMessage`); a state that passes teaches the reader its layout."""
+        read = self.state_reader.read(raw)
+        if read is not None:
+            stamp_ns, q, dq = read
+            return StateSample(stamp_ns, np.array(q), np.array(dq))
         try:
             msg = deserialize_message(raw, JointState)
         except Exception as err:  # noqa: BLE001 - whatever rclpy raises for bytes that are not a JointState
@@ -224,16 +215,11 @@ class ControllerNode(Node):
                 self.hold_idle(raw)
             return
         started = time.perf_counter()
-        read = self.state_reader.read(raw)
-        if read is not None:
-            stamp_ns, q, dq = read
-            sample = StateSample(stamp_ns, np.array(q), np.array(dq))
-        else:
-            try:
-                sample = self.checked_sample(raw)
-            except RejectedMessage as err:
-                self.rejections.reject("joint state", err)
-                return
+        try:
+            sample = self.read_state(raw)
+        except RejectedMessage as err:
+            self.rejections.reject("joint state", err)
+            return
         self.states_total += 1
         if self.wall_stamps:
             now_ns = time.time_ns()
@@ -274,17 +260,12 @@ class ControllerNode(Node):
 
     def hold_idle(self, raw: bytes) -> None:
         """`arm.idle: hold` while no iteration runs: each state answered with the gravity hold."""
-        read = self.state_reader.read(raw)
-        if read is None:
-            try:
-                sample = self.checked_sample(raw)
-            except RejectedMessage:
-                return  # counted once an iteration reads such states; the hold keeps the last command
-            read = (sample.stamp_ns, sample.q, sample.dq)
-        stamp_ns, q, dq = read
-        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
-        self.core.q, self.core.dq = q, dq
-        self.publish_command(stamp_ns, self.core.idle_command(q, dq))
+        try:
+            sample = self.read_state(raw)
+        except RejectedMessage:
+            return  # counted once an iteration reads such states; the hold keeps the last command
+        self.core.q, self.core.dq = sample.q, sample.dq
+        self.publish_command(sample.stamp_ns, self.core.idle_command(sample.q, sample.dq))
 
     def end_iteration(self) -> None:
         """The core commits iteration k (or drops it, when invalid); checkpoint, and the result."""
@@ -294,16 +275,7 @@ class ControllerNode(Node):
         saved = ""
         if self.checkpoint_dir is not None and out.valid and self.core.learning:
             saved = str(save_checkpoint(self.law, self.checkpoint_dir, self.shared))
-        values = {
-            "k": out.k, "law": self.law.name, "status": "done", "valid": out.valid, "reason": out.reason,
-            "rerun": out.rerun, "J": out.j, "max_abs_tau": out.max_abs_tau, "samples": out.samples,
-            "stamp0_ns": out.stamp0_ns, "q0": [float(v) for v in out.q0], "dq0": [float(v) for v in out.dq0],
-            **self.loop.as_dict(),
-            **self.loop.phases(self.core.dt, self.shared.grid.period_s),
-            "rejected": self.rejections.total,
-            "checkpoint": saved,
-            **{key: value for key, value in out.proof.as_dict().items() if value is not None},
-        }
+        values = {**self.core.result_values(out), "rejected": self.rejections.total, "checkpoint": saved}
         text = f"iteration {out.k}: J={out.j:.6g} rad, max|tau|={out.max_abs_tau:.4g} N m"
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))
 
