@@ -74,47 +74,64 @@ class TwoLinkGeometry:
 
     def stacked_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`[Phi | W]` (2x7) of eq. (49) in one array: on floats for one arm (the law's per-sample
-        call), or `(B, 2, 7)` for `(B, 2)` inputs (a batch); the cells of `regressor_cells` either way."""
+        call), or `(B, 2, 7)` for `(B, 2)` inputs (a batch: on the columns, (B,) each, with the
+        constants as 0-d arrays); the cells of `regressor_cells` either way, the same numbers."""
         if type(q) is not np.ndarray or q.ndim == 1:
             try:  # one arm's arrays (n,): their floats in one call each
-                one = self.regressor_cells(*q.tolist(), *dq.tolist(), *db.tolist(), *ddb.tolist(), math.cos, math.sin)
+                one = self.regressor_cells(*q.tolist(), *dq.tolist(), *db.tolist(), *ddb.tolist(),
+                                           self.regressor_constants, 0.0, math.cos, math.sin)
             except AttributeError:  # other sequences
-                one = self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb), math.cos, math.sin)
+                one = self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb),
+                                           self.regressor_constants, 0.0, math.cos, math.sin)
             return np.array(one)
-        cells = self.regressor_cells(*(v[..., i] for v in (q, dq, db, ddb) for i in (0, 1)), np.cos, np.sin)
-        out = np.empty(np.shape(q)[:-1] + (2, 7))
-        for i, row in enumerate(cells):
-            for m, cell in enumerate(row):
-                out[..., i, m] = cell
+        shape = np.shape(q)[:-1]
+        cells = self.regressor_cells(q[..., 0], q[..., 1], dq[..., 0], dq[..., 1], db[..., 0], db[..., 1],
+                                     ddb[..., 0], ddb[..., 1], self.batch_regressor_constants, np.zeros(shape),
+                                     np.cos, np.sin)
+        out = np.empty(shape + (2, 7))
+        n = len(shape)
+        out.transpose((n, n + 1, *range(n)))[...] = cells  # the (2, 7) cells of (B,) each, at once
         return out
 
-    def regressor_cells(self, q1, q2, dq1, dq2, db1, db2, a1, a2, cos=np.cos, sin=np.sin):  # type: ignore[no-untyped-def]
-        """The rows of `[Phi | W]` of eq. (49) at `(q, dq, dq_z = db, ddq_z = a)`, on floats (with
-        `math.cos, math.sin`) or arrays (numpy's, the default)."""
+    @cached_property
+    def regressor_constants(self) -> tuple[float, ...]:
+        """What eq. (49) takes of the link lengths and gravity, as `regressor_cells` evaluates it:
+        `1/2, l1^2 + l2^2, 2 l1 l2, l1 l2, l2^2, g, g/l1, g l2, l1, l2`."""
         l1, l2, g = self.l1_m, self.l2_m, self.gravity_mps2
+        return 0.5, l1 * l1 + l2 * l2, 2.0 * l1 * l2, l1 * l2, l2 * l2, g, g / l1, g * l2, l1, l2
+
+    @cached_property
+    def batch_regressor_constants(self) -> tuple[np.ndarray, ...]:
+        """`regressor_constants` as 0-d arrays (numpy converts a float operand in every call)."""
+        return tuple(np.array(v) for v in self.regressor_constants)
+
+    def regressor_cells(self, q1, q2, dq1, dq2, db1, db2, a1, a2, k, zero, cos, sin):  # type: ignore[no-untyped-def]
+        """The rows of `[Phi | W]` of eq. (49) at `(q, dq, dq_z = db, ddq_z = a)`, on floats (with
+        `math.cos, math.sin`, `k = regressor_constants`, `zero = 0.0`) or arrays over a batch (numpy's,
+        `batch_regressor_constants`, zeros). `2 a1 c2` is `a1 c2 + a1 c2` (the same number: a
+        doubling is exact), and what two cells share is computed once."""
+        half, ll_sum, two_l1l2, l1l2, l2l2, g, g_l1, g_l2, l1, l2 = k
         c2, s2 = cos(q2), sin(q2)
-        xi1, xi2 = 0.5 * (db1 + dq1), 0.5 * (db2 + dq2)
+        xi1, xi2 = half * (db1 + dq1), half * (db2 + dq2)
         cor1 = dq2 * s2 * db1 + (dq1 + dq2) * s2 * db2
         cor2 = dq1 * s2 * db1
-        v1 = l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2
-        v2 = l2 * l2 + l1 * l2 * c2
-        v3 = l2 * l2
+        v1 = ll_sum + two_l1l2 * c2
+        v2 = l2l2 + l1l2 * c2
         a12 = a1 + a2
-        phi00, phi01, phi02 = a1, 2.0 * a1 * c2 + a2 * c2 - cor1, a2
-        phi10, phi11 = 0.0, a1 * c2 + cor2
-        w00 = v1 * a1 + v2 * a2 - l1 * l2 * cor1
-        w10 = v2 * a1 + v3 * a2 + l1 * l2 * cor2
-        if g != 0.0:
+        a1c2 = a1 * c2
+        phi00, phi01, phi02 = a1, a1c2 + a1c2 + a2 * c2 - cor1, a2
+        phi11 = a1c2 + cor2
+        w00 = v1 * a1 + v2 * a2 - l1l2 * cor1
+        w10 = v2 * a1 + l2l2 * a2 + l1l2 * cor2
+        if self.gravity_mps2 != 0.0:
             c1, c12 = cos(q1), cos(q1 + q2)
-            phi00 = phi00 + g / l1 * c1
-            phi01 = phi01 + g / l1 * c12
-            phi02 = phi02 - g / l1 * c1
-            phi11 = phi11 + g / l1 * c12
+            g1, g12 = g_l1 * c1, g_l1 * c12
+            phi00, phi01, phi02, phi11 = phi00 + g1, phi01 + g12, phi02 - g1, phi11 + g12
             w00 = w00 + g * (l1 * c1 + l2 * c12)
-            w10 = w10 + g * l2 * c12
+            w10 = w10 + g_l2 * c12
         xi = xi1 + xi2
         return ((phi00, phi01, phi02, w00, a12, v1 * xi1 + v2 * xi2, xi),
-                (phi10, phi11, a12, w10, a12, v2 * xi1 + v3 * xi2, xi))
+                (zero, phi11, a12, w10, a12, v2 * xi1 + l2l2 * xi2, xi))
 
     def lumped_regressor(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """W_r (2x3) of eq. (55) for Comparison B: the arm with a constant lumped payload.

@@ -131,7 +131,7 @@ class BatchEtilc(BatchLaw):
         gains = [c.controller.gains for c in configs]
         self.t_eps = configs[0].shared.t_eps_s
         self.blend_basis = quintic_basis(self.times[self.times < self.t_eps])
-        self.lam = column(per_trial([g.lam for g in gains]))
+        self.lam = per_trial([g.lam for g in gains])  # against (n, B): the per-sample signals are joint-major
         mu = np.array([g.mu for g in gains])
         gamma2 = np.array([g.gamma2 for g in gains])[:, None]
         gamma3 = np.array([g.gamma3 for g in gains])[:, None]
@@ -166,16 +166,16 @@ class BatchEtilc(BatchLaw):
         # (4)-(6) of every trial on the samples before t_eps, as the single law puts them on its grid
         # (`EtilcLaw._put_blend_on_grid`: the grid's quintic basis), zero from t_eps on
         e0, de0 = q0 - self.qd[0][:, None], dq0 - self.dqd[0][:, None]
-        e_d, de_d, dde_d = (np.zeros((shape[0], b, nj)) for _ in range(3))
+        e_d, de_d, dde_d = (np.zeros(shape) for _ in range(3))
         n_blend = self.blend_basis[0].shape[0]
         for i in range(b):
             parts = desired_error_trajectory(e0[:, i], de0[:, i], self.t_eps).blend.on_basis(self.blend_basis)
             for grid, part in zip((e_d, de_d, dde_d), parts):
-                grid[:n_blend, i] = part
-        # r = q_d + q~d of every trial (n_samples, B, n), and what (7), (9) take from it
-        self._r = self.qd[:, None, :] + e_d
+                grid[:n_blend, :, i] = part
+        # r = q_d + q~d of every trial (n_samples, n, B), and what (7), (9) take from it
+        self._r = self.qd[:, :, None] + e_d
         self._s_reference, self._a_reference = reference_terms(
-            self._r, self.dqd[:, None, :] + de_d, self.ddqd[:, None, :] + dde_d, self.lam)
+            self._r, self.dqd[:, :, None] + de_d, self.ddqd[:, :, None] + dde_d, self.lam)
         memory = self.memory
         eta_previous = np.minimum(np.maximum(memory[:, :, self.n_theta:], -self.eta_bar), self.eta_bar)
         self.p_previous = np.concatenate([memory[:, :, :self.n_theta], eta_previous], axis=2)
@@ -188,22 +188,25 @@ class BatchEtilc(BatchLaw):
         self.start_traces()
         self.s_trace = np.empty((self.grid.n_samples, nj, b))
         self.s_sq_integral = None
+        # what `torque` reads, looked up once per iteration rather than once per sample
+        self._hot = (nj, self.lam, self._s_reference, self._a_reference, self.s_trace, self._r, self.error,
+                     self.model.stacked_regressor, self.family, self.p, self.p_previous,
+                     self.d_previous if self.robust else None, self.current, self.tau, self.n_ticks)
 
     def torque(self, j: int, x: np.ndarray) -> np.ndarray:
-        nj = self.n_joints
-        xb = x.T
-        q, dq = xb[:, :nj], xb[:, nj:]
-        s, dq_z, ddq_z = tracking_terms_at(q, dq, self.lam, self._s_reference[j], self._a_reference[j])  # (7), (9)
-        self.s_trace[j] = s.T
-        self.error[j] = (q - self._r[j]).T
-        y = self.model.stacked_regressor(q, dq, dq_z, ddq_z)
-        family, p = self.family, self.p
-        tau, projected, target, d_hat = family.torque(y, s, p, self.p_previous[j], self.d_previous[j] if self.robust else None)
-        if self.robust:
+        (nj, lam, s_reference, a_reference, s_trace, r, error, stacked_regressor, family, p, p_previous, d_previous,
+         current, tau_trace, n_ticks) = self._hot
+        q, dq = x[:nj], x[nj:]  # (n, B): the elementwise terms on joint-major rows
+        s, dq_z, ddq_z = tracking_terms_at(q, dq, lam, s_reference[j], a_reference[j])  # (7), (9)
+        s_trace[j] = s
+        np.subtract(q, r[j], out=error[j])
+        y = stacked_regressor(q.T, dq.T, dq_z.T, ddq_z.T)  # (B, n, m)
+        tau, projected, target, d_hat = family.torque(y, s.T, p, p_previous[j], None if d_previous is None else d_previous[j])
+        if d_hat is not None:
             self.current_d[j] = d_hat
-        self.current[j] = p
-        self.tau[j] = tau
-        if j < self.n_ticks:  # theta_k(t_{j+1}); t = T is not held
+        current[j] = p
+        tau_trace[j] = tau
+        if j < n_ticks:  # theta_k(t_{j+1}); t = T is not held
             family.advance(p, projected, target)
         return tau
 

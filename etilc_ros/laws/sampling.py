@@ -27,6 +27,7 @@ from etilc_sim import lapack
 from etilc_sim.model import Matrix, Vector
 
 SamplingMode = Literal["implicit", "literal"]
+_ZERO, _ONE = np.array(0.0), np.array(1.0)  # 0-d: numpy converts a float operand in every call
 
 
 @dataclass(frozen=True)
@@ -55,9 +56,9 @@ class SamplingConfig:
         return implicit_error(dt / self.inertia_bound_kgm2, ww, gamma3, gamma1, s)
 
 
-def implicit_error2(c, k00, k01, k10, k11, s0, s1):  # type: ignore[no-untyped-def]
-    """`s_bar = (I + c K)^-1 s` for two joints by Cramer's rule, on floats or on arrays over a batch."""
-    a00, a01, a10, a11 = c * k00 + 1.0, c * k01, c * k10, c * k11 + 1.0
+def implicit_error2(a00, a01, a10, a11, s0, s1):  # type: ignore[no-untyped-def]
+    """`s_bar = A^-1 s` for two joints by Cramer's rule (`A = I + c K` of `implicit_error`), on floats
+    or on arrays over a batch."""
     det = a00 * a11 - a01 * a10
     return (a11 * s0 - a01 * s1) / det, (a00 * s1 - a10 * s0) / det
 
@@ -79,25 +80,32 @@ def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
             else:
                 d0 = d1 = diagonal
             s0, s1 = s.tolist()
-            return np.array(implicit_error2(c, d0 + weight * m00, 0.0 + weight * m01, 0.0 + weight * m10,
-                                            d1 + weight * m11, s0, s1))
+            k00, k01, k10, k11 = d0 + weight * m00, 0.0 + weight * m01, 0.0 + weight * m10, d1 + weight * m11
+            return np.array(implicit_error2(c * k00 + 1.0, c * k01, c * k10, c * k11 + 1.0, s0, s1))
         a = (c * weight) * ww
         a.flat[:: n + 1] += c * diagonal + 1.0  # I + c (weight ww + diag(diagonal))
         _, x, info = lapack.dposv()(a, s)
         return x if info == 0 else np.linalg.solve(a, s)
-    if n == 2:  # per-trial values as (B,) rows, shared ones as they are: the same numbers as broadcast
-        w = weight[:, 0] if np.ndim(weight) == 2 else weight
-        cc = c[:, 0] if np.ndim(c) == 2 else c
-        d0, d1 = (diagonal[:, 0], diagonal[:, -1]) if np.ndim(diagonal) == 2 else (diagonal, diagonal)
+    if n == 2:  # per-trial values as (B,) rows, shared ones as 0-d arrays: the one arm's operations, entry by entry
+        w = weight[:, 0] if _ndim(weight) == 2 else weight
+        cc = c[:, 0] if _ndim(c) == 2 else c
+        d0, d1 = (diagonal[:, 0], diagonal[:, -1]) if _ndim(diagonal) == 2 else (diagonal, diagonal)
+        # ww is symmetric bit for bit (numpy's product of a matrix with its transpose), so a10 is a01
+        k00, k01, k11 = d0 + w * ww[:, 0, 0], _ZERO + w * ww[:, 0, 1], d1 + w * ww[:, 1, 1]
+        a01 = cc * k01
         out = np.empty(s.shape)
-        out[:, 0], out[:, 1] = implicit_error2(cc, d0 + w * ww[:, 0, 0], 0.0 + w * ww[:, 0, 1], 0.0 + w * ww[:, 1, 0],
-                                               d1 + w * ww[:, 1, 1], s[:, 0], s[:, 1])
+        out[:, 0], out[:, 1] = implicit_error2(cc * k00 + _ONE, a01, a01, cc * k11 + _ONE, s[:, 0], s[:, 1])
         return out
     cw = np.multiply(c, weight)  # a float, 0-d or (B, 1): against (B, n, n) as a scalar or (B, 1, 1)
     a = (cw[:, :, None] if np.ndim(cw) == 2 else cw) * ww
     a += _identity(n)
     a.reshape(a.shape[0], n * n)[:, :: n + 1] += np.multiply(c, diagonal)  # the diagonals (a view), (B, n)
     return np.linalg.solve(a, s[..., None])[..., 0]
+
+
+def _ndim(value) -> int:  # type: ignore[no-untyped-def]
+    """`np.ndim` without its call for an array (a float has none)."""
+    return value.ndim if type(value) is np.ndarray else 0
 
 
 @functools.lru_cache(maxsize=8)
