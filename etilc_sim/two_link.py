@@ -84,7 +84,7 @@ class TwoLinkGeometry:
                 one = self.regressor_cells(*_pair(q), *_pair(dq), *_pair(db), *_pair(ddb),
                                            self.regressor_constants, 0.0, math.cos, math.sin)
             return np.array(one)
-        shape = np.shape(q)[:-1]
+        shape = q.shape[:-1]
         cells = self.regressor_cells(q[..., 0], q[..., 1], dq[..., 0], dq[..., 1], db[..., 0], db[..., 1],
                                      ddb[..., 0], ddb[..., 1], self.batch_regressor_constants, np.zeros(shape),
                                      np.cos, np.sin)
