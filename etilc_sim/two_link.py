@@ -96,21 +96,22 @@ class TwoLinkGeometry:
     @cached_property
     def regressor_constants(self) -> tuple[float, ...]:
         """What eq. (49) takes of the link lengths and gravity, as `regressor_cells` evaluates it:
-        `1/2, l1^2 + l2^2, 2 l1 l2, l1 l2, l2^2, g, g/l1, g l2, l1, l2`."""
+        `1/2, l1^2 + l2^2, 2 l1 l2, l1 l2, l2^2` and gravity's `(g, g/l1, g l2, l1, l2)` (None without)."""
         l1, l2, g = self.l1_m, self.l2_m, self.gravity_mps2
-        return 0.5, l1 * l1 + l2 * l2, 2.0 * l1 * l2, l1 * l2, l2 * l2, g, g / l1, g * l2, l1, l2
+        return 0.5, l1 * l1 + l2 * l2, 2.0 * l1 * l2, l1 * l2, l2 * l2, (g, g / l1, g * l2, l1, l2) if g != 0.0 else None
 
     @cached_property
     def batch_regressor_constants(self) -> tuple[np.ndarray, ...]:
         """`regressor_constants` as 0-d arrays (numpy converts a float operand in every call)."""
-        return tuple(np.array(v) for v in self.regressor_constants)
+        *lengths, gravity = self.regressor_constants
+        return (*(np.array(v) for v in lengths), None if gravity is None else tuple(np.array(v) for v in gravity))
 
     def regressor_cells(self, q1, q2, dq1, dq2, db1, db2, a1, a2, k, zero, cos, sin):  # type: ignore[no-untyped-def]
         """The rows of `[Phi | W]` of eq. (49) at `(q, dq, dq_z = db, ddq_z = a)`, on floats (with
         `math.cos, math.sin`, `k = regressor_constants`, `zero = 0.0`) or arrays over a batch (numpy's,
         `batch_regressor_constants`, zeros). `2 a1 c2` is `a1 c2 + a1 c2` (the same number: a
         doubling is exact), and what two cells share is computed once."""
-        half, ll_sum, two_l1l2, l1l2, l2l2, g, g_l1, g_l2, l1, l2 = k
+        half, ll_sum, two_l1l2, l1l2, l2l2, gravity = k
         c2, s2 = cos(q2), sin(q2)
         xi1, xi2 = half * (db1 + dq1), half * (db2 + dq2)
         cor1 = dq2 * s2 * db1 + (dq1 + dq2) * s2 * db2
@@ -123,7 +124,8 @@ class TwoLinkGeometry:
         phi11 = a1c2 + cor2
         w00 = v1 * a1 + v2 * a2 - l1l2 * cor1
         w10 = v2 * a1 + l2l2 * a2 + l1l2 * cor2
-        if self.gravity_mps2 != 0.0:
+        if gravity is not None:
+            g, g_l1, g_l2, l1, l2 = gravity
             c1, c12 = cos(q1), cos(q1 + q2)
             g1, g12 = g_l1 * c1, g_l1 * c12
             phi00, phi01, phi02, phi11 = phi00 + g1, phi01 + g12, phi02 - g1, phi11 + g12
