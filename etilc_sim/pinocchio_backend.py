@@ -14,7 +14,8 @@ held (fixed links merged, side branches locked). Joint i of the chain is Pinocch
   `J_n^T f = -F dq`).
 - The Slotine-Li regressor by polarization of the velocity terms, two joint torque regressors:
   with `Y(v, a; g)` RNEA's regressor at base acceleration `-g`, quadratic in v, linear in a and g,
-  `Y_SL(q, dq, db, ddb) = [Y(dq + db, 4 ddb; 4 g) - Y(dq - db, 0; 0)] / 4`, since
+  `Y_SL(q, dq, db, ddb) = [Y(dq + db, 4 ddb; 4 g) - Y(dq - db, 0; 0)] / 4
+  = Y((dq + db) / 2, ddb; g) - Y((dq - db) / 2, 0; 0)`, since
   `Y(u) - Y(w)` of the quadratic part is `4 C(q, dq) db`'s regressor for `u, w = dq +- db` and
   C is Christoffel-consistent (`C(q, v) w = C(q, w) v`).
 """
@@ -29,11 +30,12 @@ from etilc_sim.errors import ModelError
 from etilc_sim.model import Matrix, Vector
 
 pin = None  # imported by the first model built (`_require`): a run of the two-link arm never loads it
+_WORLD = None
 
 
 def _require() -> None:
     """Import Pinocchio, a run-time dependency (pyproject.toml); say what to install when it is missing."""
-    global pin
+    global pin, _WORLD
     if pin is not None:
         return
     try:
@@ -41,6 +43,7 @@ def _require() -> None:
     except ImportError as err:  # pragma: no cover - pin is installed with etilc
         raise ModelError("the serial-chain plant and regressors need Pinocchio: pip install pin==4.1.0") from err
     pin = pinocchio
+    _WORLD = pinocchio.Convention.WORLD  # abaInParallel's convention: one arm and a batch the same numbers
 
 
 def _revolute(axis: Vector) -> object:
@@ -94,27 +97,42 @@ class PinocchioForwardDynamics:
     `pi_p(t) = m_p(t) unit` in the tip frame whose rate `dpi_p = rate unit` gives `F`. One model and
     one data per instance: one simulator each.
 
+    `F dq = J_n^T I(dpi_p) J_n dq` is the mass matrix of a chain whose only inertia is `dpi_p` on
+    the last body, times dq: RNEA of that "rate model" at zero velocity, acceleration dq and no
+    gravity. It enters ABA on the torque's side, `ddq = ABA(q, dq, tau - F dq)`. One arm `(n,)` is
+    Pinocchio's `rnea` and `aba` (world convention); a batch `(B, n)` is `rneaInParallel` and
+    `abaInParallel` on one thread, the same C++ over the batch's columns without a Python call
+    per arm (each row equals the one-arm result to the bit).
+
     ABA solves with M without checking it: `acceleration` answers None where it cannot vouch that
-    M is positive definite (a link that is not a physical body, a payload mass below zero, or a
-    result that is not finite, as a singular M gives), and the caller takes the checked path."""
+    M is positive definite (a link that is not a physical body, a payload mass below zero), and
+    the caller checks that the result is finite (a singular M gives one that is not)."""
 
     def __init__(self, kinematics: ChainKinematics, links: np.ndarray, unit: Vector, gravity: Vector,
                  armature: Vector, mass: object, rate_kgps: float) -> None:
-        self.model = build_model(kinematics, gravity, links)
-        self.model.armature = np.asarray(armature, dtype=float)
+        model = build_model(kinematics, gravity, links)
+        model.armature = np.asarray(armature, dtype=float)
+        # the batch's model is the pool's (one model, one data, one thread); the one arm uses it too,
+        # so the payload at t is set once for both
+        self._pool = pin.ModelPool(model, 1)
+        self.model = self._pool.getModel(0)
         self.data = self.model.createData()
-        self.n = kinematics.n_joints
+        self.n = n = kinematics.n_joints
         self._mass = mass  # t -> m_p(t)
         to_body = tip_parameter_map(kinematics)
         self._last = np.asarray(links[-1], dtype=float)
         self._unit = to_body @ np.asarray(unit, dtype=float)  # the payload per kg, in the last body's frame
-        self._rate_inertia = (pin.Inertia.FromDynamicParameters(rate_kgps * self._unit) if rate_kgps != 0.0 else None)
-        self._fext = pin.StdVec_Force()
-        for _ in range(self.n + 1):
-            self._fext.append(pin.Force.Zero())
+        self._rate_pool = None
+        if rate_kgps != 0.0:
+            rate_model = build_model(kinematics, np.zeros(3))  # massless links (Pinocchio's zero inertia)
+            rate_model.inertias[n] = pin.Inertia.FromDynamicParameters(rate_kgps * self._unit)
+            self._rate_pool = pin.ModelPool(rate_model, 1)
+            self._rate_model = self._rate_pool.getModel(0)
+            self._rate_data = self._rate_model.createData()
+        self._zero = np.zeros(n)
         self._t: float | None = None
         self._mass_t = 0.0
-        self.physical_links = all(is_physical(pi) for pi in links) and bool(np.all(self.model.armature >= 0.0))
+        self.physical_links = all(is_physical(pi) for pi in links) and bool(np.all(model.armature >= 0.0))
 
     def _payload_at(self, t: float) -> None:
         """The last body's inertia with the payload at t (RK4's two middle stages share it)."""
@@ -123,30 +141,37 @@ class PinocchioForwardDynamics:
             self.model.inertias[self.n] = pin.Inertia.FromDynamicParameters(self._last + self._mass_t * self._unit)
             self._t = t
 
+    def rate_torque(self, q: Vector, dq: Vector) -> Vector | None:
+        """`F dq` (N m), `(n,)` or `(B, n)`; None without a payload rate."""
+        if self._rate_pool is None:
+            return None
+        if q.ndim == 1:
+            return pin.rnea(self._rate_model, self._rate_data, q, self._zero, dq)
+        out = np.empty((self.n, q.shape[0]))
+        pin.rneaInParallel(1, self._rate_pool, q.T, np.zeros(out.shape), dq.T, out)
+        return out.T
+
     def torque(self, t: float, q: Vector, dq: Vector, ddq: Vector) -> Vector:
         """Eq. (1)'s left-hand side by RNEA: `M ddq + C dq + F dq + G` (armature and payload at t
-        included; `F dq` as the wrench `-I(dpi_p) v_n` on the last body, as in `acceleration`)."""
-        model, data, n = self.model, self.data, self.n
+        included; `F dq` from `rate_torque`, as in `acceleration`)."""
         self._payload_at(t)
-        if self._rate_inertia is None:
-            return np.array(pin.rnea(model, data, q, dq, ddq))
-        pin.forwardKinematics(model, data, q, dq)
-        self._fext[n] = -(self._rate_inertia * data.v[n])
-        return np.array(pin.rnea(model, data, q, dq, ddq, self._fext))
+        tau = np.array(pin.rnea(self.model, self.data, q, dq, ddq))
+        rate = self.rate_torque(q, dq)
+        return tau if rate is None else tau + rate
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector | None:
-        model, data, n = self.model, self.data, self.n
+        """ABA's `ddq`, `(n,)` or `(B, n)`, or None where M may not be positive definite."""
         self._payload_at(t)
         if self._mass_t < 0.0 or not self.physical_links:
             return None
-        if self._rate_inertia is None:
-            ddq = pin.aba(model, data, q, dq, tau)
-        else:
-            pin.forwardKinematics(model, data, q, dq)
-            self._fext[n] = -(self._rate_inertia * data.v[n])  # -I(dpi_p) v_n: J_n^T of it is -F dq
-            ddq = pin.aba(model, data, q, dq, tau, self._fext)
-        total = sum(ddq.tolist())  # finite iff every ddq_i is (a check only: a quarter of ddq.sum()'s cost)
-        return ddq if total - total == 0.0 else None
+        rate = self.rate_torque(q, dq)
+        if rate is not None:
+            tau = tau - rate
+        if q.ndim == 1:
+            return pin.aba(self.model, self.data, q, dq, tau, _WORLD)
+        out = np.empty((self.n, q.shape[0]))
+        pin.abaInParallel(1, self._pool, q.T, dq.T, tau.T, out)
+        return out.T
 
 
 class PinocchioRegressor:
@@ -156,38 +181,47 @@ class PinocchioRegressor:
     def __init__(self, kinematics: ChainKinematics, gravity: Vector) -> None:
         gravity = np.asarray(gravity, dtype=float)
         self.n = kinematics.n_joints
-        self._model_4g = build_model(kinematics, 4.0 * gravity)
+        self._model_g = build_model(kinematics, gravity)
         self._model_0 = build_model(kinematics, np.zeros(3))
-        self._data_4g = self._model_4g.createData()
+        self._data_g = self._model_g.createData()
         self._data_0 = self._model_0.createData()
         self._to_body = tip_parameter_map(kinematics)
+        # `Y(v) X` of a twist v (X: the tip's placement), one (6, 10) block per unit twist: `(v @ it)` reshaped
+        self._rate_tensor = (inertia_regressor(np.eye(6)) @ self._to_body).reshape(6, 6 * N_PARAMETERS)
         self._zero = np.zeros(self.n)
 
     def slotine_li(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
         """`(n, 10 (n + 1))`: `Y pi = M ddb + C(q, dq) db + G`, the payload's block last (tip frame)."""
         out = np.empty((self.n, N_PARAMETERS * (self.n + 1)))
-        self.slotine_li_into(out, q, dq, db, ddb)
+        links = N_PARAMETERS * self.n
+        self.regressor_into(out[:, :links], out[:, links:], None, q, dq, db, ddb)
         return out
 
-    def slotine_li_into(self, out: Matrix, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> None:
-        """`slotine_li` written into the first `10 (n + 1)` columns of `out`; `(B, n)` inputs and a
-        `(B, n, m)` out for a batch (Pinocchio's two regressors arm by arm, the rest on the batch)."""
+    def regressor_into(self, links: Matrix, payload: Matrix, rate: Matrix | None, q: Vector, dq: Vector, db: Vector,
+                       ddb: Vector) -> None:
+        """`Y_SL`'s links' columns into `links` `(n, 10 n)`, its payload's (tip frame) into `payload`
+        `(n, 10)`, and `payload_rate(q, (dq + db) / 2)` into `rate` `(n, 10)` (unless None); `(B, n)`
+        inputs and `(B, n, .)` outs for a batch (Pinocchio arm by arm, the rest on the batch).
+
+        The polarization with the velocities halved, `Y_SL = Y(u / 2, ddb; g) - Y(w / 2, 0; 0)`
+        (`u, w = dq +- db`): each term a quarter of `Y(u, 4 ddb; 4 g)`, `Y(w, 0; 0)` exactly (powers of 2)."""
         n = self.n
-        up_v, down_v, up_a = dq + db, dq - db, 4.0 * ddb
-        links = out[..., : N_PARAMETERS * n]
-        difference = np.empty(links.shape)  # contiguous: Pinocchio's rows are subtracted into it at half the cost
-        if np.ndim(q) == 1:
-            np.subtract(self._up(q, up_v, up_a), self._down(q, down_v), out=difference)
+        xi, down = 0.5 * (dq + db), 0.5 * (dq - db)
+        if q.ndim == 1:
+            np.subtract(self._up(q, xi, ddb), self._down(q, down), out=links)
         else:
-            for qi, ui, ai, di, row in zip(q, up_v, up_a, down_v, difference):
-                np.subtract(self._up(qi, ui, ai), self._down(qi, di), out=row)
-        np.multiply(difference, 0.25, out=links)
+            difference = np.empty(links.shape)  # contiguous: Pinocchio's rows are subtracted into it at half the cost
+            up, down_regressor = self._up, self._down
+            for qi, ui, ai, di, row in zip(q, xi, ddb, down, difference):
+                np.subtract(up(qi, ui, ai), down_regressor(qi, di), out=row)
+            links[...] = difference
         # the payload rides the last body: its columns are the last body's, through the tip placement
-        np.matmul(links[..., N_PARAMETERS * (n - 1) :], self._to_body,
-                  out=out[..., N_PARAMETERS * n : N_PARAMETERS * (n + 1)])
+        np.matmul(links[..., N_PARAMETERS * (n - 1) :], self._to_body, out=payload)
+        if rate is not None:
+            self._payload_rate_into(rate, q, xi)
 
     def _up(self, q: Vector, v: Vector, a: Vector) -> Matrix:
-        return pin.computeJointTorqueRegressor(self._model_4g, self._data_4g, q, v, a)
+        return pin.computeJointTorqueRegressor(self._model_g, self._data_g, q, v, a)
 
     def _down(self, q: Vector, v: Vector) -> Matrix:
         return pin.computeJointTorqueRegressor(self._model_0, self._data_0, q, v, self._zero)
@@ -195,10 +229,17 @@ class PinocchioRegressor:
     def payload_rate(self, q: Vector, xi: Vector) -> Matrix:
         """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body); `(B, n, 10)`
         for `(B, n)` inputs (the Jacobian arm by arm)."""
+        out = np.empty(q.shape + (N_PARAMETERS,))
+        self._payload_rate_into(out, q, xi)
+        return out
+
+    def _payload_rate_into(self, out: Matrix, q: Vector, xi: Vector) -> None:
         # (6, n) in the last body's frame, or (B, 6, n); J_n xi as a one-column product (the numbers of `J_n @ xi`)
-        jacobian = self._jacobian(q) if np.ndim(q) == 1 else np.stack([self._jacobian(row) for row in q])
-        velocity = (jacobian @ xi[..., None])[..., 0]
-        return np.swapaxes(jacobian, -1, -2) @ (inertia_regressor(velocity) @ self._to_body)
+        jacobian = self._jacobian(q) if q.ndim == 1 else np.array([self._jacobian(row) for row in q])
+        velocity = jacobian @ xi[..., None]  # (6, 1) or (B, 6, 1)
+        # Y(J_n xi) X as one row per arm, `(1, 6) @ (6, 60)`: the same product for one arm and a batch
+        block = (np.swapaxes(velocity, -1, -2) @ self._rate_tensor).reshape(velocity.shape[:-2] + (6, N_PARAMETERS))
+        np.matmul(np.swapaxes(jacobian, -1, -2), block, out=out)
 
     def _jacobian(self, q: Vector) -> Matrix:
         return pin.computeJointJacobian(self._model_0, self._data_0, q, self.n)

@@ -113,17 +113,15 @@ class ChainRegressorModel:
         if q.ndim > 1 and self._pinocchio is None:
             return np.stack([self.stacked_regressor(*row) for row in zip(q, dq, db, ddb)])
         n, links, n_theta = self.n_joints, self.n_links, self.n_theta
-        xi = 0.5 * (db + dq)
         if self._pinocchio is not None:
-            # [links | payload | armature | rate] in the scratch order, then the armature moved in place
+            # [links | armature | payload | rate]: Pinocchio's blocks written in place, the armature's diag(ddb)
             out = np.empty(q.shape[:-1] + (n, n_theta + self.n_eta))
-            self._pinocchio.slotine_li_into(out, q, dq, db, ddb)
-            payload = out[..., links : links + N_PARAMETERS].copy()
+            self._pinocchio.regressor_into(out[..., :links], out[..., n_theta : n_theta + N_PARAMETERS],
+                                           out[..., n_theta + N_PARAMETERS :], q, dq, db, ddb)
             out[..., links:n_theta] = 0.0
             out.reshape(q.shape[:-1] + (-1,))[..., self._diagonal] = ddb  # armature: I_a,j ddb_j
-            out[..., n_theta : n_theta + N_PARAMETERS] = payload
-            out[..., n_theta + N_PARAMETERS :] = self._pinocchio.payload_rate(q, xi)
             return out
+        xi = 0.5 * (db + dq)
         y = slotine_li_regressor(self.kinematics, self._data, q, dq, db, ddb, self.gravity)
         out = np.zeros((n, n_theta + self.n_eta))
         out[:, :links] = y[:, :links]
@@ -223,20 +221,30 @@ class SerialChainArm:
 
     def acceleration(self, t: float, q: Vector, dq: Vector, tau: Vector) -> Vector:
         """Forward dynamics of eq. (1) with the clipped torque (`driven_torque`): Pinocchio's ABA
-        (backend `pinocchio`), or CRBA, RNEA and a Cholesky solve (`numpy`). A batch `(B, n)` is
-        taken arm by arm (both backends' algorithms are per arm)."""
-        if np.ndim(q) > 1:  # the driven torques of the batch at once (elementwise), then arm by arm
-            driven = self.driven_torque(q, tau if np.shape(tau) == np.shape(q) else np.broadcast_to(tau, np.shape(q)))
-            return np.array([self._forward_dynamics(t, *row) for row in zip(q, dq, driven)])
+        (backend `pinocchio`, a batch `(B, n)` in one call), or CRBA, RNEA and a Cholesky solve
+        (`numpy`, a batch arm by arm)."""
+        if np.ndim(q) > 1:  # the driven torques of the batch at once (elementwise)
+            tau = tau if np.shape(tau) == np.shape(q) else np.broadcast_to(tau, np.shape(q))
         return self._forward_dynamics(t, q, dq, self.driven_torque(q, tau))
 
     def _forward_dynamics(self, t: float, q: Vector, dq: Vector, driven: Vector) -> Vector:
-        """`ddq` of one arm for the joint torques `driven`: ABA where it vouches for its answer, else
-        the checked path (CRBA, RNEA, Cholesky)."""
-        if self._aba is not None:
-            ddq = self._aba.acceleration(t, q, dq, driven)
-            if ddq is not None:
+        """`ddq` for the joint torques `driven`, `(n,)` or `(B, n)`: ABA where it vouches for its
+        answer and the answer is finite, else the checked path (CRBA, RNEA, Cholesky) arm by arm."""
+        ddq = None if self._aba is None else self._aba.acceleration(t, q, dq, driven)
+        if ddq is not None:
+            total = sum(ddq.tolist()) if ddq.ndim == 1 else float(ddq.sum())  # finite iff every ddq_i is
+            if total - total == 0.0:
                 return ddq
+        if np.ndim(q) == 1:
+            return self._checked_dynamics(t, q, dq, driven)
+        if ddq is None:
+            return np.array([self._checked_dynamics(t, *row) for row in zip(q, dq, driven)])
+        ddq = np.array(ddq)
+        for i in np.flatnonzero(~np.isfinite(ddq).all(axis=1)):  # the arms whose M ABA could not invert
+            ddq[i] = self._checked_dynamics(t, q[i], dq[i], driven[i])
+        return ddq
+
+    def _checked_dynamics(self, t: float, q: Vector, dq: Vector, driven: Vector) -> Vector:
         return dyn.forward_dynamics(self.chain.kinematics, self._data, q, dq, driven,
                                     self.parameters(t), self.payload_rate(), self.gravity_vector_mps2,
                                     self.armature_kgm2)
