@@ -130,6 +130,7 @@ class PinocchioForwardDynamics:
             self._rate_model = self._rate_pool.getModel(0)
             self._rate_data = self._rate_model.createData()
         self._zero = np.zeros(n)
+        self._still = np.zeros((n, 0))  # the batch's zero velocities, (n, B)
         self._t: float | None = None
         self._mass_t = 0.0
         self.physical_links = all(is_physical(pi) for pi in links) and bool(np.all(model.armature >= 0.0))
@@ -148,7 +149,9 @@ class PinocchioForwardDynamics:
         if q.ndim == 1:
             return pin.rnea(self._rate_model, self._rate_data, q, self._zero, dq)
         out = np.empty((self.n, q.shape[0]))
-        pin.rneaInParallel(1, self._rate_pool, q.T, np.zeros(out.shape), dq.T, out)
+        if self._still.shape != out.shape:
+            self._still = np.zeros(out.shape)
+        pin.rneaInParallel(1, self._rate_pool, q.T, self._still, dq.T, out)
         return out.T
 
     def torque(self, t: float, q: Vector, dq: Vector, ddq: Vector) -> Vector:
@@ -208,35 +211,35 @@ class PinocchioRegressor:
         n = self.n
         xi, down = 0.5 * (dq + db), 0.5 * (dq - db)
         if q.ndim == 1:
-            np.subtract(self._up(q, xi, ddb), self._down(q, down), out=links)
+            jacobian = self._arm(q, xi, ddb, down, links, rate is not None)
         else:
             difference = np.empty(links.shape)  # contiguous: Pinocchio's rows are subtracted into it at half the cost
-            up, down_regressor = self._up, self._down
-            for qi, ui, ai, di, row in zip(q, xi, ddb, down, difference):
-                np.subtract(up(qi, ui, ai), down_regressor(qi, di), out=row)
+            arm, with_rate = self._arm, [rate is not None] * q.shape[0]
+            jacobian = list(map(arm, q, xi, ddb, down, difference, with_rate))
             links[...] = difference
         # the payload rides the last body: its columns are the last body's, through the tip placement
         np.matmul(links[..., N_PARAMETERS * (n - 1) :], self._to_body, out=payload)
         if rate is not None:
-            self._payload_rate_into(rate, q, xi)
+            self._rate_into(rate, np.array(jacobian), xi)
 
-    def _up(self, q: Vector, v: Vector, a: Vector) -> Matrix:
-        return pin.computeJointTorqueRegressor(self._model_g, self._data_g, q, v, a)
-
-    def _down(self, q: Vector, v: Vector) -> Matrix:
-        return pin.computeJointTorqueRegressor(self._model_0, self._data_0, q, v, self._zero)
+    def _arm(self, q: Vector, xi: Vector, ddb: Vector, down: Vector, links: Matrix, with_rate: bool) -> Matrix | None:
+        """One arm's C++: `Y_SL`'s links' columns into `links`; the last joint's Jacobian, or None."""
+        regressor = pin.computeJointTorqueRegressor
+        np.subtract(regressor(self._model_g, self._data_g, q, xi, ddb),
+                    regressor(self._model_0, self._data_0, q, down, self._zero), out=links)
+        return self._jacobian(q) if with_rate else None
 
     def payload_rate(self, q: Vector, xi: Vector) -> Matrix:
         """`(n, 10)`: `F xi = J_n^T Y(J_n xi) X dpi_p` (local frame of the last body); `(B, n, 10)`
         for `(B, n)` inputs (the Jacobian arm by arm)."""
         out = np.empty(q.shape + (N_PARAMETERS,))
-        self._payload_rate_into(out, q, xi)
+        jacobian = self._jacobian(q) if q.ndim == 1 else np.array([self._jacobian(row) for row in q])
+        self._rate_into(out, jacobian, xi)
         return out
 
-    def _payload_rate_into(self, out: Matrix, q: Vector, xi: Vector) -> None:
-        # (6, n) in the last body's frame, or (B, 6, n); J_n xi as a one-column product (the numbers of `J_n @ xi`)
-        jacobian = self._jacobian(q) if q.ndim == 1 else np.array([self._jacobian(row) for row in q])
-        velocity = jacobian @ xi[..., None]  # (6, 1) or (B, 6, 1)
+    def _rate_into(self, out: Matrix, jacobian: Matrix, xi: Vector) -> None:
+        """`payload_rate` into `out` from the last joint's Jacobian, `(6, n)` in its frame, or `(B, 6, n)`."""
+        velocity = jacobian @ xi[..., None]  # J_n xi as a one-column product, (6, 1) or (B, 6, 1)
         # Y(J_n xi) X as one row per arm, `(1, 6) @ (6, 60)`: the same product for one arm and a batch
         block = (np.swapaxes(velocity, -1, -2) @ self._rate_tensor).reshape(velocity.shape[:-2] + (6, N_PARAMETERS))
         np.matmul(np.swapaxes(jacobian, -1, -2), block, out=out)

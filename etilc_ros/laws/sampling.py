@@ -15,7 +15,6 @@ never exceeds 1 in norm: the sampled loop contracts for any gain, and `s_bar -> 
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -94,15 +93,7 @@ def implicit_error(c, ww, weight, diagonal, s):  # type: ignore[no-untyped-def]
                                                d1 + w * ww[:, 1, 1], s[:, 0], s[:, 1])
         return out
     cw = np.multiply(c, weight)  # a float, 0-d or (B, 1): against (B, n, n) as a scalar or (B, 1, 1)
-    a = (cw[:, :, None] if np.ndim(cw) == 2 else cw) * ww
-    a += _identity(n)
-    a.reshape(a.shape[0], n * n)[:, :: n + 1] += np.multiply(c, diagonal)  # the diagonals (a view), (B, n)
+    a = np.multiply(cw[:, :, None] if np.ndim(cw) == 2 else cw, ww)
+    a.reshape(a.shape[0], n * n)[:, :: n + 1] += np.multiply(c, diagonal) + 1.0  # the diagonals (a view), as for one arm
     return np.linalg.solve(a, s[..., None])[..., 0]
 
-
-@functools.lru_cache(maxsize=8)
-def _identity(n: int) -> np.ndarray:
-    """`np.eye(n)`, made once per n (read-only)."""
-    eye = np.eye(n)
-    eye.flags.writeable = False
-    return eye
