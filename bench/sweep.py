@@ -1,7 +1,8 @@
 """Wall time of a vectorized sweep against one single run, measured in the same process.
 
 The target of issue 12: `etilc sweep` over 2 gain values x 8 seeds x 10 iterations (16 trials)
-in at most 3x the wall time of one 10-iteration run (`etilc offline`). Each repetition times,
+in at most 3x the wall time of one 10-iteration run (`etilc offline`); of issue 20, the same for
+the 7-joint Panda in at most 4x (`--config config/panda.yaml --iterations 5 --target 4`). Each repetition times,
 in alternating order,
 
   single  one trial: `OfflineExperiment(config).run(10)` (what `etilc offline` runs)
@@ -14,7 +15,7 @@ interpreter's start-up and imports), as many times, alternating. The sweep's J_k
 Last, the share of the effort limiter in the sweep's time per sample: `limit_effort` on the batch's
 (trials, joints) commands, timed alone, against the sweep's CPU time per sample of its batches.
 
-Run: `.venv/bin/python bench/sweep.py [--law etilc] [--repeat 3] [--cli]`.
+Run: `.venv/bin/python bench/sweep.py [--law etilc] [--repeat 3] [--cli] [--config YAML --target RATIO]`.
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--seeds", default="0-7")
     parser.add_argument("--repeat", type=int, default=3, help="repetitions; medians are reported")
+    parser.add_argument("--target", type=float, default=TARGET_RATIO,
+                        help=f"the ratio printed as the target (default {TARGET_RATIO:g}, issue 12; the Panda's: 4, issue 20)")
     parser.add_argument("--cli", action="store_true", help="also time `etilc offline` and `etilc sweep` as processes")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     args = parser.parse_args(argv)
@@ -100,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     gap = max(abs(a - b.j) for a, b in zip(base.j, reference))
     print(f"medians: single {med['single_wall_s']:.2f} s wall ({med['single_cpu_s']:.2f} cpu), "
           f"sweep of {n_trials} trials {med['sweep_wall_s']:.2f} s wall ({med['sweep_cpu_s']:.2f} cpu)")
-    print(f"sweep / single: {ratio_wall:.2f} wall, {ratio_cpu:.2f} cpu (target <= {TARGET_RATIO:g}); "
+    print(f"sweep / single: {ratio_wall:.2f} wall, {ratio_cpu:.2f} cpu (target <= {args.target:g}); "
           f"{n_trials / ratio_wall:.1f} trials per single-run time; max |J_k sweep - J_k single| = {gap:.2e}")
     # the limiter: one call per sample per batch, on (trials of the batch, joints)
     shared = config.shared
