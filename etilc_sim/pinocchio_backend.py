@@ -10,8 +10,9 @@ held (fixed links merged, side branches locked). Joint i of the chain is Pinocch
 
 - Forward dynamics: the payload `pi_p(t)` is added to the last body (linear in the parameters:
   `pi_n + m_p(t) X(unit)`, X the tip's placement), the armature is Pinocchio's `armature`, and
-  `F dq` of eq. (1) enters as the external wrench `-I(dpi_p) v_n` on the last body (then
-  `J_n^T f = -F dq`).
+  `F dq` of eq. (1) enters on the torque's side, `ddq = ABA(q, dq, tau - F dq)`, with
+  `F dq = J_n^T I(dpi_p) J_n dq` the RNEA of a model whose only inertia is `dpi_p` on the last
+  body, at zero velocity and acceleration dq (a batch: `rneaInParallel`, `abaInParallel`).
 - The Slotine-Li regressor by polarization of the velocity terms, two joint torque regressors:
   with `Y(v, a; g)` RNEA's regressor at base acceleration `-g`, quadratic in v, linear in a and g,
   `Y_SL(q, dq, db, ddb) = [Y(dq + db, 4 ddb; 4 g) - Y(dq - db, 0; 0)] / 4
@@ -21,6 +22,8 @@ held (fixed links merged, side branches locked). Joint i of the chain is Pinocch
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
@@ -110,48 +113,59 @@ class PinocchioForwardDynamics:
 
     def __init__(self, kinematics: ChainKinematics, links: np.ndarray, unit: Vector, gravity: Vector,
                  armature: Vector, mass: object, rate_kgps: float) -> None:
-        model = build_model(kinematics, gravity, links)
-        model.armature = np.asarray(armature, dtype=float)
-        # the batch's model is the pool's (one model, one data, one thread); the one arm uses it too,
-        # so the payload at t is set once for both
-        self._pool = pin.ModelPool(model, 1)
-        self.model = self._pool.getModel(0)
+        self.model = build_model(kinematics, gravity, links)
+        self.model.armature = np.asarray(armature, dtype=float)
         self.data = self.model.createData()
         self.n = n = kinematics.n_joints
         self._mass = mass  # t -> m_p(t)
         to_body = tip_parameter_map(kinematics)
         self._last = np.asarray(links[-1], dtype=float)
         self._unit = to_body @ np.asarray(unit, dtype=float)  # the payload per kg, in the last body's frame
-        self._rate_pool = None
+        self._rate_model = None
         if rate_kgps != 0.0:
-            rate_model = build_model(kinematics, np.zeros(3))  # massless links (Pinocchio's zero inertia)
-            rate_model.inertias[n] = pin.Inertia.FromDynamicParameters(rate_kgps * self._unit)
-            self._rate_pool = pin.ModelPool(rate_model, 1)
-            self._rate_model = self._rate_pool.getModel(0)
+            self._rate_model = build_model(kinematics, np.zeros(3))  # massless links (Pinocchio's zero inertia)
+            self._rate_model.inertias[n] = pin.Inertia.FromDynamicParameters(rate_kgps * self._unit)
             self._rate_data = self._rate_model.createData()
         self._zero = np.zeros(n)
+        self._pools: tuple[object, object, object | None] | None = None  # `_batch`: made at the first batch
         self._still = np.zeros((n, 0))  # the batch's zero velocities, (n, B)
         self._t: float | None = None
         self._mass_t = 0.0
-        self.physical_links = all(is_physical(pi) for pi in links) and bool(np.all(model.armature >= 0.0))
+        self.physical_links = all(is_physical(pi) for pi in links) and bool(np.all(self.model.armature >= 0.0))
+
+    def __getstate__(self) -> dict[str, object]:
+        """A copy (pickle, deepcopy) makes its own pools: a pool's model is not the copied model."""
+        return {**self.__dict__, "_pools": None}
+
+    def _batch(self) -> tuple[object, object, object | None]:
+        """The batch's `ModelPool`s (one model and one data each, one thread), the model's and the
+        rate model's, and the pool's own model (whose payload `_payload_at` keeps with this one)."""
+        if self._pools is None:
+            pool = pin.ModelPool(self.model, 1)
+            rate = None if self._rate_model is None else pin.ModelPool(self._rate_model, 1)
+            self._pools = (pool, pool.getModel(0), rate)
+        return self._pools
 
     def _payload_at(self, t: float) -> None:
         """The last body's inertia with the payload at t (RK4's two middle stages share it)."""
         if t != self._t:
             self._mass_t = self._mass(t)
-            self.model.inertias[self.n] = pin.Inertia.FromDynamicParameters(self._last + self._mass_t * self._unit)
+            inertia = pin.Inertia.FromDynamicParameters(self._last + self._mass_t * self._unit)
+            self.model.inertias[self.n] = inertia
+            if self._pools is not None:
+                self._pools[1].inertias[self.n] = inertia
             self._t = t
 
     def rate_torque(self, q: Vector, dq: Vector) -> Vector | None:
         """`F dq` (N m), `(n,)` or `(B, n)`; None without a payload rate."""
-        if self._rate_pool is None:
+        if self._rate_model is None:
             return None
         if q.ndim == 1:
             return pin.rnea(self._rate_model, self._rate_data, q, self._zero, dq)
         out = np.empty((self.n, q.shape[0]))
         if self._still.shape != out.shape:
             self._still = np.zeros(out.shape)
-        pin.rneaInParallel(1, self._rate_pool, q.T, self._still, dq.T, out)
+        pin.rneaInParallel(1, self._batch()[2], q.T, self._still, dq.T, out)
         return out.T
 
     def torque(self, t: float, q: Vector, dq: Vector, ddq: Vector) -> Vector:
@@ -173,7 +187,7 @@ class PinocchioForwardDynamics:
         if q.ndim == 1:
             return pin.aba(self.model, self.data, q, dq, tau, _WORLD)
         out = np.empty((self.n, q.shape[0]))
-        pin.abaInParallel(1, self._pool, q.T, dq.T, tau.T, out)
+        pin.abaInParallel(1, self._batch()[0], q.T, dq.T, tau.T, out)
         return out.T
 
 
@@ -214,8 +228,7 @@ class PinocchioRegressor:
             jacobian = self._arm(q, xi, ddb, down, links, rate is not None)
         else:
             difference = np.empty(links.shape)  # contiguous: Pinocchio's rows are subtracted into it at half the cost
-            arm, with_rate = self._arm, [rate is not None] * q.shape[0]
-            jacobian = list(map(arm, q, xi, ddb, down, difference, with_rate))
+            jacobian = list(map(self._arm, q, xi, ddb, down, difference, itertools.repeat(rate is not None)))
             links[...] = difference
         # the payload rides the last body: its columns are the last body's, through the tip placement
         np.matmul(links[..., N_PARAMETERS * (n - 1) :], self._to_body, out=payload)
