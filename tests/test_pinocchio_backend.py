@@ -91,3 +91,19 @@ def test_a_batch_is_each_arm_exactly(name: str) -> None:
                                   np.array([arm.acceleration(0.3, *row) for row in zip(q, dq, tau)]))
     np.testing.assert_array_equal(arm.stacked_regressor(q, dq, db, ddb),
                                   np.array([arm.stacked_regressor(*row) for row in zip(q, dq, db, ddb)]))
+
+
+def test_a_copied_arm_runs_its_batch_with_its_own_payload() -> None:
+    """A batch runs on Pinocchio's model pools (made at the first batch): a copy or a pickle of the
+    arm makes its own, and its rows are still the one-arm results at any t."""
+    import copy
+    import pickle
+
+    arm = arms(CHAINS["panda"], PAYLOADS["ramp"], "pinocchio")
+    rng = np.random.default_rng(11)
+    q, dq, tau = (rng.normal(0.0, 1.0, (3, 7)) for _ in range(3))
+    arm.acceleration(0.3, q, dq, tau)  # the pools exist before the copy
+    for other in (copy.copy(arm), copy.deepcopy(arm), pickle.loads(pickle.dumps(arm))):
+        for t in (0.3, 2.5):
+            np.testing.assert_array_equal(other.acceleration(t, q, dq, tau),
+                                          np.array([arm.acceleration(t, *row) for row in zip(q, dq, tau)]))
