@@ -203,8 +203,6 @@ class PinocchioRegressor:
         self._data_g = self._model_g.createData()
         self._data_0 = self._model_0.createData()
         self._to_body = tip_parameter_map(kinematics)
-        # `Y(v) X` of a twist v (X: the tip's placement), one (6, 10) block per unit twist: `(v @ it)` reshaped
-        self._rate_tensor = (inertia_regressor(np.eye(6)) @ self._to_body).reshape(6, 6 * N_PARAMETERS)
         self._zero = np.zeros(self.n)
 
     def slotine_li(self, q: Vector, dq: Vector, db: Vector, ddb: Vector) -> Matrix:
@@ -252,10 +250,8 @@ class PinocchioRegressor:
 
     def _rate_into(self, out: Matrix, jacobian: Matrix, xi: Vector) -> None:
         """`payload_rate` into `out` from the last joint's Jacobian, `(6, n)` in its frame, or `(B, 6, n)`."""
-        velocity = jacobian @ xi[..., None]  # J_n xi as a one-column product, (6, 1) or (B, 6, 1)
-        # Y(J_n xi) X as one row per arm, `(1, 6) @ (6, 60)`: the same product for one arm and a batch
-        block = (np.swapaxes(velocity, -1, -2) @ self._rate_tensor).reshape(velocity.shape[:-2] + (6, N_PARAMETERS))
-        np.matmul(np.swapaxes(jacobian, -1, -2), block, out=out)
+        velocity = (jacobian @ xi[..., None])[..., 0]  # J_n xi as a one-column product (the numbers of `J_n @ xi`)
+        np.matmul(np.swapaxes(jacobian, -1, -2), inertia_regressor(velocity) @ self._to_body, out=out)
 
     def _jacobian(self, q: Vector) -> Matrix:
         return pin.computeJointJacobian(self._model_0, self._data_0, q, self.n)
