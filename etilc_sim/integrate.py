@@ -7,6 +7,7 @@ effort command between two samples.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -64,13 +65,24 @@ def rk4(acceleration: Callable[[float, Any, Any], Any], t: float, h: float, subs
 
 def held_step_arrays(model: RobotModel, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:
     """`rk4` over one sample for `x = [q, dq]` of shape `(..., 2 n)` with `tau` (`(..., n)`) held,
-    through `model.acceleration` (which takes the same leading axes)."""
+    through `model.acceleration` (which takes the same leading axes); the weights as 0-d arrays
+    (`array_weights`: the same numbers, without numpy converting a float in every call)."""
     n = model.n_joints
     x = np.asarray(x, dtype=float)
     tau = np.asarray(tau, dtype=float)
-    q, dq = rk4(lambda ti, qi, dqi: model.acceleration(ti, qi, dqi, tau), t, config.dt_s / config.substeps,
-                config.substeps, x[..., :n], x[..., n:])
+    h = config.dt_s / config.substeps
+    q, dq = rk4(lambda ti, qi, dqi: model.acceleration(ti, qi, dqi, tau), t, h, config.substeps, x[..., :n],
+                x[..., n:], array_weights(h))
     return np.concatenate((q, dq), axis=-1)
+
+
+@functools.lru_cache(maxsize=8)
+def array_weights(h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`rk4_weights(h)` as 0-d float arrays (read-only), made once per step h."""
+    weights = tuple(np.array(w) for w in rk4_weights(h))
+    for w in weights:
+        w.flags.writeable = False
+    return weights  # type: ignore[return-value]
 
 
 def step_zoh(model: RobotModel, config: IntegratorConfig, t: float, x: Vector, tau: Vector) -> Vector:

@@ -154,6 +154,7 @@ class BatchEtilc(BatchLaw):
             column(per_trial([self.dt * g.gamma2 for g in gains])), **extra)
         self.eta_bar = np.array([g.eta_bar for g in gains])[None, :, None]
         self.memory = np.zeros((n, b, m))
+        self._buffers: dict[str, np.ndarray] = {}  # `_kept`
         for i, config in enumerate(configs):  # theta_{-1} of (14): theta0, as `make_law` sets it
             theta0 = initial_theta(config.controller, config.shared)
             if theta0 is not None:
@@ -176,13 +177,19 @@ class BatchEtilc(BatchLaw):
         self._r = self.qd[:, :, None] + e_d
         self._s_reference, self._a_reference = reference_terms(
             self._r, self.dqd[:, :, None] + de_d, self.ddqd[:, :, None] + dde_d, self.lam)
-        memory = self.memory
-        eta_previous = np.minimum(np.maximum(memory[:, :, self.n_theta:], -self.eta_bar), self.eta_bar)
-        self.p_previous = np.concatenate([memory[:, :, :self.n_theta], eta_previous], axis=2)
+        memory, nt = self.memory, self.n_theta
+        # [theta_{k-1} | sat(eta_{k-1})] into the buffer kept from the last iteration (the Panda's memory
+        # is about 50 MB: a new array per iteration costs its page faults again)
+        previous = self.p_previous = self._kept("p_previous", memory)
+        previous[:, :, :nt] = memory[:, :, :nt]
+        np.minimum(np.maximum(memory[:, :, nt:], -self.eta_bar, out=previous[:, :, nt:]), self.eta_bar,
+                   out=previous[:, :, nt:])
         if self.robust:
             self.d_previous = np.minimum(np.maximum(self.memory_d, -self.d_bar), self.d_bar)
             self.current_d = self.memory_d.copy()
-        self.current = memory.copy()
+        # every sample of the iteration writes its row of `current` (`torque` runs for j = 0..N): the
+        # memory replaced at the last commit holds it, nothing is copied
+        self.current = self._kept("current", memory)
         self.p = np.zeros((b, memory.shape[2]))
         self.p[:, :self.n_theta] = memory[-1, :, :self.n_theta]  # theta_k(0) = theta_{k-1}(T)
         self.start_traces()
@@ -211,10 +218,17 @@ class BatchEtilc(BatchLaw):
         return tau
 
     def end_iteration(self) -> None:
-        self.memory = self.current
+        self._buffers["current"], self.memory = self.memory, self.current  # the old memory: the next `current`
         if self.robust:
             self.memory_d = self.current_d
         self.s_sq_integral = self._integrate_s(self.s_trace)
+
+    def _kept(self, name: str, like: np.ndarray) -> np.ndarray:
+        """The per-iteration array `name`, shaped as `like`: the one kept from before, else a new one."""
+        buffer = self._buffers.get(name)
+        if buffer is None or buffer.shape != like.shape:
+            buffer = self._buffers[name] = np.empty_like(like)
+        return buffer
 
     def norms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         return sup_norm(self.memory[:, :, :self.n_theta]), sup_norm(self.memory[:, :, self.n_theta:])
