@@ -47,8 +47,8 @@ def rk4(acceleration: Callable[[float, Any, Any], Any], t: float, h: float, subs
     in the form the state scales by most cheaply (0-d arrays of its dtype for a batch); the same
     numbers. Doubling is written as a sum (the same number, without a scaling).
     """
-    mid = 0.5 * h
-    half, whole, sixth = (mid, h, h / 6.0) if weights is None else weights  # rk4_weights(h)
+    mid = 0.5 * h  # the stage times' offset (a float: the payload's terms are kept per time)
+    half, whole, sixth = rk4_weights(h) if weights is None else weights
     for i in range(substeps):
         ti = t + i * h
         a = acceleration(ti, q, dq)
@@ -77,9 +77,10 @@ def held_step_arrays(model: RobotModel, config: IntegratorConfig, t: float, x: V
 
 
 @functools.lru_cache(maxsize=8)
-def array_weights(h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`rk4_weights(h)` as 0-d float arrays (read-only), made once per step h."""
-    weights = tuple(np.array(w) for w in rk4_weights(h))
+def array_weights(h: float, dtype: type = float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`rk4_weights(h)` as 0-d arrays of `dtype` (read-only: float, or complex for a state of
+    complex numbers), made once per step h and dtype."""
+    weights = tuple(np.array(w, dtype=dtype) for w in rk4_weights(h))
     for w in weights:
         w.flags.writeable = False
     return weights  # type: ignore[return-value]

@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from etilc_sim.errors import ModelError
-from etilc_sim.integrate import IntegratorConfig, rk4, rk4_weights
+from etilc_sim.integrate import IntegratorConfig, array_weights, rk4
 from etilc_sim.model import Matrix, Vector
 from etilc_sim.payload import PayloadProfile
 
@@ -341,7 +341,7 @@ class TwoLinkArm:
         """Advance `x = [q1, q2, dq1, dq2]` (shape `(..., 4)`) over one sample with `tau` (`(..., 2)`)
         held: `etilc_sim.integrate.rk4` of `forward_dynamics_48` on the joint pairs as complex numbers
         `q1 + i q2`, `dq1 + i dq2` (Python complex numbers for one arm, the integrator's hot path;
-        complex arrays for a batch, scaled by `rk4_weights` as 0-d complex arrays)."""
+        complex arrays for a batch, scaled by `array_weights(h, complex)`)."""
         h, substeps = config.dt_s / config.substeps, config.substeps
         if type(x) is not np.ndarray or x.ndim == 1:
             q1, q2, v1, v2 = x.tolist() if type(x) is np.ndarray else (float(v) for v in x)
@@ -354,22 +354,10 @@ class TwoLinkArm:
         accelerations = partial(forward_dynamics_48, self.batch_payload_terms, np.cos, np.sin, _complex_array,
                                 tau[..., 0], tau[..., 1])
         q, dq = rk4(accelerations, t, h, substeps, _complex_array(x[..., 0], x[..., 1]),
-                    _complex_array(x[..., 2], x[..., 3]), self._complex_weights(h))
+                    _complex_array(x[..., 2], x[..., 3]), array_weights(h, complex))
         out = np.empty(x.shape)
         out[..., 0], out[..., 1], out[..., 2], out[..., 3] = q.real, q.imag, dq.real, dq.imag
         return out
-
-    def _complex_weights(self, h: float) -> tuple[Any, ...]:
-        """`rk4_weights(h)` as 0-d complex arrays, kept per step h: a batch's complex state scales by
-        them without numpy converting a Python float in every call (the same numbers)."""
-        kept = self._kept_weights
-        if h not in kept:
-            kept[h] = tuple(np.array(w, dtype=complex) for w in rk4_weights(h))
-        return kept[h]
-
-    @cached_property
-    def _kept_weights(self) -> dict[float, tuple[Any, ...]]:
-        return {}
 
     @cached_property
     def payload_terms(self) -> Callable[[float], tuple[Any, ...]]:
