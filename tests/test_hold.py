@@ -8,8 +8,6 @@ offline law. `run_iteration` also drives the simulator node in tests/ros/test_re
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 from typing import Callable
 
@@ -398,12 +396,3 @@ def test_lockstep_republishes_a_held_or_unanswered_state_after_its_timeout() -> 
     arm.clock.now += REPUBLISH_MAX_S * 1.1
     hold.republish_check()
     assert hold.republish_after_s == REPUBLISH_MIN_S  # 4 x 0.5 ms, within the bounds
-
-
-def test_the_hold_imports_no_ros_client_library() -> None:
-    probe = ("import etilc_ros.control.hold, sys; "
-             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces')); "
-             "assert not bad, bad; print('clean')")
-    result = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "clean"

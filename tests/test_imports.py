@@ -152,12 +152,22 @@ def test_the_probe_sees_a_run_load_them(tmp_path: Path) -> None:
     assert "rclpy" not in result["loaded"]
 
 
+def printed(probe: str) -> str:
+    """What the Python code `probe` prints, run in a fresh interpreter from the repository."""
+    result = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    return result.stdout.strip()
+
+
 def test_a_law_on_more_than_two_joints_has_lapack_before_its_first_sample() -> None:
     """The sampled error of a 7-joint law solves by LAPACK: scipy.linalg is imported when the law
     is built (0.3 s), never at the loop's first sample, where it stalled a realtime iteration."""
-    probe = ("import sys; from etilc_ros.config import load_config, make_law; "
-             "c = load_config(['config/panda.yaml']); "
-             "make_law(c.controller, c.shared); print('scipy.linalg' in sys.modules)")
-    result = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "True"
+    assert printed("import sys; from etilc_ros.config import load_config, make_law; "
+                   "c = load_config(['config/panda.yaml']); "
+                   "make_law(c.controller, c.shared); print('scipy.linalg' in sys.modules)") == "True"
+
+
+def test_the_hold_imports_no_ros_client_library() -> None:
+    assert printed("import etilc_ros.control.hold, sys; "
+                   "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces')); "
+                   "assert not bad, bad; print('clean')") == "clean"
