@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
-from typing import ClassVar
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,11 +26,6 @@ class IterationMetrics:
     j_k: float = 0.0
     max_abs_tau: float = 0.0
     samples: int = 0
-    #: q_d(t) per sample time t, kept once computed (the same times recur every iteration); at
-    #: most `KEPT_TIMES`, then it starts again (a node's clock may run on)
-    _positions: dict[float, list[float]] = field(default_factory=dict, repr=False, compare=False)
-
-    KEPT_TIMES: ClassVar[int] = 1 << 16
 
     def reset(self) -> None:
         self.j_k = 0.0
@@ -45,20 +39,14 @@ class IterationMetrics:
         `reference.position_values(t)`, the same numbers as `reference.position(t)`."""
         self.samples += 1
         if t >= self.t_eps_s - 1e-12:
-            qd = self._positions.get(t)
-            if qd is None:
-                if len(self._positions) >= self.KEPT_TIMES:
-                    self._positions.clear()
-                qd = self._positions[t] = self.reference.position_values(t)
-            err = sum([abs(x - y) for x, y in zip(q.tolist() if type(q) is np.ndarray else q, qd)])
+            qs = q.tolist() if isinstance(q, np.ndarray) else q
+            err = sum([abs(x - y) for x, y in zip(qs, self.reference.position_values(t))])
             if err > self.j_k or err != err:  # a NaN is kept: no later sample hides it
                 self.j_k = err
-        peak = self.max_abs_tau
-        for value in tau.tolist() if type(tau) is np.ndarray else tau:
-            value = abs(value)
-            if value > peak or value != value:
-                peak = value
-        self.max_abs_tau = peak
+        for value in tau.tolist() if isinstance(tau, np.ndarray) else tau:
+            peak = abs(value)
+            if peak > self.max_abs_tau or peak != peak:
+                self.max_abs_tau = peak
 
     @property
     def finite(self) -> bool:
