@@ -72,7 +72,7 @@ def test_a_lock_dies_with_its_process(lock_root: Path) -> None:
     locks.release()
 
 
-@pytest.mark.parametrize(("text", "seconds"), [("", 1.5), ("0", 0.0), (" 0.25 ", 0.25)])
+@pytest.mark.parametrize(("text", "seconds"), [("", 4.0), ("0", 0.0), (" 0.25 ", 0.25)])
 def test_the_dds_probe_listens_as_etilc_stack_probe_s_says(monkeypatch: pytest.MonkeyPatch, text: str,
                                                              seconds: float) -> None:
     from etilc_ros.launch import stack_probe_seconds
@@ -86,5 +86,5 @@ def test_a_bad_etilc_stack_probe_s_is_refused_naming_it(monkeypatch: pytest.Monk
     from etilc_ros.launch import LaunchError, stack_probe_seconds
 
     monkeypatch.setenv("ETILC_STACK_PROBE_S", text)
-    with pytest.raises(LaunchError, match=rf"^ETILC_STACK_PROBE_S='{text}' is not a number of seconds >= 0 \(default 1.5\)$"):
+    with pytest.raises(LaunchError, match=rf"^ETILC_STACK_PROBE_S='{text}' is not a number of seconds >= 0 \(default 4\)$"):
         stack_probe_seconds()

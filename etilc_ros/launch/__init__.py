@@ -81,12 +81,15 @@ def ros_environment(config: ExperimentConfig, domain_id: int | None) -> dict[str
     return env
 
 
-STACK_PROBE_S = 1.5  # how long the launcher listens for another stack before starting its own
+# How long the launcher listens for another stack before starting its own. A stack that has been up
+# a while answers a newcomer only at its next participant announcement, which Fast DDS sends every
+# 3 s: a shorter wait missed a running stack about half the time (docs/safety.md).
+STACK_PROBE_S = 4.0
 STACK_PROBE_ENV = "ETILC_STACK_PROBE_S"  # seconds to listen instead; 0: this host's locks alone decide
 
 
 def stack_probe_seconds() -> float:
-    """How long the DDS probe listens: `$ETILC_STACK_PROBE_S` (a number of seconds >= 0), else 1.5 s.
+    """How long the DDS probe listens: `$ETILC_STACK_PROBE_S` (a number of seconds >= 0), else 4 s.
     0 skips it, for a host whose every stack takes the file locks (the test suite: one domain per
     test, held by a lock)."""
     text = os.environ.get(STACK_PROBE_ENV, "").strip()

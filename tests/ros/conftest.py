@@ -32,7 +32,7 @@ def domain_id() -> Iterator[int]:
 @pytest.fixture
 def ros_env(domain_id: int) -> dict[str, str]:
     # every test holds its domain by a lock (tests/domains.py), and the launcher's locks find a stack
-    # on this host at once: its DDS probe for other hosts (1.5 s per launch) is left to one test
+    # on this host at once: its DDS probe for other hosts (4 s per launch) is left to one test
     # (tests/ros/test_safety.py)
     return {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
             "PYTHONUNBUFFERED": "1", "ETILC_STACK_PROBE_S": "0"}

@@ -136,11 +136,14 @@ def test_a_second_state_publisher_aborts_the_trial_naming_the_topic(
 
 def test_a_stack_no_lock_shows_is_found_by_the_dds_probe(ros_env: dict[str, str], domain_id: int) -> None:
     """A stack of another host (or container) holds no lock here: the launcher's DDS probe finds
-    it (listening `ETILC_STACK_PROBE_S`, 1.5 s by default) and nothing starts."""
+    it in its default time (4 s) and nothing starts. The stranger has been up a while, as a
+    running stack is: its first announcements are over, so it answers only at its next periodic
+    one (every 3 s), which a 1.5 s probe missed 8 times in 20."""
     from tests.ros.probe import TestNode
 
     other = TestNode(domain_id, "etilc_controller")
     try:
+        time.sleep(1.5)
         env = {k: v for k, v in ros_env.items() if k != "ETILC_STACK_PROBE_S"}
         done = subprocess.run(etilc("launch", "--config", "config/paper.yaml", "--mode", "lockstep", "--iterations",
                                     "1", "--domain-id", str(domain_id)), env=env, cwd=REPO, capture_output=True,
