@@ -97,6 +97,7 @@ class ControllerNode(Node):
         on_state = self.on_state_bytes
         self.linked_clock_ns: int | None = None  # linked lockstep: the simulator's /clock, by the link
         self._clock_set_ns = 0
+        self.composed = intra is not None
         if intra is not None:
             intra.subscribe(names.CLOCK, self.on_linked_clock)
             intra.subscribe(self.arm.state_topic, self.on_state_bytes)
@@ -280,8 +281,9 @@ class ControllerNode(Node):
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))
 
     def publish_diagnostics(self) -> None:
+        link = "" if self.composed else self.guard.link_problem(self.command_pub)  # in one process: always linked
         values = {"phase": self.core.phase, "iteration": self.core.iteration, "sample": self.core.last_j,
-                  "states": self.states_total, "expired": self.loop.expired}
+                  "states": self.states_total, "expired": self.loop.expired, "link": link or "ok"}
         text = f"{self.core.phase}, iteration {self.core.iteration}"
         self.diag_pub.publish(node_diagnostics(names.CONTROLLER_NODE, self.core.last_stamp_ns, text, values,
                                                self.rejections))

@@ -7,7 +7,10 @@ import time
 
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
+
+from etilc_msgs_py import names
 
 GRAPH_CHECK_EVERY = 10  # samples between two graph queries of the loop's topics (docs/safety.md)
 # How long a stranger's node name is waited for before the iteration ends naming what the graph
@@ -71,4 +74,20 @@ class LoopGuard:
             if len(nodes) > 1:
                 self.stranger_since = min(self.stranger_since, time.monotonic())
                 return f"{topic} has {len(nodes)} publishers ({', '.join(nodes)}): the loop takes one arm and one controller"
+        return ""
+
+    def link_problem(self, command_pub: Publisher) -> str:
+        """'' once the loop is connected both ways: a publisher of `state.topic` matched with our
+        subscription (the controller hears the arm) and a subscriber of `command.topic` other than
+        etilc's recorder matched with our publisher (the arm hears the controller); else what is
+        missing. Discovery pairs every two processes on its own, so the trial manager hearing the
+        arm says nothing of this link: on a loaded machine it came seconds later, and an arm with
+        gravity homed and started meanwhile fell at zero effort (docs/safety.md)."""
+        state_topic, command_topic = self.topics
+        if self.state_sub.get_publisher_count() == 0:
+            return f"no publisher of {state_topic} is matched with the controller's subscription yet"
+        recorders = sum(1 for i in self.node.get_subscriptions_info_by_topic(command_topic)
+                        if i.node_name == names.RECORDER_NODE)
+        if command_pub.get_subscription_count() - recorders <= 0:
+            return f"no subscriber of {command_topic} (the arm's) is matched with the controller's publisher yet"
         return ""

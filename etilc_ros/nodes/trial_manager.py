@@ -157,12 +157,14 @@ class TrialManagerNode(Node):
         self.state = "idle"
         self.iteration: IterationState | None = None
         self.pending: Pending | None = None
-        self.waiting_for: str = ""  # "", "arm" (a first state with our joints) or "reset state" (arm.reset: sim)
+        self.waiting_for: str = ""  # "", "arm" (a first state with our joints), "link" (the controller's
+        # link to the arm, both ways) or "reset state" (arm.reset: sim)
         self.state_deadline = 0.0
         self.names_seen: list[str] | None = None  # of the last state that lacked our joints
         self.retries = 0  # invalid runs of the current iteration
         self.reset_state: StateSample | None = None  # the last one on /etilc_sim/reset_state (arm.reset: sim)
         self.newest_stamp_ns = -1  # of the states and reset states seen in this trial
+        self.controller_link: str | None = None  # the controller's last word on its link to the arm ("ok", or what is missing)
         # An iteration takes T of wall time when a driver runs the arm on its own clock (the simulator
         # may run in lockstep, as slow as the machine or the link makes it)
         self.wall_clock = self.arm.driver == "external"
@@ -267,6 +269,22 @@ class TrialManagerNode(Node):
         if self.state_sub is None:
             self.state_sub = self.create_subscription(JointState, self.arm.state_topic, self.on_joint_state,
                                                   LOOP_SUBSCRIPTION_QOS)
+
+    def wait_for_link(self) -> None:
+        """The arm is heard here; the trial begins once the controller says it hears the arm and the
+        arm takes its commands (`link: ok` on its /diagnostics): nothing is homed or started before."""
+        if self.controller_link == "ok":
+            if self.waiting_for == "link":
+                waited = time.monotonic() - (self.state_deadline - self.config.timeout_s)
+                self.get_logger().info(f"{names.CONTROLLER_NODE} linked to the arm after {waited:.2f} s")
+            self.waiting_for = ""
+            self.begin_iteration(self.config.first_iteration)
+        elif self.waiting_for != "link":
+            self.waiting_for = "link"
+            self.state_deadline = time.monotonic() + self.config.timeout_s
+            text = f"waiting for {names.CONTROLLER_NODE}'s link to the arm: {self.controller_link or 'nothing heard from it yet'}"
+            self.get_logger().info(text)
+            self.publish_status(OK, text)
 
     def begin_iteration(self, k: int) -> None:
         self.iteration = IterationState(k=k, started=time.monotonic())
@@ -397,7 +415,7 @@ class TrialManagerNode(Node):
             self.take_reset_state()
 
     def on_joint_state(self, msg: JointState) -> None:
-        if not self.waiting_for or self.state != "running":
+        if self.waiting_for in ("", "link") or self.state != "running":
             return
         try:
             sample = state_from_joint_state(msg, self.selector)
@@ -406,9 +424,8 @@ class TrialManagerNode(Node):
             return
         self.newest_stamp_ns = max(self.newest_stamp_ns, sample.stamp_ns)
         if self.waiting_for == "arm":
-            self.waiting_for = ""
             self.drop_state_subscription()
-            self.begin_iteration(self.config.first_iteration)
+            self.wait_for_link()
             return
         it = self.iteration
         assert it is not None
@@ -427,6 +444,10 @@ class TrialManagerNode(Node):
         for s in msg.status:
             if s.name in (names.SIM_NODE, names.CONTROLLER_NODE):
                 values = status_values(s)
+                if s.name == names.CONTROLLER_NODE and "link" in values:
+                    self.controller_link = values["link"]
+                    if self.waiting_for == "link" and self.state == "running":
+                        self.wait_for_link()
                 marker = values.get("published", values.get("states", ""))
                 health = self.health.setdefault(s.name, Health(heard=now, moved=now, marker=marker))
                 health.heard = now
@@ -500,6 +521,9 @@ class TrialManagerNode(Node):
 
     def no_state_reason(self) -> str:
         topic, timeout = self.arm.state_topic, self.config.timeout_s
+        if self.waiting_for == "link":
+            return (f"{names.CONTROLLER_NODE} was not linked to the arm within {timeout:g} s: "
+                    f"{self.controller_link or f'nothing from it on {names.DIAGNOSTICS}'}")
         sim = self.health.get(names.SIM_NODE)
         if self.with_sim and (sim is None or time.monotonic() - sim.heard > 2 * DIAGNOSTICS_PERIOD_S):
             return f"{names.SIM_NODE} stopped answering: nothing on {names.DIAGNOSTICS} while waiting for {topic}"

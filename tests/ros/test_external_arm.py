@@ -130,10 +130,13 @@ FAST_TIMEOUT = "etilc_trial_manager:\n  ros__parameters:\n    timeout_s: 4.0\n"
         (("--no-home-service",), "", "arm.reset_service /mock_arm/home did not answer within 4 s"),
         (("--home-fails",), "", "arm.reset_service /mock_arm/home failed: home refused"),
         (("--silent",), "", "no state on /joint_states within 4 s"),
+        (("--controller", "other_controller"), "",
+         "etilc_controller was not linked to the arm within 4 s: no subscriber of /effort_controller/commands "
+         "(the arm's) is matched with the controller's publisher yet"),
         ((), "/**:\n  ros__parameters:\n    joint_names: [base, wrist]\n",
          "no state on /joint_states carries joint_names ['base', 'wrist']"),
     ],
-    ids=["no-service", "service-fails", "silent-driver", "wrong-joints"],
+    ids=["no-service", "service-fails", "silent-driver", "deaf-driver", "wrong-joints"],
 )
 def test_a_broken_arm_is_refused_before_anything_moves(
     procs: Procs, tmp_path: Path, ros_env: dict[str, str], domain_id: int, mock_args: tuple[str, ...], extra: str,
@@ -148,7 +151,7 @@ def test_a_broken_arm_is_refused_before_anything_moves(
     status, counts = arm.stop()
     assert status == 0
     assert counts["final_effort"] == [0.0, 0.0]
-    if not mock_args or mock_args == ("--silent",):
+    if mock_args[:1] in ((), ("--silent",), ("--controller",)):
         assert counts["homes"] == 0  # nothing was reset: the trial never got past its first check
 
 

@@ -72,16 +72,24 @@ def test_a_compensating_driver_learns_as_one_that_does_not(
         rows[compensated] = learned(procs, out, ros_env, domain_id, compensated)
     for compensated, valid in rows.items():
         j = [it["J"] for it in valid]
+        s_sq = [it["s_sq_integral"] for it in valid]
         peak = max(it["max_abs_tau"] for it in valid)
         print(f"panda, driver {'compensates' if compensated else 'does not compensate'} gravity: J_k",
-              [round(v, 5) for v in j], f"best {min(j):.5f} (k = {int(np.argmin(j))}), peak |tau| {peak:.1f} N m")
-        # quiet, J_5 <= J_0 / 3 (README's table); beside ../shared/tools/steal.py the stalls left every
-        # realtime iteration near 0.01 rad (best of k >= 3 0.0093 against J_0 = 0.0266): half is the bound
-        # noise does not break, and it still fails an arm that does not learn
-        assert min(j[3:]) <= j[0] / 2, j
+              [round(v, 5) for v in j], f"best {min(j):.5f} (k = {int(np.argmin(j))}), int s^T s",
+              [round(v, 5) for v in s_sq], f"peak |tau| {peak:.1f} N m")
+        # Quiet, J_5 <= J_0 / 3 (README's table). J_k is a sup over the iteration, and beside
+        # ../shared/tools/steal.py (20-35 of 1250 samples missing per iteration) it is set by the
+        # worst stall: over 13 such runs (26 arms) the least J_k of k >= 3 was 0.0062-0.0139
+        # against J_0 = 0.026-0.032, so J_0 / 2 failed some. The integral of s^T s ((41), which the
+        # proof tracks) fell 4.5-8.9 times by then in every one: a fall of 3 is what noise did not
+        # break and what an arm that does not learn cannot show; every J_k must still be below J_0.
+        assert min(s_sq[3:]) <= s_sq[0] / 3, s_sq
+        assert max(j[1:]) < j[0], j
         assert all(it["loop"]["clamped"] == 0 for it in valid)
-    j_on, j_off = [[it["J"] for it in rows[c]] for c in (True, False)]
-    assert min(j_on[3:]) <= 2.0 * min(j_off[3:]), (j_on, j_off)
+    # learned alike: the least integral of s^T s of k >= 3 within 1.5 times of each other (0.90-1.19
+    # in those 13 runs; the best J_k of the two arms were 2.1 times apart in one, the integrals 1.1)
+    s_on, s_off = [min(it["s_sq_integral"] for it in rows[c][3:]) for c in (True, False)]
+    assert s_off / 1.5 <= s_on <= 1.5 * s_off, (s_on, s_off)
 
 
 def positions(probe: TestNode, seconds: float) -> tuple[np.ndarray, np.ndarray]:
