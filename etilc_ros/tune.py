@@ -292,6 +292,25 @@ class _Running:
         self.reason = ""
 
 
+class _Interrupt:
+    """SIGINT and SIGTERM during a search: KeyboardInterrupt at once, and a flag looked at after
+    every batch of samples. Python swallows an exception raised while a finalizer runs (printing
+    "Exception ignored in ..."): a signal that came then was lost once, and the search ran on to
+    its end with exit status 0. The flag makes the next look raise it again."""
+
+    requested = False
+
+    @classmethod
+    def handle(cls, signum: int, frame: object) -> None:
+        cls.requested = True
+        raise KeyboardInterrupt
+
+    @classmethod
+    def check(cls) -> None:
+        if cls.requested:
+            raise KeyboardInterrupt
+
+
 def _heartbeat(storage: Any, runs: Sequence[_Running]) -> None:
     for run in runs:
         if run.state == RUNNING:
@@ -313,6 +332,7 @@ def run_group(plan: TunePlan, runs: list[_Running], configs: list[ExperimentConf
     last_beat = [time.monotonic()]
 
     def on_progress(k: int, j: int) -> None:
+        _Interrupt.check()
         if heartbeat and time.monotonic() - last_beat[0] > HEARTBEAT_S / 2:
             _heartbeat(storage, runs)
             last_beat[0] = time.monotonic()
@@ -447,6 +467,7 @@ def run_search(study: optuna.Study, plan: TunePlan, n_trials: int, batch: int, h
         wave_start = time.monotonic()
         asked = []
         try:
+            _Interrupt.check()
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Heartbeat of storage")  # ask-and-tell: we beat ourselves
                 for _ in range(min(batch, n_trials - len(outcomes))):
@@ -669,16 +690,20 @@ def cmd_tune(args: Any, stdout: TextIO | None = None, clock: Callable[[], float]
         print(outcome_line(outcome, best, plan.iterations), file=out, flush=True)
 
     status = 0
-    previous = signal.getsignal(signal.SIGTERM)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends as Ctrl-C does: the trials told
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _Interrupt.requested = False
+    for sig in previous:  # SIGTERM ends as Ctrl-C does: the trials told
+        signal.signal(sig, _Interrupt.handle)
     try:
         outcomes = run_search(study, plan, args.trials, args.batch, heartbeat, show)
+        _Interrupt.check()  # one that came during the last trial's finalizers
     except KeyboardInterrupt:
         print("interrupted: the trials of the unfinished batch are marked failed ('interrupted'); the finished ones "
               f"are kept: run the same command (--study {study_name}) to go on", file=sys.stderr)
         outcomes, status = [], EXIT_INTERRUPTED
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     wall = clock() - start
     after = counts(study)
     mine = f"{len(outcomes)} trials in {wall:.1f} s: " + ", ".join(

@@ -164,6 +164,28 @@ def test_a_study_that_measures_something_else_is_refused(tmp_path: Path, short: 
 
 
 # -- resuming -------------------------------------------------------------------------------------
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the dropped one, on purpose
+def test_an_interrupt_lost_in_a_finalizer_still_ends_the_search() -> None:
+    """Python swallows an exception raised while a finalizer runs ("Exception ignored in ..."):
+    a SIGINT whose KeyboardInterrupt came then is raised again at the search's next look."""
+    from etilc_ros.tune import _Interrupt
+
+    class Finalized:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)  # the handler runs here, inside __del__, and its exception is dropped
+
+    previous = signal.signal(signal.SIGINT, _Interrupt.handle)
+    _Interrupt.requested = False
+    try:
+        Finalized()
+        with pytest.raises(KeyboardInterrupt):
+            _Interrupt.check()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        _Interrupt.requested = False
+
+
 def _start(args: list[str]) -> subprocess.Popen[str]:
     return subprocess.Popen([sys.executable, "-m", "etilc_ros.cli", *args], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -190,7 +212,7 @@ def test_a_killed_search_resumes_from_its_finished_trials(tmp_path: Path, short:
     try:
         _trial_lines(process, 2, 120)
         process.send_signal(sig)
-        _, err = process.communicate(timeout=60)
+        out_text, err = process.communicate(timeout=60)
     finally:
         if process.poll() is None:
             process.kill()
@@ -199,7 +221,7 @@ def test_a_killed_search_resumes_from_its_finished_trials(tmp_path: Path, short:
     finished = {t.number: t.value for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE}
     assert len(finished) >= 2
     if sig in (signal.SIGINT, signal.SIGTERM):
-        assert process.returncode == 130 and "interrupted" in err
+        assert process.returncode == 130 and "interrupted" in err, (process.returncode, err[-3000:], out_text[-1000:])
         interrupted = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
         assert [t.user_attrs["reason"] for t in interrupted] in ([], ["interrupted"])
         assert not [t for t in study.trials if t.state == optuna.trial.TrialState.RUNNING]
