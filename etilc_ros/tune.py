@@ -294,9 +294,10 @@ class _Running:
 
 class _Interrupt:
     """SIGINT and SIGTERM during a search: KeyboardInterrupt at once, and a flag looked at after
-    every batch of samples. Python swallows an exception raised while a finalizer runs (printing
-    "Exception ignored in ..."): a signal that came then was lost once, and the search ran on to
-    its end with exit status 0. The flag makes the next look raise it again."""
+    every batch of samples. Python drops an exception raised while a finalizer runs (printing
+    "Exception ignored in ..."), so a signal that comes then would be lost and the search would
+    run on to its end with exit status 0, as a killed search once did in CI (the finalizer is the
+    one way found to lose it). The flag makes the next look raise it again."""
 
     requested = False
 
