@@ -11,6 +11,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 
 from etilc_msgs_py import names
@@ -58,13 +59,25 @@ def state(stamp_ns: int, q: list[float]) -> JointState:
     return joint_state(stamp_ns, JOINTS, np.array(q), np.zeros(2))
 
 
+def controller_link(link: str) -> DiagnosticArray:
+    """The controller's /diagnostics as the trial manager reads them: its link to the arm."""
+    values = [KeyValue(key="link", value=link), KeyValue(key="states", value="1")]
+    return DiagnosticArray(status=[DiagnosticStatus(name=names.CONTROLLER_NODE, values=values)])
+
+
 def test_the_trial_manager_takes_q0_from_this_resets_state_only(domain_id: int) -> None:
-    """Driven by hand (no executor): the service answers are handed in as the timer would."""
+    """Driven by hand (no executor): the service answers are handed in as the timer would. Nothing
+    is reset before the controller says it is linked to the arm both ways."""
     with stack_node(TrialManagerNode, domain_id) as tm:
         old_q, new_q, seen_ns = [0.5, 0.4], [1.1, 0.7], 9_000 * DT_NS
         tm.state = "running"
         tm.wait_for_state("arm")
-        tm.on_joint_state(state(seen_ns, old_q))  # the arm is there: iteration k begins with the reset
+        tm.on_joint_state(state(seen_ns, old_q))  # the arm is there, but the controller has not said it hears it
+        assert tm.waiting_for == "link" and tm.iteration is None and tm.pending is None
+        tm.on_diagnostics(controller_link("no publisher of /joint_states is matched with the controller's "
+                                          "subscription yet"))
+        assert tm.waiting_for == "link" and tm.iteration is None and tm.pending is None
+        tm.on_diagnostics(controller_link("ok"))  # linked both ways: iteration k begins with the reset
         assert tm.waiting_for == "" and tm.iteration is not None and tm.pending is not None
         tm.on_reset_state(state(seen_ns - 500 * DT_NS, old_q))  # a former reset's, latched, delivered late
         tm.pending = None
@@ -122,6 +135,7 @@ def test_a_lost_answer_to_the_reset_is_asked_again_and_the_start_is_not(domain_i
         assert len(sent) == 3  # the start is sent once
         # the simulator's two requests of a reset are repeatable, the controller's start is not
         tm.iteration = None
+        tm.controller_link = "ok"
         tm.wait_for_state("arm")
         tm.on_joint_state(state(5 * DT_NS, [0.5, 0.4]))
         assert tm.pending is not None and tm.pending.repeatable  # the reset parameters
