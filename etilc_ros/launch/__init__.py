@@ -83,7 +83,7 @@ def ros_environment(config: ExperimentConfig, domain_id: int | None) -> dict[str
 
 # How long the launcher listens for another stack before starting its own. A stack that has been up
 # a while answers a newcomer only at its next participant announcement, which Fast DDS sends every
-# 3 s: a shorter wait missed a running stack about half the time (docs/safety.md).
+# 3 s: a 1.5 s wait missed one up 1.5 s 8 times in 20 (docs/safety.md).
 STACK_PROBE_S = 4.0
 STACK_PROBE_ENV = "ETILC_STACK_PROBE_S"  # seconds to listen instead; 0: this host's locks alone decide
 

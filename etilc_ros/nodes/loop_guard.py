@@ -81,7 +81,7 @@ class LoopGuard:
         subscription (the controller hears the arm) and a subscriber of `command.topic` other than
         etilc's recorder matched with our publisher (the arm hears the controller); else what is
         missing. Discovery pairs every two processes on its own, so the trial manager hearing the
-        arm says nothing of this link: on a loaded machine it came seconds later, and an arm with
+        arm says nothing of this link: beside steal.py it came 0.2-0.5 s later, and an arm with
         gravity homed and started meanwhile fell at zero effort (docs/safety.md)."""
         state_topic, command_topic = self.topics
         if self.state_sub.get_publisher_count() == 0:
