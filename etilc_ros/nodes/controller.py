@@ -98,6 +98,7 @@ class ControllerNode(Node):
         self.linked_clock_ns: int | None = None  # linked lockstep: the simulator's /clock, by the link
         self._clock_set_ns = 0
         self.composed = intra is not None
+        self.link = "ok" if self.composed else "not looked at yet"  # in one process the link is the process
         if intra is not None:
             intra.subscribe(names.CLOCK, self.on_linked_clock)
             intra.subscribe(self.arm.state_topic, self.on_state_bytes)
@@ -281,9 +282,10 @@ class ControllerNode(Node):
         self.result_pub.publish(status(names.CONTROLLER_NODE, text, values))
 
     def publish_diagnostics(self) -> None:
-        link = "" if self.composed else self.guard.link_problem(self.command_pub)  # in one process: always linked
+        if self.core.phase == IDLE and not self.composed:  # the graph query (~90 us) never inside an iteration
+            self.link = self.guard.link_problem(self.command_pub) or "ok"
         values = {"phase": self.core.phase, "iteration": self.core.iteration, "sample": self.core.last_j,
-                  "states": self.states_total, "expired": self.loop.expired, "link": link or "ok"}
+                  "states": self.states_total, "expired": self.loop.expired, "link": self.link}
         text = f"{self.core.phase}, iteration {self.core.iteration}"
         self.diag_pub.publish(node_diagnostics(names.CONTROLLER_NODE, self.core.last_stamp_ns, text, values,
                                                self.rejections))
